@@ -1,0 +1,45 @@
+# Quick start: `make demo` and `make test`. Both install into .venv first (idempotent).
+PYTHON ?= python3
+VENV   := .venv
+PY     := $(VENV)/bin/python
+PIP    := $(PY) -m pip
+STAMP  := $(VENV)/.installed
+
+.PHONY: install demo test test-fast bench lint format clean
+
+$(PY):
+	$(PYTHON) -m venv $(VENV)
+
+# torch is pinned and installed first: 2.13.0 is the CPU build on these machines, so
+# stable-baselines3 never pulls a multi-GB CUDA build.
+$(STAMP): pyproject.toml | $(PY)
+	$(PIP) install -q --upgrade pip
+	$(PIP) install -q torch==2.13.0
+	$(PIP) install -q -e ".[all]"
+	touch $(STAMP)
+
+install: $(STAMP)
+
+demo: install
+	$(VENV)/bin/swarm-envs demo
+
+test: install
+	$(PY) -m pytest -q -n 2 --durations=15
+
+test-fast: install
+	$(PY) -m pytest -q -n 2 -m "not slow"
+
+bench: install
+	$(PY) benchmarks/bench_core.py
+	@for f in benchmarks/bench_*.py; do [ "$$f" = benchmarks/bench_core.py ] || $(PY) $$f; done
+
+lint: install
+	$(VENV)/bin/ruff format --check src tests benchmarks baselines
+	$(VENV)/bin/ruff check src tests benchmarks baselines
+
+format: install
+	$(VENV)/bin/ruff format src tests benchmarks baselines
+	$(VENV)/bin/ruff check --fix src tests benchmarks baselines
+
+clean:
+	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache runs

@@ -1,0 +1,45 @@
+"""The simulator core: numpy and scipy only, no gymnasium or pettingzoo imports.
+
+Fields and domains → swarm step → metrics → mean field. Everything above (policies,
+envs, wrappers) is built on these pieces.
+"""
+
+from swarm_envs.core.domain import Box, CellGrid
+from swarm_envs.core.fields import (
+    FieldTable,
+    GriddedField,
+    ScalarField,
+    as_field,
+    case1_field,
+    case2_field,
+    constant_field,
+    gaussian_mixture_field,
+    preset_names,
+    quadratic_field,
+    sin_field,
+)
+from swarm_envs.core.mean_field import MeanField
+from swarm_envs.core.metrics import METRICS, CoverageMetric, cell_distance, tv_floor
+from swarm_envs.core.swarm import Swarm
+
+__all__ = [
+    "METRICS",
+    "Box",
+    "CellGrid",
+    "CoverageMetric",
+    "FieldTable",
+    "GriddedField",
+    "MeanField",
+    "ScalarField",
+    "Swarm",
+    "as_field",
+    "case1_field",
+    "case2_field",
+    "cell_distance",
+    "constant_field",
+    "gaussian_mixture_field",
+    "preset_names",
+    "quadratic_field",
+    "sin_field",
+    "tv_floor",
+]
