@@ -1,5 +1,6 @@
 """Policies: the paper's analytic laws, and learned policies as numpy-only networks."""
 
+from swarm_envs.policies.graph_laws import GraphDiffusionLaw
 from swarm_envs.policies.laws import (
     AdvectionDiffusionLaw,
     AnalyticLaw,
@@ -7,4 +8,10 @@ from swarm_envs.policies.laws import (
     ReactionLaw,
 )
 
-__all__ = ["AdvectionDiffusionLaw", "AnalyticLaw", "DiffusionLaw", "ReactionLaw"]
+__all__ = [
+    "AdvectionDiffusionLaw",
+    "AnalyticLaw",
+    "DiffusionLaw",
+    "GraphDiffusionLaw",
+    "ReactionLaw",
+]

@@ -1,0 +1,201 @@
+"""The graph analogue of the diffusion law (the paper's Remark 1, corrected).
+
+An agent at node i hops to each neighbour at rate r = c / f(i), read from its own
+node alone. The occupation probabilities then follow ṗ = −L R p with invariant
+p ∝ 1/r ∝ f (the paper prints D_ii = c f(i), which gives p ∝ 1/f). The law maps a
+batch of per-agent observations (n, k), laid out as in the graph env
+(``"field"`` f(node), ``"degree"`` the weighted degree, ``"time"`` t/T, in the
+order given), to hop rates (n, 1).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.domain import CellGrid
+from swarm_envs.core.graph import Graph, GraphMeanField, node_values
+
+__all__ = ["GRAPH_OBSERVATION_NAMES", "GraphDiffusionLaw"]
+
+#: Per-agent features of the graph env, in the order a layout may list them.
+GRAPH_OBSERVATION_NAMES = ("field", "degree", "time")
+
+
+def check_graph_observations(observations: Sequence[str]) -> tuple[str, ...]:
+    """Validate a graph observation layout (non-empty, known names, no duplicates)."""
+    if isinstance(observations, str):
+        observations = (observations,)
+    names = tuple(observations)
+    if not names:
+        raise ValueError(
+            f"observations must name at least one of {list(GRAPH_OBSERVATION_NAMES)}"
+        )
+    for n in names:
+        if n not in GRAPH_OBSERVATION_NAMES:
+            raise ValueError(
+                f"unknown observation {n!r}; known: {list(GRAPH_OBSERVATION_NAMES)}"
+            )
+    if len(set(names)) != len(names):
+        raise ValueError(f"observations has duplicates: {list(names)}")
+    return names
+
+
+class GraphDiffusionLaw:
+    """Hop rate r = c / f(node) to each neighbour: f / Σf is invariant and stable.
+
+    Args:
+        c: Gain c > 0. :meth:`from_bounds` picks c = r_max · min f, the largest gain
+            that keeps r ≤ r_max on every node.
+        observations: Layout of the observation rows; must contain ``"field"``.
+
+    Example:
+        >>> law = GraphDiffusionLaw(0.5)
+        >>> law(np.array([[0.5], [2.0]]))[:, 0].tolist()
+        [1.0, 0.25]
+    """
+
+    def __init__(self, c: float, observations: Sequence[str] = ("field",)) -> None:
+        try:
+            cv = float(c)
+        except (TypeError, ValueError):
+            raise ValueError(f"c must be a number > 0, got {c!r}") from None
+        if not (np.isfinite(cv) and cv > 0):
+            raise ValueError(f"c must be > 0 and finite, got {c!r}")
+        self.c = cv
+        self.observations = check_graph_observations(observations)
+        if "field" not in self.observations:
+            raise ValueError(
+                "GraphDiffusionLaw needs the 'field' observation, which the layout "
+                f"{list(self.observations)} lacks"
+            )
+        self.obs_size = len(self.observations)
+        self.action_size = 1
+        self._field_col = self.observations.index("field")
+
+    # ------------------------------------------------------------- the law
+    def rate(self, f: ArrayLike) -> NDArray[np.float64]:
+        """Hop rate c / f for field values f > 0."""
+        fv = np.asarray(f, dtype=np.float64)
+        if not np.isfinite(fv).all() or (fv.size and fv.min() <= 0):
+            raise ValueError("field values must be finite and > 0")
+        return self.c / fv
+
+    def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
+        """Hop rates (n, 1) for observations (n, k) (a single (k,) row is allowed)."""
+        o = np.asarray(obs, dtype=np.float64)
+        single = o.ndim == 1
+        if single:
+            o = o[None]
+        if o.ndim != 2 or o.shape[1] != self.obs_size:
+            raise ValueError(
+                f"observations must have shape (n, {self.obs_size}) for layout "
+                f"{list(self.observations)}, got {np.shape(obs)}"
+            )
+        if not np.isfinite(o).all():
+            raise ValueError("observations contain NaN or inf")
+        f = o[:, self._field_col]
+        if f.size and f.min() <= 0:
+            raise ValueError(
+                f"field observations must be > 0, got minimum {f.min():.4g}"
+            )
+        act = (self.c / f)[:, None].astype(np.float32)
+        return act[0] if single else act
+
+    def predict(
+        self,
+        obs: ArrayLike,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]:
+        """SB3-style ``predict``: (actions, None)."""
+        return self(obs), None
+
+    def act(self, obs_dict: Mapping[str, ArrayLike]) -> dict[str, NDArray[np.float32]]:
+        """PettingZoo face: ``{agent: obs}`` -> ``{agent: action}``, in one batch."""
+        agents = list(obs_dict)
+        if not agents:
+            return {}
+        acts = self(np.stack([np.asarray(obs_dict[a]) for a in agents]))
+        return dict(zip(agents, acts, strict=True))
+
+    # ------------------------------------------------------------ analysis
+    def node_rates(self, graph: Graph, field: Any) -> NDArray[np.float64]:
+        """The rate table r_i = c / f(i) on every node of ``graph``."""
+        return self.rate(node_values(graph, field))
+
+    def mean_field(self, graph: Graph, field: Any) -> GraphMeanField:
+        """The mean field ṗ = −L R p of this law on ``graph`` with field ``field``."""
+        return GraphMeanField.diffusion(graph, self.node_rates(graph, field))
+
+    # ------------------------------------------------------------ builders
+    @classmethod
+    def from_bounds(
+        cls, field_values: ArrayLike, r_max: float = 1.0, **kwargs: Any
+    ) -> GraphDiffusionLaw:
+        """The fastest law within the bound: c = r_max · min f (so r ≤ r_max).
+
+        Args:
+            field_values: f on the nodes (n,), > 0.
+            r_max: Largest allowed hop rate, > 0.
+            **kwargs: ``c`` (overrides the derived gain) and ``observations``.
+        """
+        f = np.asarray(field_values, dtype=np.float64)
+        if f.ndim != 1 or not f.size or not np.isfinite(f).all() or f.min() <= 0:
+            raise ValueError("field_values must be a 1-D array of positive values")
+        c = kwargs.pop("c", None)
+        if c is None:
+            if not (np.isfinite(r_max) and r_max > 0):
+                raise ValueError(f"r_max must be > 0, got {r_max!r}")
+            c = float(r_max) * float(f.min())
+        return cls(c, **kwargs)
+
+    @classmethod
+    def for_env(cls, env: Any, **params: Any) -> GraphDiffusionLaw:
+        """The law for a graph env: its observation layout, field and bound r_max.
+
+        Reads ``env.unwrapped`` (then ``.swarm_env`` if present) for
+        ``observations``, ``field_values`` and ``r_max``; ``params`` (``c``) override.
+        """
+        base = env
+        for attr in ("unwrapped", "swarm_env"):
+            base = getattr(base, attr, base)
+        for attr in ("observations", "field_values", "r_max"):
+            if not hasattr(base, attr):
+                raise ValueError(
+                    f"{type(base).__name__} is not a graph coverage env (no {attr!r})"
+                )
+        params.setdefault("observations", base.observations)
+        return cls.from_bounds(base.field_values, base.r_max, **params)
+
+    @classmethod
+    def from_diffusion_law(
+        cls, law: Any, grid: CellGrid, **kwargs: Any
+    ) -> GraphDiffusionLaw:
+        """The graph law on a cell-grid graph matching the box law D = c_box / √F.
+
+        On :func:`~swarm_envs.core.graph.cell_grid_graph` the hop rate r is the
+        diffusivity D² / h_0² (h_0 the smallest cell spacing), so D² = c_box² / F
+        becomes r = (c_box² / h_0²) / f: the two mean fields have the same
+        generator.
+
+        Args:
+            law: A :class:`~swarm_envs.policies.DiffusionLaw` (anything with ``c``).
+            grid: The cell grid of the lattice graph.
+            **kwargs: ``observations``.
+        """
+        c_box = float(law.c)
+        h0 = float(np.min(grid.spacing))
+        return cls(c_box**2 / h0**2, **kwargs)
+
+    @property
+    def params(self) -> dict[str, float]:
+        """The law's parameters."""
+        return {"c": self.c}
+
+    def __repr__(self) -> str:
+        return f"GraphDiffusionLaw(c={self.c:.4g})"
