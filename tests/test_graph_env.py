@@ -376,6 +376,21 @@ def test_render_frames():
     assert env_nx.render().shape[2] == 3  # no positions: spectral layout
 
 
+def test_convergence_figure():
+    from swarm_envs.core.graph import lattice_graph
+    from swarm_envs.render_graph import convergence_figure
+
+    g = lattice_graph((4, 4))
+    fig = convergence_figure(
+        g, np.linspace(1.0, 3.0, 16), n_agents=200, t_max=30.0, n_points=7
+    )
+    lines = fig.axes[0].get_lines()
+    law, particles, mh = (ln.get_ydata() for ln in lines[:3])
+    assert law[0] > 0.5 and law[-1] < 0.3 * law[0]  # the law's mean field converges
+    assert mh[-1] < law[-1]  # Metropolis–Hastings (neighbour values) is faster
+    assert len(particles) == 7
+
+
 def test_node_field_matches_box_field_on_grid():
     env = GraphCoverageEnv(field="case1", graph="grid", graph_options={"shape": 12})
     np.testing.assert_array_equal(env.field_values, node_values(env.graph, "case1"))

@@ -14,7 +14,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.graph import Graph
 
-__all__ = ["GraphRenderer", "graph_layout", "render_graph"]
+__all__ = ["GraphRenderer", "convergence_figure", "graph_layout", "render_graph"]
 
 
 def _import_matplotlib() -> Any:
@@ -187,3 +187,79 @@ def _interactive_backend() -> bool:
             "module://matplotlib_inline",
         )
     )
+
+
+def convergence_figure(
+    graph: Graph,
+    values: ArrayLike,
+    n_agents: int = 1000,
+    r_max: float = 1.0,
+    t_max: float = 400.0,
+    n_points: int = 41,
+    seed: int = 0,
+) -> Any:
+    """TV to f / Σf against time: the local law vs Metropolis–Hastings, one panel.
+
+    Plots the exact mean fields (``expm_multiply``) of the diffusion law
+    r = r_max · min f / f and of the Metropolis–Hastings walk with proposal rate
+    r_max (same bound on every rate), a particle run of the law (exact jumps with
+    the node rate table), all from one start node (node 0), and the TV sampling
+    floor of ``n_agents`` agents.
+
+    Args:
+        graph: The graph.
+        values: f on the nodes.
+        n_agents: Particles of the law's run.
+        r_max: Rate bound of both walks.
+        t_max: Time span.
+        n_points: Output times.
+        seed: Seed of the particle run.
+
+    Returns:
+        A matplotlib ``Figure``.
+    """
+    _import_matplotlib()
+    from matplotlib.figure import Figure
+
+    from swarm_envs.core.graph import GraphMeanField, GraphSwarm, node_values
+    from swarm_envs.core.metrics import tv_floor
+
+    f = node_values(graph, values)
+    p = f / f.sum()
+    rates = r_max * f.min() / f
+    law = GraphMeanField.diffusion(graph, rates)
+    mh = GraphMeanField.metropolis(graph, f, r_max)
+    ts = np.linspace(0.0, t_max, n_points)
+    p0 = np.zeros(graph.n_nodes)
+    p0[0] = 1.0
+    tv_law = 0.5 * np.abs(law.evolve(p0, ts) - p).sum(1)
+    tv_mh = 0.5 * np.abs(mh.evolve(p0, ts) - p).sum(1)
+    rng = np.random.default_rng(seed)
+    swarm = GraphSwarm(graph, np.zeros(n_agents, dtype=np.intp))
+    tv_particles = [0.5 * np.abs(swarm.fractions()[0] - p).sum()]
+    for dt in np.diff(ts):
+        swarm.step(rng, float(dt), node_rates=rates)
+        tv_particles.append(0.5 * np.abs(swarm.fractions()[0] - p).sum())
+    fig = Figure(figsize=(5.2, 3.4), dpi=90)
+    ax = fig.add_subplot()
+    ax.semilogy(
+        ts, tv_law, label=f"law r = c/f, mean field (gap {law.spectral_gap():.3g})"
+    )
+    ax.semilogy(ts, tv_particles, ".", ms=4, label=f"law, {n_agents} agents")
+    ax.semilogy(
+        ts, tv_mh, "--", label=f"Metropolis–Hastings (gap {mh.spectral_gap():.3g})"
+    )
+    ax.axhline(
+        tv_floor(p, n_agents),
+        color="0.5",
+        lw=0.8,
+        ls=":",
+        label=f"sampling floor, N = {n_agents}",
+    )
+    ax.set_xlabel(f"time (units of 1 / r_max, r_max = {r_max:g})")
+    ax.set_ylabel("TV to f / Σf")
+    ax.set_ylim(1e-3, 1.2)
+    ax.set_title(f"{graph.name}: every rate ≤ r_max", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    return fig

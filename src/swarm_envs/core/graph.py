@@ -469,7 +469,9 @@ def random_geometric_graph(
     )
 
 
-def _grid_preset(shape: int | Sequence[int] = 10, dim: int = 2, box: Box | None = None):
+def _grid_preset(
+    shape: int | Sequence[int] = 10, dim: int = 2, box: Box | None = None
+) -> Graph:
     box = box or Box.unit(dim)
     return cell_grid_graph(CellGrid(box, shape))
 
