@@ -159,6 +159,9 @@ def test_law_for_env_reads_layout_and_bound():
     assert a0.shape == (1,) and a0[0] == pytest.approx(law.c / f[nodes[0]], rel=1e-6)
     assert obs["agent_3"][1] == np.float32(f[nodes[3]])
     assert env.active.all() and env.state().sum() == pytest.approx(1.0)
+    assert all(o[0] == 0.0 for o in obs.values())  # time t / T at reset
+    obs, *_ = env.step(acts)
+    assert obs["agent_0"][0] == np.float32(1 / env.max_steps)
     # The AEC face reaches the same base env.
     aec = graph_coverage_v0.env(n_agents=5)
     assert GraphDiffusionLaw.for_env(aec).c == pytest.approx(
