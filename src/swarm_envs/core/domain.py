@@ -32,6 +32,28 @@ def _as_bounds(low: ArrayLike, high: ArrayLike) -> tuple[NDArray, NDArray]:
     return lo, hi
 
 
+def _fold(v: NDArray, lo: np.floating, length: np.floating, hi: np.floating) -> None:
+    """Specular fold of ``v`` into [lo, hi] in place (see :meth:`Box.reflect`).
+
+    In units of the period 2L: u = frac((v − lo) / 2L) ∈ [0, 1) and the folded
+    coordinate is lo + L (1 − |2u − 1|). floor-based, since ``np.mod`` on floats is
+    far slower than ``floor`` here.
+    """
+    one = v.dtype.type(1)
+    v -= lo
+    v *= one / (2 * length)
+    frac = np.floor(v)
+    v -= frac
+    v *= 2
+    v -= one
+    np.abs(v, out=v)
+    np.subtract(one, v, out=v)
+    v *= length
+    v += lo
+    if lo + length != hi:  # round-off guard for bounds not exact in this dtype
+        np.minimum(v, hi, out=v)
+
+
 @dataclass(frozen=True)
 class Box:
     """The domain Ω = (low, high) ⊂ R^d, d ∈ {1, 2, 3}, with reflecting walls.
@@ -138,23 +160,28 @@ class Box:
             out = np.array(x, copy=True)
         elif out is not x:
             np.copyto(out, x)
-        dt = out.dtype
-        lo = self.low.astype(dt)
-        length = self.lengths.astype(dt)
-        period = 2 * length
-        out -= lo
-        np.mod(out, period, out=out)
-        # Mirror the upper half: y -> 2L - y, i.e. L - |y - L|.
-        out -= length
-        np.abs(out, out=out)
-        np.subtract(length, out, out=out)
-        out += lo
-        # Round-off guard: mod can return exactly `period` for tiny negatives.
-        np.clip(out, lo, self.high.astype(dt), out=out)
+        for view, lo, length, hi in self._axis_views(out):
+            _fold(view, lo, length, hi)
         return out
 
+    def _axis_views(self, x: NDArray):
+        """(view, low, length, high) per axis, or once for the whole array if equal.
+
+        Broadcasting a length-d vector against (..., d) makes numpy run its inner loop
+        over d ≤ 3 elements, several times slower than scalar operations on the whole
+        array or on a strided per-axis view.
+        """
+        dt = x.dtype.type
+        if np.all(self.low == self.low[0]) and np.all(self.high == self.high[0]):
+            yield x, dt(self.low[0]), dt(self.lengths[0]), dt(self.high[0])
+            return
+        for a in range(self.dim):
+            yield x[..., a], dt(self.low[a]), dt(self.lengths[a]), dt(self.high[a])
+
     # ---------------------------------------------------------------- sampling
-    def sample_uniform(self, rng: np.random.Generator, shape: Sequence[int] | int) -> NDArray:
+    def sample_uniform(
+        self, rng: np.random.Generator, shape: Sequence[int] | int
+    ) -> NDArray:
         """Uniform points in the box, of shape ``(*shape, d)``."""
         shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
         u = rng.random((*shape, self.dim))
@@ -182,8 +209,10 @@ class Box:
             Positions of shape ``(*shape, d)``.
         """
         shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
-        mu = self.center if mean is None else np.broadcast_to(
-            np.asarray(mean, dtype=np.float64), (self.dim,)
+        mu = (
+            self.center
+            if mean is None
+            else np.broadcast_to(np.asarray(mean, dtype=np.float64), (self.dim,))
         )
         sd = np.broadcast_to(np.asarray(std, dtype=np.float64), (self.dim,))
         if np.any(~np.isfinite(sd)) or np.any(sd <= 0):
@@ -198,7 +227,9 @@ class Box:
                 return x
             x[bad] = rng.normal(mu, sd, size=(nbad, self.dim))
             bad = ~self.contains(x)
-        raise RuntimeError("rejection sampling of the truncated Gaussian did not finish")
+        raise RuntimeError(
+            "rejection sampling of the truncated Gaussian did not finish"
+        )
 
     def grid(self, shape: int | Sequence[int]) -> CellGrid:
         """A regular cell grid over this box (``shape`` cells per axis)."""
@@ -267,7 +298,9 @@ class CellGrid:
 
     def edges(self, axis: int) -> NDArray[np.float64]:
         """Cell edges along one axis (length ``shape[axis] + 1``)."""
-        return np.linspace(self.box.low[axis], self.box.high[axis], self.shape[axis] + 1)
+        return np.linspace(
+            self.box.low[axis], self.box.high[axis], self.shape[axis] + 1
+        )
 
     def axis_centers(self, axis: int) -> NDArray[np.float64]:
         """Cell centres along one axis."""
@@ -281,15 +314,22 @@ class CellGrid:
         return np.stack([m.ravel() for m in mesh], axis=-1)
 
     def cell_index(self, x: NDArray) -> NDArray[np.intp]:
-        """Flat index of the cell holding each point (points on walls go inside)."""
-        dt = x.dtype if np.issubdtype(x.dtype, np.floating) else np.float64
-        scale = (np.asarray(self.shape) / self.box.lengths).astype(dt)
-        idx = ((x - self.box.low.astype(dt)) * scale).astype(np.intp)
-        flat = np.zeros(x.shape[:-1], dtype=np.intp)
+        """Flat index of the cell holding each point (points outside go to the edge)."""
+        dt = x.dtype.type if np.issubdtype(x.dtype, np.floating) else np.float64
+        itype = np.int32 if self.n_cells < 2**31 else np.intp
+        flat: NDArray | None = None
         for a, n in enumerate(self.shape):  # loop over axes (≤ 3), not agents
-            np.clip(idx[..., a], 0, n - 1, out=idx[..., a])
-            flat *= n
-            flat += idx[..., a]
+            t = np.multiply(x[..., a], dt(n / self.box.lengths[a]))
+            if self.box.low[a] != 0:
+                t -= dt(self.box.low[a] * n / self.box.lengths[a])
+            np.clip(t, dt(0), dt(n - 1), out=t)
+            i = t.astype(itype)
+            if flat is None:
+                flat = i
+            else:
+                flat *= itype(n)
+                flat += i
+        assert flat is not None
         return flat
 
     def counts(self, x: NDArray) -> NDArray[np.int64]:

@@ -10,7 +10,7 @@ u = (x − low) / (high − low), so each is defined on any box.
 from __future__ import annotations
 
 import itertools
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -137,14 +137,16 @@ class ScalarField:
         return self._argmin
 
     def max_log_gradient(self) -> float:
-        """max over Ω of |∇ log F| (on the check grid), for drift bounds."""
+        """Max over Ω of |∇ log F| (on the check grid), for drift bounds."""
         pts = self._check_points()
         g = self.log_gradient(pts)
         return float(np.sqrt((g**2).sum(-1)).max())
 
     def _check_points(self) -> NDArray:
         n = _QUAD_POINTS[self.dim] // (4 if self.dim > 1 else 1) + 1
-        axes = [np.linspace(lo, hi, n) for lo, hi in zip(self.domain.low, self.domain.high)]
+        axes = [
+            np.linspace(lo, hi, n) for lo, hi in zip(self.domain.low, self.domain.high)
+        ]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=-1)
 
@@ -159,7 +161,9 @@ class ScalarField:
         bad = ~np.isfinite(vals)
         if bad.any():
             where = pts[np.argmax(bad)]
-            raise ValueError(f"field {self.name!r} is NaN or inf at x = {where.tolist()}")
+            raise ValueError(
+                f"field {self.name!r} is NaN or inf at x = {where.tolist()}"
+            )
         i = int(np.argmin(vals))
         self._min = float(vals[i])
         self._max = float(vals.max())
@@ -274,12 +278,16 @@ class GriddedField(ScalarField):
                 f"{domain.dim}-D domain, got shape {vals.shape}"
             )
         if min(vals.shape) < 2:
-            raise ValueError(f"gridded field needs ≥ 2 nodes per axis, got {vals.shape}")
+            raise ValueError(
+                f"gridded field needs ≥ 2 nodes per axis, got {vals.shape}"
+            )
         if not np.all(np.isfinite(vals)):
             raise ValueError("gridded field values contain NaN or inf")
         if vals.min() <= 0:
             j = np.unravel_index(int(np.argmin(vals)), vals.shape)
-            where = domain.low + np.asarray(j) * domain.lengths / (np.asarray(vals.shape) - 1)
+            where = domain.low + np.asarray(j) * domain.lengths / (
+                np.asarray(vals.shape) - 1
+            )
             raise ValueError(
                 f"field {name!r} must be strictly positive on Ω, but its minimum is "
                 f"{vals.min():.4g} at x = {np.round(where, 4).tolist()} (node {tuple(map(int, j))})"
@@ -384,34 +392,47 @@ def case2_field(
     domain = domain or Box.unit(2)
     if contrast <= 1:
         raise ValueError(f"contrast must be > 1, got {contrast}")
+    d = domain.dim
     rng = np.random.default_rng(seed)
-    ks = np.array(list(itertools.product(range(modes + 1), repeat=domain.dim)))[1:]
-    amp = rng.normal(size=len(ks)) * np.exp(-(ks**2).sum(1) / 4.0)
-    # Rescale so the range of log F is log(contrast).
-    grid = domain.grid(_QUAD_POINTS[domain.dim] // 4)
-    u = _u(domain, grid.centers())
-    g = np.prod(np.cos(np.pi * ks[None, :, :] * u[:, None, :]), axis=-1) @ amp
-    amp *= np.log(contrast) / (g.max() - g.min())
-    shift = -0.5 * (g.max() + g.min()) * np.log(contrast) / (g.max() - g.min())
+    ks = np.array(list(itertools.product(range(modes + 1), repeat=d)))[1:]
+    amp = np.zeros((modes + 1,) * d)
+    amp[tuple(ks.T)] = rng.normal(size=len(ks)) * np.exp(-(ks**2).sum(1) / 4.0)
+    kpi = np.pi * np.arange(modes + 1)
+    # log F = Σ_k amp[k] Π_a cos(k_a π u_a): separable, so one einsum over the
+    # per-axis cosine tables instead of a product per mode.
+    letters = "ijk"[:d]
+    spec = ",".join(f"...{c}" for c in letters) + f",{letters}->..."
+
+    def tables(x: NDArray, deriv: int | None = None) -> list[NDArray]:
+        u = _u(domain, x)
+        out = []
+        for a in range(d):
+            arg = kpi * u[..., a, None]
+            if a == deriv:
+                out.append(-kpi * np.sin(arg) / domain.lengths[a])
+            else:
+                out.append(np.cos(arg))
+        return out
+
+    def raw(x: NDArray, deriv: int | None = None) -> NDArray:
+        return np.einsum(spec, *tables(x, deriv), amp)
+
+    grid = domain.grid(_QUAD_POINTS[d] // 4)
+    g = raw(grid.centers())
+    scale = np.log(contrast) / (g.max() - g.min())
+    shift = -0.5 * (g.max() + g.min()) * scale
+    amp *= scale
 
     def logf(x: NDArray) -> NDArray:
-        uu = _u(domain, x)
-        c = np.cos(np.pi * ks * uu[..., None, :])
-        return np.prod(c, axis=-1) @ amp + shift
+        return raw(x) + shift
 
     def grad(x: NDArray) -> NDArray:
-        uu = _u(domain, x)
-        arg = np.pi * ks * uu[..., None, :]
-        c = np.cos(arg)
-        s = np.sin(arg)
-        out = np.empty(x.shape)
-        for a in range(domain.dim):
-            others = np.prod(np.delete(c, a, axis=-1), axis=-1) if domain.dim > 1 else 1.0
-            dk = -np.pi * ks[:, a] * s[..., a] * others
-            out[..., a] = (dk @ amp) / domain.lengths[a]
-        return np.exp(logf(x))[..., None] * out
+        dl = np.stack([raw(x, a) for a in range(d)], axis=-1)
+        return np.exp(logf(x))[..., None] * dl
 
-    return ScalarField(domain, lambda x: np.exp(logf(x)), grad, name=f"case2(seed={seed})")
+    return ScalarField(
+        domain, lambda x: np.exp(logf(x)), grad, name=f"case2(seed={seed})"
+    )
 
 
 def sin_field(domain: Box | None = None, eps: float = 0.01) -> ScalarField:
@@ -482,7 +503,9 @@ def gaussian_mixture_field(
     s = np.broadcast_to(np.asarray(stds, dtype=np.float64), (len(m),)).copy()
     w = np.ones(len(m)) if weights is None else np.asarray(weights, dtype=np.float64)
     if w.shape != (len(m),):
-        raise ValueError(f"weights must have one entry per mean ({len(m)}), got {w.shape}")
+        raise ValueError(
+            f"weights must have one entry per mean ({len(m)}), got {w.shape}"
+        )
     if np.any(s <= 0) or np.any(w < 0) or floor <= 0:
         raise ValueError("gaussian mixture needs stds > 0, weights ≥ 0 and floor > 0")
 
@@ -561,7 +584,9 @@ def as_field(
         else:
             domain = Box.unit(dim if dim is not None else 2)
     elif dim is not None and dim != domain.dim:
-        raise ValueError(f"dim={dim} disagrees with the domain's dimension {domain.dim}")
+        raise ValueError(
+            f"dim={dim} disagrees with the domain's dimension {domain.dim}"
+        )
     if isinstance(spec, ScalarField):
         if spec.domain != domain:
             raise ValueError(f"field is defined on {spec.domain}, expected {domain}")
@@ -575,4 +600,3 @@ def as_field(
     if callable(spec):
         return ScalarField(domain, spec, kwargs.pop("gradient", None), **kwargs)
     return GriddedField(domain, spec, **kwargs)
-

@@ -72,7 +72,9 @@ class MeanField:
         n = grid.n_cells
         d2 = np.asarray(diffusion, dtype=np.float64) ** 2
         if d2.shape != (n,) or not np.isfinite(d2).all():
-            raise ValueError(f"diffusion must be finite with shape ({n},), got {d2.shape}")
+            raise ValueError(
+                f"diffusion must be finite with shape ({n},), got {d2.shape}"
+            )
         if switching is not None:
             h_arr = np.asarray(switching, dtype=np.float64)
             if h_arr.shape != (n,) or not np.isfinite(h_arr).all() or h_arr.min() < 0:
@@ -90,7 +92,9 @@ class MeanField:
             if drift is not None:
                 a = np.asarray(drift[ax], dtype=np.float64).ravel()
                 if a.shape != lo.shape or not np.isfinite(a).all():
-                    raise ValueError(f"drift on axis {ax} must be finite, {lo.size} faces")
+                    raise ValueError(
+                        f"drift on axis {ax} must be finite, {lo.size} faces"
+                    )
             else:
                 a = np.zeros(lo.size)
             r_up = d2[lo] / h**2 + a / (2 * h)  # rate lo -> hi
@@ -190,7 +194,7 @@ class MeanField:
         return state
 
     def residual(self, state: ArrayLike) -> float:
-        """max |Q m| relative to the largest rate times max m: 0 for a stationary m."""
+        """Max |Q m| relative to the largest rate times max m: 0 for a stationary m."""
         m = np.asarray(state, dtype=np.float64)
         scale = np.abs(self.generator.diagonal()).max() * np.abs(m).max()
         return float(np.abs(self.generator @ m).max() / scale)
@@ -215,9 +219,10 @@ class MeanField:
         Args:
             state: Initial state (size,), e.g. from :meth:`initial`.
             times: Output times.
-            method: ``"expm"`` (exact in time, scipy's ``expm_multiply``) or
-                ``"implicit"`` (backward Euler with step ``dt``: L-stable, first
-                order, one sparse LU factorisation reused).
+            method: ``"expm"`` (exact in time, scipy's ``expm_multiply``; its cost
+                grows with ‖Q‖·t, i.e. with fine grids and long times) or
+                ``"implicit"`` (backward Euler with steps of at most ``dt``:
+                L-stable, first order, one sparse LU factorisation per interval).
             dt: Step for ``"implicit"`` (default: 1/200 of the last time).
 
         Returns:
@@ -238,23 +243,31 @@ class MeanField:
             return out
         if method != "implicit":
             raise ValueError(f"method must be 'expm' or 'implicit', got {method!r}")
-        step = dt if dt is not None else (ts[-1] / 200 if ts.size and ts[-1] > 0 else 1.0)
+        step = (
+            dt if dt is not None else (ts[-1] / 200 if ts.size and ts[-1] > 0 else 1.0)
+        )
         if not step > 0:
             raise ValueError(f"dt must be > 0, got {dt!r}")
-        solve = self._solver(step)
         for i, ti in enumerate(ts):
-            while t < ti - 1e-12 * max(1.0, ti):
-                h = min(step, ti - t)
-                y = solve(y) if h == step else self._solver(h)(y)
-                t += h
+            if ti > t:
+                # Equal substeps no longer than `step` that land exactly on ti.
+                n_sub = int(np.ceil((ti - t) / step - 1e-9))
+                solve = self._solver((ti - t) / n_sub)
+                for _ in range(n_sub):
+                    y = solve(y)
+                t = ti
             out[i] = y
         return out
 
     def _solver(self, dt: float) -> Callable[[NDArray], NDArray]:
-        if dt not in self._lu_cache:
+        """LU solver of (I − dt Q); the last few factorisations are kept."""
+        key = round(dt, 15)
+        if key not in self._lu_cache:
+            if len(self._lu_cache) >= 4:
+                self._lu_cache.pop(next(iter(self._lu_cache)))
             a = (sp.identity(self.size, format="csc") - dt * self.generator).tocsc()
-            self._lu_cache[dt] = spla.splu(a).solve
-        return self._lu_cache[dt]
+            self._lu_cache[key] = spla.splu(a).solve
+        return self._lu_cache[key]
 
     def spectral_gap(self, n_eigs: int = 6) -> float:
         """The slowest decay rate: min over λ ≠ 0 of −Re λ for the eigenvalues λ of Q.

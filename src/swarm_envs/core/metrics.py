@@ -245,7 +245,9 @@ class CoverageMetric:
             return w1_exact_1d(np.asarray(positions, dtype=np.float64), self._quantile)
         return self.from_fractions(self.fractions(positions))
 
-    def floor(self, n_agents: int, n_draws: int | None = None, seed: int = 12345) -> float:
+    def floor(
+        self, n_agents: int, n_draws: int | None = None, seed: int = 12345
+    ) -> float:
         """Expected distance of ``n_agents`` i.i.d. samples of μ_F (cached).
 
         Args:

@@ -108,8 +108,10 @@ class Swarm:
                 raise ValueError(f"active must have shape {x.shape[:2]}, got {a.shape}")
             self.active = a.astype(bool, copy=True)
         self.time = 0.0
-        self._noise = np.empty_like(x)
+        # Noise is drawn axis-major, (d, B, N), so each axis is one contiguous block.
+        self._noise = np.empty((x.shape[2], *x.shape[:2]), dtype=x.dtype)
         self._uniform = np.empty(x.shape[:2], dtype=x.dtype)
+        self._flip = np.empty(x.shape[:2], dtype=bool)
 
     @property
     def n_swarms(self) -> int:
@@ -123,7 +125,7 @@ class Swarm:
 
     @property
     def dim(self) -> int:
-        """d."""
+        """D."""
         return self.positions.shape[2]
 
     def step(
@@ -168,23 +170,33 @@ class Swarm:
         z = self._noise
         rng.standard_normal(dtype=z.dtype, out=z)
         scale = np.multiply(diffusion, np.sqrt(2.0 * dt), dtype=x.dtype)
-        all_active = self.active.all()
+        all_active = bool(self.active.all())
         if not all_active:
             scale = scale * self.active
-        z *= scale[..., None] if np.ndim(scale) == 2 else scale
-        x += z
+        v = None
         if drift is not None:
             v = np.multiply(drift, dt, dtype=x.dtype)
-            if not all_active:
-                v = v * self.active[..., None]
-            x += v
+        # Per-axis views: broadcasting a (B, N, 1) factor against (B, N, d) makes
+        # numpy loop over d ≤ 3 elements at a time, several times slower.
+        for a in range(self.dim):
+            za = z[a]
+            za *= scale
+            x[..., a] += za
+            if v is not None:
+                va = v[..., a]
+                if not all_active:
+                    va *= self.active
+                x[..., a] += va
         self.domain.reflect(x, out=x)
         if switching is not None or not all_active:
             h = 0.0 if switching is None else switching
-            p_off = -np.expm1(-np.multiply(h, dt))  # active -> passive
-            p_on = -np.expm1(-k * dt)  # passive -> active
+            p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
             u = self._uniform
             rng.random(dtype=u.dtype, out=u)
-            flip = u < np.where(self.active, p_off, p_on)
+            if all_active:
+                flip = np.less(u, p_off, out=self._flip)
+            else:
+                p_on = -np.expm1(-k * dt)  # passive -> active
+                flip = np.less(u, np.where(self.active, p_off, p_on), out=self._flip)
             self.active ^= flip
         self.time += dt

@@ -54,7 +54,9 @@ def action_size(controls: Sequence[str], dim: int) -> int:
     return sum(dim if c == "drift" else 1 for c in controls)
 
 
-def _check_layout(names: Sequence[str], known: Sequence[str], what: str) -> tuple[str, ...]:
+def _check_layout(
+    names: Sequence[str], known: Sequence[str], what: str
+) -> tuple[str, ...]:
     names = tuple(names)
     if not names:
         raise ValueError(f"{what} must name at least one of {list(known)}")
@@ -107,7 +109,9 @@ class AnalyticLaw:
             raise ValueError(f"dim must be 1, 2 or 3, got {dim!r}")
         self.dim = dim
         self.observations = _check_layout(
-            observations or self.required_observations, OBSERVATION_NAMES, "observations"
+            observations or self.required_observations,
+            OBSERVATION_NAMES,
+            "observations",
         )
         self.controls = _check_layout(
             controls or self.default_controls, CONTROL_NAMES, "controls"
@@ -159,7 +163,9 @@ class AnalyticLaw:
         parts = split_observation(o, self.observations, self.dim)
         f = parts["field"]
         if np.any(f <= 0):
-            raise ValueError(f"field observations must be > 0, got minimum {f.min():.4g}")
+            raise ValueError(
+                f"field observations must be > 0, got minimum {f.min():.4g}"
+            )
         d, a, h = self.evaluate(f, parts.get("gradient"))
         act = self._assemble(f.shape[0], d, a, h)
         return act[0] if single else act
@@ -174,11 +180,16 @@ class AnalyticLaw:
             elif c == "drift":
                 cols.append(np.zeros((n, self.dim)) if a is None else a)
             else:
-                cols.append(np.zeros((n, 1)) if h is None else np.broadcast_to(h, (n,))[:, None])
+                cols.append(
+                    np.zeros((n, 1)) if h is None else np.broadcast_to(h, (n,))[:, None]
+                )
         return np.concatenate(cols, axis=1).astype(np.float32)
 
     def predict(
-        self, obs: NDArray, state: Any = None, episode_start: Any = None,
+        self,
+        obs: NDArray,
+        state: Any = None,
+        episode_start: Any = None,
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], None]:
         """SB3-style ``predict``: (actions, None)."""
@@ -193,7 +204,7 @@ class AnalyticLaw:
         return dict(zip(agents, acts))
 
     # ------------------------------------------------------------ analysis
-    def control_fn(self):  # noqa: ANN201 - a ControlFn
+    def control_fn(self):
         """The law as a :data:`~swarm_envs.core.mean_field.ControlFn`."""
         return self.evaluate
 
@@ -249,7 +260,9 @@ class AnalyticLaw:
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:
     v = float(value)
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        raise ValueError(f"{name} must be {'≥' if allow_zero else '>'} 0, got {value!r}")
+        raise ValueError(
+            f"{name} must be {'≥' if allow_zero else '>'} 0, got {value!r}"
+        )
     return v
 
 
@@ -326,7 +339,7 @@ class AdvectionDiffusionLaw(AnalyticLaw):
         return {"c1": self.c1, "c2": self.c2}
 
     @classmethod
-    def from_bounds(  # noqa: D102
+    def from_bounds(
         cls,
         field: ScalarField,
         d_max: float = 1.0,

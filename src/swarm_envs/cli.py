@@ -1,0 +1,178 @@
+"""The ``swarm-envs`` command.
+
+Subcommands:
+
+* ``swarm-envs demo``: the main job on its defaults (what ``make demo`` runs).
+* ``swarm-envs coverage``: the paper's coverage experiment on the simulator core: the
+  diffusion law with N agents on a field, the distance to μ_F over time against the
+  sampling floor and the mean-field prediction, and the paper's Fig. 1 (density at
+  three times next to the field).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from swarm_envs.core import CoverageMetric, Swarm, as_field
+from swarm_envs.policies import DiffusionLaw
+
+
+def run_coverage(
+    field: str = "case1",
+    n_agents: int = 3000,
+    d_max: float = 1.0,
+    step_rms: float = 0.05,
+    horizon: float = 6.0,
+    metric: str = "tv",
+    metric_grid: int = 8,
+    seed: int = 0,
+    out: str | Path = "demo_output",
+    reports: int = 12,
+) -> dict[str, object]:
+    """Run the diffusion law on the core and report distance vs floor and mean field.
+
+    Args:
+        field: Field preset (2-D).
+        n_agents: Swarm size N.
+        d_max: Actuation bound; the law is c = d_max · sqrt(min F).
+        step_rms: RMS step at the fastest point, sqrt(2 dt) d_max; sets dt.
+        horizon: Simulated time in units of 1 / spectral gap.
+        metric: Distance (see ``swarm_envs.core.metrics``).
+        metric_grid: Cells per axis of the metric.
+        seed: Seed.
+        out: Folder for the figure.
+        reports: Number of printed rows.
+
+    Returns:
+        A summary dict (times, distances, floor, gap, figure path, wall time).
+    """
+    t_start = time.perf_counter()
+    f = as_field(field, dim=2)
+    law = DiffusionLaw.from_bounds(f, d_max=d_max)
+    mf = law.mean_field(f, 64)
+    gap = mf.spectral_gap()
+    dt = step_rms**2 / (2 * d_max**2)
+    t_end = horizon / gap
+    n_steps = int(np.ceil(t_end / dt))
+    metric_obj = CoverageMetric(f, metric_grid, metric)
+    floor = metric_obj.floor(n_agents)
+    rng = np.random.default_rng(seed)
+    box = f.domain
+    swarm = Swarm(box, box.sample_gaussian(rng, (1, n_agents)), dtype=np.float32)
+    table = f.table(1024)
+    report_steps = np.unique(np.linspace(0, n_steps, reports).astype(int))
+    report_at = set(report_steps.tolist())
+    snap_at = {0, n_steps // 20, n_steps}
+    # Mean field from the same initial law (many samples of the initial Gaussian).
+    y0 = mf.initial(
+        mf.grid.counts(
+            box.sample_gaussian(np.random.default_rng(seed + 1), (1, 1_000_000))
+        )[0]
+    )
+    # Mean-field distance at the report times (one incremental expm_multiply pass).
+    factor = 64 // metric_grid
+    y_mf = mf.evolve(y0, report_steps * dt, method="implicit", dt=t_end / 2000)
+    q_mf = (
+        mf.grid.to_array(y_mf)
+        .reshape(-1, metric_grid, factor, metric_grid, factor)
+        .sum((2, 4))
+    )
+    d_mf_all = (
+        metric_obj.from_fractions(q_mf.reshape(len(report_steps), -1))
+        if metric_obj.is_cell_metric and 64 % metric_grid == 0
+        else np.full(len(report_steps), np.nan)
+    )
+    d_mf_at = dict(zip(report_steps.tolist(), np.atleast_1d(d_mf_all).tolist()))
+    times, dists, snaps = [], [], []
+    print(
+        f"Diffusion law D = c/sqrt(F), c = {law.c:.4g} (D ≤ {d_max}), field {f.name}, N = {n_agents}"
+    )
+    print(
+        f"spectral gap (64² finite volumes) = {gap:.4f}; dt = {dt:.3g}, {n_steps} steps to t = {t_end:.3g}"
+    )
+    print(
+        f"metric: {metric} on {metric_grid}² cells; sampling floor at N = {n_agents}: {floor:.4f}\n"
+    )
+    print(f"{'step':>6} {'time':>8} {'distance':>9} {'/floor':>7} {'mean field':>11}")
+    for i in range(n_steps + 1):
+        if i in report_at or i in snap_at:
+            x = swarm.positions[0]
+            d = float(metric_obj(x))
+            t = i * dt
+            if i in report_at:
+                d_mf = d_mf_at[i]
+                print(f"{i:6d} {t:8.3f} {d:9.4f} {d / floor:7.2f} {d_mf:11.4f}")
+                times.append(t)
+                dists.append(d)
+            if i in snap_at:
+                snaps.append((t, x.astype(np.float64).copy()))
+        if i == n_steps:
+            break
+        fx = table.value(swarm.positions)
+        swarm.step(rng, dt, law.c / np.sqrt(fx), check=False)
+    out = Path(out)
+    fig_path = out / f"fig1_{f.name}.png"
+    try:
+        from swarm_envs.plots import density_snapshots
+
+        density_snapshots(
+            f,
+            snaps,
+            fig_path,
+            bins=32,
+            title=f"Diffusion law, {n_agents} agents: density at three times and μ_F",
+        )
+    except ImportError as e:  # pragma: no cover - needs the render extra missing
+        print(f"(no figure: {e})")
+        fig_path = None
+    wall = time.perf_counter() - t_start
+    print(
+        f"\nfinal distance {dists[-1]:.4f} = {dists[-1] / floor:.2f} × floor; wall time {wall:.1f} s"
+    )
+    if fig_path:
+        print(f"figure: {fig_path}")
+    return {
+        "times": times,
+        "distances": dists,
+        "floor": floor,
+        "gap": gap,
+        "figure": fig_path,
+        "wall": wall,
+    }
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``swarm-envs`` command."""
+    ap = argparse.ArgumentParser(
+        prog="swarm-envs", description="Diffusive swarm environments."
+    )
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name, help_ in (
+        ("demo", "the main job on its defaults"),
+        ("coverage", "the paper's coverage run on the core"),
+    ):
+        p = sub.add_parser(name, help=help_)
+        p.add_argument("--field", default="case1")
+        p.add_argument("--n-agents", type=int, default=3000)
+        p.add_argument("--d-max", type=float, default=1.0)
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--out", default="demo_output")
+    args = ap.parse_args(argv)
+    if args.cmd in ("demo", "coverage"):
+        run_coverage(
+            field=args.field,
+            n_agents=args.n_agents,
+            d_max=args.d_max,
+            seed=args.seed,
+            out=args.out,
+        )
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
