@@ -1,0 +1,315 @@
+"""The fast estimator: the estimation problem as one small constrained least squares.
+
+The Neumann heat semigroup is diagonal in the cosine basis, so the map from the
+unknown density u_T (piecewise constant on the reconstruction grid, values u_j) to
+the observed cell averages ⟨u(t_k)⟩_ω is a dense matrix known in closed form
+(:func:`~swarm_envs.estimation.heat.heat_forward_matrix`). With the integral scaling
+of :mod:`~swarm_envs.estimation.objective`, the paper's objective becomes
+
+    J(u) = ‖A u − b‖² + λ ‖u‖²_{L²(Ω)},   u ≥ 0,   Σ_j |c_j| u_j = 1,
+
+with rows of A and b weighted by sqrt(w_k |ω|). It is solved as non-negative least
+squares (``scipy.optimize.nnls``) on the stacked system [A; sqrt(λ) I; μ·mass row]
+(the equality by a heavy weight μ, then an exact rescaling), after one QR of A so
+that the NNLS problem has only 2n + 1 rows.
+
+λ is chosen by a rule, computed in closed form from one SVD of the problem with the
+mass constraint but without the sign constraint:
+
+* ``"gcv"`` — generalised cross-validation, min m ‖r_λ‖² / (m − dof(λ))²;
+* ``"discrepancy"`` — Morozov's principle: ‖r_λ‖² = τ δ², with the multinomial noise
+  level δ² = Σ_k w_k Σ_ω y_ω(1 − y_ω) / (N |ω|) (needs N);
+* ``"lcurve"`` — the corner (maximum curvature) of (log ‖r_λ‖, log ‖u_λ − ū‖);
+* a number — a fixed λ (the paper used 0.1).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+import scipy.optimize as so
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.domain import CellGrid
+from swarm_envs.estimation.data import ObservedCells
+from swarm_envs.estimation.heat import heat_forward_matrix
+from swarm_envs.estimation.objective import (
+    EstimationResult,
+    check_fractions,
+    trapezoid_weights,
+)
+
+__all__ = ["LAMBDA_RULES", "SpectralEstimator", "check_lambda"]
+
+LAMBDA_RULES = ("gcv", "discrepancy", "lcurve")
+
+
+def check_lambda(lam: str | float) -> str | float:
+    """Validate a λ rule name or a fixed λ > 0."""
+    if isinstance(lam, str):
+        if lam not in LAMBDA_RULES:
+            raise ValueError(
+                f"lam must be a number > 0 or one of {LAMBDA_RULES}, got {lam!r}"
+            )
+        return lam
+    try:
+        v = float(lam)
+    except (TypeError, ValueError):
+        raise ValueError(f"lam must be a number > 0 or one of {LAMBDA_RULES}") from None
+    if not (np.isfinite(v) and v > 0):
+        raise ValueError(f"a fixed lam must be > 0 and finite, got {lam!r}")
+    return v
+
+
+def check_setup(
+    grid: CellGrid, cells: ObservedCells, taus: ArrayLike, diffusivity: float
+) -> NDArray[np.float64]:
+    """Validate the shared estimator inputs and return the taus as an array."""
+    if not isinstance(grid, CellGrid):
+        raise ValueError(f"grid must be a CellGrid, got {type(grid).__name__}")
+    if not isinstance(cells, ObservedCells):
+        raise ValueError(f"cells must be ObservedCells, got {type(cells).__name__}")
+    if grid.box != cells.domain:
+        raise ValueError(
+            f"grid is on {grid.box} but the observed cells on {cells.domain}"
+        )
+    ts = np.asarray(taus, dtype=np.float64)
+    if ts.ndim != 1 or ts.size == 0:
+        raise ValueError(
+            "taus must be a non-empty 1-D array of snapshot times after T1"
+        )
+    if not np.isfinite(ts).all() or ts[0] < 0 or np.any(np.diff(ts) <= 0):
+        raise ValueError("taus must be finite, ≥ 0 and strictly ascending")
+    if not (np.isfinite(diffusivity) and diffusivity > 0):
+        raise ValueError(f"diffusivity must be > 0, got {diffusivity!r}")
+    return ts
+
+
+class SpectralEstimator:
+    """Fast estimator of μ_F from observed counts (1-D, 2-D or 3-D boxes).
+
+    Build it once per setting (grid, cells, snapshot times, d); :meth:`fit` then
+    costs one QR-reduced NNLS solve plus the λ rule (a few milliseconds).
+
+    Args:
+        grid: Reconstruction grid over Ω (the basis H_f of cell indicators).
+        cells: The observed cells of O.
+        taus: Snapshot times after T1 (t_k − T1), ascending, ≥ 0.
+        diffusivity: d of the dispersion phase.
+        lam: λ rule (``"gcv"``, ``"discrepancy"``, ``"lcurve"``) or a fixed λ > 0.
+        lam_bounds: Search range of the λ rules.
+        noise_factor: τ of the discrepancy principle (target ‖r‖² = τ δ²).
+
+    Example:
+        >>> from swarm_envs.core import as_field
+        >>> from swarm_envs.estimation import simulate_counts
+        >>> rec = simulate_counts(as_field("sin", dim=1), n_agents=1000, rng=0)
+        >>> est = SpectralEstimator(CellGrid(rec.cells.domain, 50), rec.cells,
+        ...                         rec.taus, rec.diffusivity)
+        >>> p = est.fit(rec.fractions, n_agents=rec.n_agents).probabilities
+    """
+
+    method = "spectral"
+
+    def __init__(
+        self,
+        grid: CellGrid,
+        cells: ObservedCells,
+        taus: ArrayLike,
+        diffusivity: float,
+        lam: str | float = "lcurve",
+        lam_bounds: tuple[float, float] = (1e-8, 1e2),
+        noise_factor: float = 1.0,
+    ) -> None:
+        self.taus = check_setup(grid, cells, taus, diffusivity)
+        self.lam = check_lambda(lam)
+        lo, hi = (float(v) for v in lam_bounds)
+        if not (0 < lo < hi < np.inf):
+            raise ValueError(
+                f"lam_bounds must satisfy 0 < low < high, got {lam_bounds}"
+            )
+        if not (np.isfinite(noise_factor) and noise_factor > 0):
+            raise ValueError(f"noise_factor must be > 0, got {noise_factor!r}")
+        self.lam_bounds = (lo, hi)
+        self.noise_factor = float(noise_factor)
+        self.grid = grid
+        self.cells = cells
+        self.diffusivity = float(diffusivity)
+        t0 = time.perf_counter()
+        self.forward = heat_forward_matrix(
+            grid, cells.all_edges(), self.taus, diffusivity
+        )
+        self.weights = trapezoid_weights(self.taus)
+        n = grid.n_cells
+        self._vol_c = grid.cell_volume
+        self._vol_o = cells.cell_volume
+        self._row_scale = np.sqrt(self.weights)[:, None] * np.sqrt(self._vol_o)
+        # Rows of A act on u; in s = sqrt(|c|) u the penalty is ‖s‖² and u ≥ 0 ⇔ s ≥ 0.
+        a = (self.forward * self._row_scale[:, :, None]).reshape(-1, n)
+        self.matrix = a
+        self._q, self._r = np.linalg.qr(a / np.sqrt(self._vol_c))
+        self._e = np.full(n, np.sqrt(self._vol_c))  # mass row in s: e·s = 1
+        self._omega = n * self._vol_c  # |Ω|
+        self._s0 = self._e / self._omega  # the uniform density (minimum norm, mass 1)
+        basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
+        z = basis[:, 1:]  # orthonormal complement of e
+        self._z = z
+        self._u, self._sv, self._vt = np.linalg.svd(self._r @ z, full_matrices=False)
+        self._rs0 = self._r @ self._s0
+        self.setup_seconds = time.perf_counter() - t0
+
+    # ----------------------------------------------------------------- data
+    @property
+    def n_rows(self) -> int:
+        """Number of data rows m = K · n_obs."""
+        return self.matrix.shape[0]
+
+    def data_vector(self, fractions: ArrayLike) -> NDArray[np.float64]:
+        """b: observed densities y/|ω| weighted by sqrt(w_k |ω|), flattened."""
+        y = check_fractions(fractions, self.taus.size, self.cells.n_cells)
+        return (y / self._vol_o * self._row_scale).ravel()
+
+    def noise_level(self, fractions: ArrayLike, n_agents: int) -> float:
+        """δ² = Σ_k w_k Σ_ω y(1 − y) / (N |ω|): the expected ‖noise‖² (multinomial)."""
+        y = check_fractions(fractions, self.taus.size, self.cells.n_cells)
+        if not (isinstance(n_agents, int | np.integer) and n_agents >= 1):
+            raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
+        var = y * (1 - y) / (n_agents * self._vol_o)
+        return float((self.weights[:, None] * var).sum())
+
+    # ------------------------------------------------------- λ rule curves
+    def _curves(self, b: NDArray, lams: NDArray) -> dict[str, NDArray]:
+        qb = self._q.T @ b
+        out2 = max(float(b @ b - qb @ qb), 0.0)
+        c = qb - self._rs0
+        beta = self._u.T @ c
+        in2 = max(float(c @ c - beta @ beta), 0.0)
+        s2 = self._sv**2
+        lam = np.asarray(lams, dtype=np.float64)[:, None]
+        filt = lam / (s2 + lam)
+        res2 = ((filt * beta) ** 2).sum(1) + in2 + out2
+        norm2 = ((self._sv * beta / (s2 + lam)) ** 2).sum(1)
+        dof = (s2 / (s2 + lam)).sum(1)
+        return {"res2": res2, "norm2": norm2, "dof": dof}
+
+    def choose_lambda(
+        self, fractions: ArrayLike, n_agents: int | None = None, rule: str | None = None
+    ) -> tuple[float, dict[str, Any]]:
+        """λ by a rule (the estimator's own by default).
+
+        Returns:
+            (λ, details) with the rule's curve on a log grid of λ.
+        """
+        rule = self.lam if rule is None else check_lambda(rule)
+        if not isinstance(rule, str):
+            return float(rule), {"rule": "fixed"}
+        b = self.data_vector(fractions)
+        lo, hi = np.log10(self.lam_bounds)
+        grid = np.logspace(lo, hi, 241)
+        cur = self._curves(b, grid)
+        m = self.n_rows
+        info: dict[str, Any] = {"rule": rule, "lams": grid}
+        if rule == "gcv":
+            score = m * cur["res2"] / np.maximum(m - cur["dof"], 1e-12) ** 2
+            i = int(np.argmin(score))
+            a, c = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+
+            def gcv(loglam: float) -> float:
+                cv = self._curves(b, np.array([10.0**loglam]))
+                return float(m * cv["res2"][0] / max(m - cv["dof"][0], 1e-12) ** 2)
+
+            if a < c:
+                opt = so.minimize_scalar(
+                    gcv, bounds=(np.log10(a), np.log10(c)), method="bounded"
+                )
+                lam = float(10.0**opt.x) if opt.fun <= score[i] else float(grid[i])
+            else:
+                lam = float(grid[i])
+            info["score"] = score
+            return lam, info
+        if rule == "discrepancy":
+            if n_agents is None:
+                raise ValueError(
+                    "the discrepancy rule needs n_agents (the noise level)"
+                )
+            target = self.noise_factor * self.noise_level(fractions, n_agents)
+            info["target"] = target
+            info["score"] = cur["res2"]
+            if cur["res2"][0] >= target:
+                return float(grid[0]), info
+            if cur["res2"][-1] <= target:
+                return float(grid[-1]), info
+
+            def gap(loglam: float) -> float:
+                return float(
+                    self._curves(b, np.array([10.0**loglam]))["res2"][0] - target
+                )
+
+            root = so.brentq(gap, lo, hi, xtol=1e-6)
+            return float(10.0**root), info
+        # L-curve: maximum signed curvature of (log ‖r‖, log ‖v‖) in t = log λ.
+        x = 0.5 * np.log(np.maximum(cur["res2"], 1e-300))
+        y = 0.5 * np.log(np.maximum(cur["norm2"], 1e-300))
+        t = np.log(grid)
+        dx, dy = np.gradient(x, t), np.gradient(y, t)
+        ddx, ddy = np.gradient(dx, t), np.gradient(dy, t)
+        kappa = (dx * ddy - dy * ddx) / np.maximum((dx**2 + dy**2) ** 1.5, 1e-300)
+        kappa[[0, -1]] = -np.inf
+        info["score"] = kappa
+        return float(grid[int(np.argmax(kappa))]), info
+
+    # --------------------------------------------------------------- solve
+    def solve(self, fractions: ArrayLike, lam: float) -> NDArray[np.float64]:
+        """The constrained minimiser u ≥ 0, ∫u = 1 (densities on the grid) for λ."""
+        b = self.data_vector(fractions)
+        n = self.grid.n_cells
+        qb = self._q.T @ b
+        mu = 1e3 * max(float(np.abs(self._r).max()), np.sqrt(lam), 1.0)
+        mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n), mu * self._e[None, :]])
+        rhs = np.concatenate([qb, np.zeros(n), [mu]])
+        s, _ = so.nnls(mat, rhs, maxiter=50 * n)
+        u = s / np.sqrt(self._vol_c)
+        mass = float(u.sum() * self._vol_c)
+        if not mass > 0:  # cannot happen with μ > 0, but never divide by zero
+            return np.full(n, 1.0 / self._omega)
+        return u / mass
+
+    def fit(
+        self,
+        fractions: ArrayLike,
+        n_agents: int | None = None,
+        lam: str | float | None = None,
+    ) -> EstimationResult:
+        """Estimate μ_F from observed fractions.
+
+        Args:
+            fractions: y_ω(t_k), shape (K, n_obs), as in ``CountRecord.fractions``.
+            n_agents: N (needed by the discrepancy rule only).
+            lam: Override the estimator's λ rule or value for this fit.
+
+        Returns:
+            The :class:`EstimationResult` (cell probabilities sum to 1).
+        """
+        t0 = time.perf_counter()
+        lam_v, info = self.choose_lambda(fractions, n_agents, lam)
+        u = self.solve(fractions, lam_v)
+        b = self.data_vector(fractions)
+        r = self.matrix @ u - b
+        info["seconds"] = time.perf_counter() - t0
+        return EstimationResult(
+            probabilities=u * self._vol_c,
+            density=u,
+            lam=lam_v,
+            misfit=float(r @ r),
+            penalty=float((u**2).sum() * self._vol_c),
+            method=self.method,
+            info=info,
+        )
+
+    def objective(self, density: ArrayLike, fractions: ArrayLike, lam: float) -> float:
+        """J(u) = ‖Au − b‖² + λ‖u‖² for a density on the grid (exact forward map)."""
+        u = np.asarray(density, dtype=np.float64)
+        r = self.matrix @ u - self.data_vector(fractions)
+        return float(r @ r + lam * (u**2).sum() * self._vol_c)
