@@ -22,3 +22,20 @@ def register_envs() -> None:
     for env_id, kw in specs.items():
         if env_id not in registry:
             register(id=env_id, **kw)
+    _register_pettingzoo()
+
+
+def _register_pettingzoo() -> None:
+    """PettingZoo ≥ 1.25 ids: ``pettingzoo.make("parallel", "swarm_envs/coverage-v0")``."""
+    try:
+        from pettingzoo import aec_registry, parallel_registry
+        from pettingzoo import register as pz_register
+    except ImportError:  # PettingZoo without a registry: nothing to register
+        return
+    env_id = "swarm_envs/coverage-v0"
+    if env_id not in aec_registry:
+        pz_register("aec", env_id, entry_point="swarm_envs.coverage_v0:env")
+    if env_id not in parallel_registry:
+        pz_register(
+            "parallel", env_id, entry_point="swarm_envs.coverage_v0:parallel_env"
+        )

@@ -1,0 +1,339 @@
+"""An SB3 ``VecEnv`` with one slot per agent of B coverage swarms (parameter sharing).
+
+Stable-Baselines3 treats each slot as an independent env, so a single policy is
+trained on every agent's local observation and reward: parameter-shared
+decentralised control, with no dict or per-agent Python objects in the step.
+SuperSuit's PettingZoo→SB3 path does the same through per-agent dicts and is broken
+upstream; this adapter steps the batched core directly.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from numpy.typing import ArrayLike, NDArray
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnv,
+    VecEnvIndices,
+    VecEnvStepReturn,
+)
+
+from swarm_envs.core.fields import ScalarField
+from swarm_envs.envs.coverage import (
+    DEFAULT_MAX_STEPS,
+    CoverageTask,
+    _check_render_mode,
+    _TaskFace,
+)
+
+__all__ = ["AgentVecEnv"]
+
+
+class AgentVecEnv(_TaskFace, VecEnv):
+    r"""B coverage swarms as an SB3 VecEnv with B·N slots, one per agent.
+
+    | | |
+    |---|---|
+    | `num_envs` | B·N (slot b·N + i is agent i of swarm b) |
+    | Action Space | `Box(-1, 1, (m,), float32)`, normalised |
+    | Observation Space | `Box(low, high, (k,), float32)`, as the parallel env |
+    | Reward | `"difference"` per agent by default |
+
+    ## Description
+    The coverage task of `swarm_envs.coverage_v0` for parameter-shared training:
+    every agent of every swarm is one SB3 env slot sharing one policy. The
+    swarms are stepped as one (B, N, d) batch of the core simulator.
+
+    ## Dynamics
+    As the coverage env (DESIGN.md §2): Euler–Maruyama with exact reflection,
+    active/passive switching, passive agents still.
+
+    ## Action Space
+    `Box(-1, 1, (m,))` per slot, components in the order of `controls`. A value
+    u ∈ [−1, 1] is mapped affinely to the physical bound [low, high] of its
+    control (D ∈ [0, d_max], a ∈ [−v_max, v_max], H ∈ [0, h_max]): D = d_max (u +
+    1)/2, a = v_max u, H = h_max (u + 1)/2. Actions outside [−1, 1] are clipped;
+    NaN/inf or a wrong shape raise `ValueError` naming the slot. Physical actions
+    (e.g. from an analytic law) are converted by :meth:`normalize_actions`.
+
+    ## Observation Space
+    The parallel env's per-agent Box: features in the order of `observations`.
+
+    ## Rewards
+    `reward="difference"` (default): slot i gets r_i = −(c_j/P_j − 1) (c_j its
+    swarm's fraction in the agent's metric cell j, P_j = μ_F(cell j)), the
+    agent's marginal effect on the χ² distance; with a shared reward each agent
+    would get 1/N of the credit and PPO learns the wrong trend (DESIGN.md §2,
+    Learning). `"distance"` and `"improvement"` give every slot its swarm's
+    shared reward.
+
+    ## Starting State
+    As the coverage env; all swarms draw from one generator seeded by
+    :meth:`seed` (used at the next reset). With B = 1 the trajectory equals the
+    parallel env's for the same seed and (physical) actions.
+
+    ## Episode End
+    All slots are done together after `max_steps` steps (truncation: infos carry
+    `TimeLimit.truncated=True` and `terminal_observation`); the swarms are then
+    reset in the same step, SB3-style. Every step's infos carry `distance` and
+    `floor` of the slot's swarm. For speed, the slots of one swarm share one
+    info dict between episode ends: treat it as read-only.
+
+    ## Arguments
+    ```python
+    AgentVecEnv(
+        n_swarms=1, n_agents=3000, field="case1", dim=None,
+        controls=("diffusion", "drift", "switching"), observations=("field",),
+        d_max=1.0, v_max=30.0, h_max=100.0, k=10.0, dt=0.002, max_steps=600,
+        metric="tv", metric_grid=None, reward="difference",
+        init="gaussian", init_std=0.1, render_mode=None,
+    )
+    ```
+    See :class:`~swarm_envs.envs.coverage.CoverageTask`. `render_mode`
+    `"rgb_array"` renders swarm 0.
+
+    ## Version History
+    * v0: Initial version.
+    """
+
+    def __init__(
+        self,
+        n_swarms: int = 1,
+        *,
+        n_agents: int = 3000,
+        field: str | ScalarField | ArrayLike = "case1",
+        dim: int | None = None,
+        controls: Sequence[str] = ("diffusion", "drift", "switching"),
+        observations: Sequence[str] = ("field",),
+        d_max: float = 1.0,
+        v_max: float = 30.0,
+        h_max: float = 100.0,
+        k: float = 10.0,
+        dt: float = 0.002,
+        max_steps: int = DEFAULT_MAX_STEPS,
+        metric: str = "tv",
+        metric_grid: int | Sequence[int] | None = None,
+        reward: str = "difference",
+        init: str = "gaussian",
+        init_std: float = 0.1,
+        render_mode: str | None = None,
+    ) -> None:
+        self.render_mode = _check_render_mode(render_mode)
+        self.task = CoverageTask(
+            n_swarms,
+            n_agents=n_agents,
+            field=field,
+            dim=dim,
+            controls=controls,
+            observations=observations,
+            d_max=d_max,
+            v_max=v_max,
+            h_max=h_max,
+            k=k,
+            dt=dt,
+            max_steps=max_steps,
+            metric=metric,
+            metric_grid=metric_grid,
+            reward=reward,
+            init=init,
+            init_std=init_std,
+        )
+        t = self.task
+        self.n_swarms = t.n_swarms
+        obs_space = spaces.Box(t.obs_low, t.obs_high, dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (t.action_size,), dtype=np.float32)
+        self._seed: int | None = None
+        self.np_random, self.np_random_seed = seeding.np_random()
+        self._renderer: Any = None
+        # Frames show the distance so far: record it from the start when rendering.
+        self.task.record_history = self.render_mode is not None
+        self._closed = False
+        super().__init__(t.n_swarms * t.n_agents, obs_space, act_space)
+        self._actions: NDArray | None = None
+
+    # ------------------------------------------------------------ accessors
+    @property
+    def positions(self) -> NDArray[np.float32]:
+        """Agent positions (B, N, d), a copy."""
+        return self.task.positions
+
+    @property
+    def active(self) -> NDArray[np.bool_]:
+        """Active flags (B, N), a copy."""
+        return self.task.active
+
+    def normalize_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
+        """Physical actions (…, m) → this env's [−1, 1] actions (clipped).
+
+        For running an analytic law here:
+        ``env.step(env.normalize_actions(DiffusionLaw.for_env(env)(obs)))``.
+        """
+        a = np.asarray(actions, dtype=np.float32)
+        lo, hi = self.task.act_low, self.task.act_high
+        u = (2.0 * (a - lo) / (hi - lo) - 1.0).astype(np.float32)
+        return np.clip(u, -1.0, 1.0)
+
+    def physical_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
+        """This env's [−1, 1] actions (…, m) → physical actions (clipped)."""
+        u = np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
+        lo, hi = self.task.act_low, self.task.act_high
+        return (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
+
+    # ------------------------------------------------------------- episodes
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Seed the batch's generator at the next :meth:`reset`."""
+        self._seed = None if seed is None else int(seed)
+        return [self._seed]
+
+    def _slot_infos(self) -> list[dict[str, Any]]:
+        t = self.task
+        out: list[dict[str, Any]] = []
+        for b in range(self.n_swarms):  # loop over swarms, not agents
+            out += [{"distance": float(t.distance[b]), "floor": t.floor}] * t.n_agents
+        return out
+
+    def reset(self) -> NDArray[np.float32]:
+        """Reset all swarms; returns observations (B·N, k)."""
+        if self._seed is not None:
+            self.np_random, self.np_random_seed = seeding.np_random(self._seed)
+            self._seed = None
+        self.task.reset(self.np_random)
+        self.reset_infos = self._slot_infos()
+        self._reset_options()
+        if self.render_mode == "human":
+            self.render()
+        return self.task.observe().reshape(self.num_envs, -1)
+
+    def step_async(self, actions: NDArray) -> None:
+        """Store the slots' actions (B·N, m) for :meth:`step_wait`."""
+        self._actions = actions
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step all swarms; auto-resets them at the end of an episode."""
+        if self._actions is None:
+            raise RuntimeError("step_wait() called before step_async()")
+        t = self.task
+        actions, self._actions = self._actions, None
+        a = np.asarray(actions)
+        shape = (t.n_swarms, t.n_agents, t.action_size)
+        flat = (self.num_envs, t.action_size)
+        if a.shape == flat or (t.action_size == 1 and a.shape == flat[:1]):
+            a = a.reshape(shape)
+        else:
+            raise ValueError(f"actions must have shape {flat}, got {a.shape}")
+        n = t.n_agents
+
+        def describe(b: int, i: int) -> str:
+            return f"slot {b * n + i} (agent {i} of swarm {b})"
+
+        phys = t.check_actions(a, normalized=True, describe=describe)
+        t.step(self.np_random, phys)
+        obs = t.observe().reshape(self.num_envs, -1)
+        if t.agent_reward_mode:
+            rewards = t.agent_rewards().reshape(-1)
+        else:
+            rewards = np.repeat(t.team_rewards().astype(np.float32), n)
+        done = bool(t.truncated.all())
+        dones = np.full(self.num_envs, done)
+        if done:
+            infos = [
+                {
+                    "distance": float(t.distance[s // n]),
+                    "floor": t.floor,
+                    "terminal_observation": o,
+                    "TimeLimit.truncated": True,
+                }
+                for s, o in enumerate(obs)
+            ]
+            obs = self.reset()
+        else:
+            infos = self._slot_infos()
+            if self.render_mode == "human":
+                self.render()
+        return obs, rewards, dones, infos
+
+    def render(self, mode: str | None = None) -> NDArray[np.uint8] | None:
+        """Render swarm 0 (``rgb_array`` frame, or a window in ``human`` mode)."""
+        mode = mode or self.render_mode
+        if mode is None:
+            gym.logger.warn(
+                "render() called without a render_mode; pass render_mode='rgb_array'"
+            )
+            return None
+        if mode != self.render_mode:
+            raise ValueError(f"this env renders {self.render_mode!r}, not {mode!r}")
+        if self._renderer is None:
+            self._renderer = self.task.make_renderer(mode, 30.0)
+        return self.task.render_frame(self._renderer, 0)
+
+    def get_images(self) -> Sequence[NDArray[np.uint8] | None]:
+        """One frame per swarm (``rgb_array`` mode)."""
+        if self.render_mode != "rgb_array":
+            return [None] * self.n_swarms
+        if self._renderer is None:
+            self._renderer = self.task.make_renderer("rgb_array", 30.0)
+        return [self.task.render_frame(self._renderer, b) for b in range(self.n_swarms)]
+
+    def close(self) -> None:
+        """Close the render window if any (safe to call twice)."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        self._closed = True
+
+    # ------------------------------------------------ SB3 attribute plumbing
+    def _indices(self, indices: VecEnvIndices) -> list[int]:
+        idx = list(self._get_indices(indices))
+        bad = [i for i in idx if not 0 <= i < self.num_envs]
+        if bad:
+            raise ValueError(
+                f"slot indices {bad[:5]} out of range [0, {self.num_envs})"
+            )
+        return idx
+
+    def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
+        """The attribute of the shared env, once per requested slot."""
+        value = getattr(self, attr_name)
+        return [value] * len(self._indices(indices))
+
+    def set_attr(
+        self, attr_name: str, value: Any, indices: VecEnvIndices = None
+    ) -> None:
+        """Set an attribute of the shared env (all slots share it)."""
+        idx = self._indices(indices)
+        if len(idx) != self.num_envs:
+            raise ValueError("the slots share one env: set attributes on all of them")
+        setattr(self, attr_name, value)
+
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
+        """Call a method of the shared env once; its result for each slot."""
+        n = len(self._indices(indices))
+        result = getattr(self, method_name)(*method_args, **method_kwargs)
+        return [result] * n
+
+    def env_is_wrapped(
+        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
+        """No slot is a wrapped gymnasium env."""
+        return [False] * len(self._indices(indices))
+
+    def _get_indices(self, indices: VecEnvIndices) -> Iterable[int]:
+        if indices is None:
+            return range(self.num_envs)
+        if isinstance(indices, int | np.integer):
+            return [int(indices)]
+        return indices
+
+    def __repr__(self) -> str:
+        return f"AgentVecEnv(n_swarms={self.n_swarms}, {self.task.describe()})"
