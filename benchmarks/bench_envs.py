@@ -21,6 +21,12 @@ interleaved (so drift in machine load hits every row alike), best of 7 rounds:
 
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
 ``core``.
+
+``--defaults`` instead measures what the env defaults were chosen from: the
+mean-field spectral gaps, the sampling floors, and particle runs of the diffusion
+law (16 swarms × 3000 agents, 2000 steps) at three step sizes: steps to reach 1.2×
+the floor, the distance at the default ``max_steps`` and the stationary level (mean
+over steps 1000–2000), whose excess over the floor is the Euler–Maruyama bias.
 """
 
 from __future__ import annotations
@@ -100,12 +106,82 @@ def bench(n: int, n_swarms: int, rounds: int = 7) -> dict[str, float]:
     return best
 
 
+def _law_curve(law_cls: type, kw: dict, swarms: int, steps: int, seed: int) -> tuple:
+    """Mean distance per step of an analytic law on a batch of swarms, and the floor."""
+    vec = gym.make_vec("swarm_envs/Coverage-v0", num_envs=swarms, max_steps=steps, **kw)
+    law = law_cls.for_env(vec)
+    obs, info = vec.reset(seed=seed)
+    curve = [info["distance"].mean()]
+    for _ in range(steps):
+        act = law(obs.reshape(-1, obs.shape[-1])).reshape(*obs.shape[:2], -1)
+        obs, _, _, _, info = vec.step(act)
+        curve.append(info["distance"].mean())
+    return np.array(curve), float(info["floor"][0])
+
+
+def defaults(swarms: int = 16, steps: int = 2000, seed: int = 1) -> None:
+    """Print the measurements behind the default dt, d_max, max_steps and metric."""
+    from swarm_envs.core import CoverageMetric, as_field
+    from swarm_envs.envs.coverage import CoverageTask
+    from swarm_envs.policies import AdvectionDiffusionLaw
+
+    task = CoverageTask()
+    field = as_field("case1")
+    gap_d = DiffusionLaw.from_bounds(field, d_max=task.d_max).mean_field(field, 64)
+    gap_a = AdvectionDiffusionLaw.from_bounds(field, d_max=task.d_max, v_max=task.v_max)
+    print(
+        f"defaults: d_max={task.d_max}, v_max={task.v_max}, dt={task.dt}, "
+        f"max_steps={task.max_steps}, N={task.n_agents}, metric={task.metric} on "
+        f"{task.metric_grid}\n"
+    )
+    print(
+        f"spectral gap (64² cells): diffusion law {gap_d.spectral_gap():.4f}, "
+        f"advection–diffusion law at v_max {gap_a.mean_field(field, 64).spectral_gap():.4f}"
+    )
+    for cells in (8, 16):
+        m = CoverageMetric(field, cells, "tv")
+        print(
+            f"TV floor at N={task.n_agents} on {cells}² cells: {m.floor(task.n_agents):.4f}"
+        )
+    print(f"\ndiffusion law, {swarms} swarms × {task.n_agents} agents, seed {seed}:\n")
+    print(
+        "| dt | √(2dt)·d_max | start | steps to 1.2× floor | at max_steps / floor |"
+        " stationary / floor | EM bias |"
+    )
+    print("|---|---|---|---|---|---|---|")
+    for dt in (0.00125, task.dt, 0.00245):
+        c, fl = _law_curve(DiffusionLaw, {"dt": dt}, swarms, steps, seed)
+        hit = np.flatnonzero(c < 1.2 * fl)
+        late = c[steps // 2 :].mean()
+        print(
+            f"| {dt} | {np.sqrt(2 * dt) * task.d_max:.3f} | {c[0]:.3f} | "
+            f"{hit[0] if hit.size else '—'} | {c[task.max_steps] / fl:.3f} | "
+            f"{late / fl:.3f} | {late - fl:+.4f} |"
+        )
+    c, fl = _law_curve(
+        AdvectionDiffusionLaw,
+        {"observations": ("field", "gradient")},
+        swarms,
+        task.max_steps,
+        seed,
+    )
+    hit = np.flatnonzero(c < 1.2 * fl)
+    print(
+        f"\nadvection–diffusion law (v_max={task.v_max}): 1.2× floor after "
+        f"{hit[0] if hit.size else '—'} steps, {c[-1] / fl:.3f}× floor at max_steps"
+    )
+
+
 def main() -> None:
-    """Print the benchmark table."""
+    """Print the benchmark table (or, with ``--defaults``, the defaults study)."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="*", default=[3000, 100_000])
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
+    ap.add_argument("--defaults", action="store_true", help="the defaults study")
     args = ap.parse_args()
+    if args.defaults:
+        defaults()
+        return
     print(
         "2-D, case-1 field, default controls (D, a, H) and observation (F), "
         f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path\n"

@@ -7,29 +7,27 @@ the actuation bounds, the observation/action layout (DESIGN.md §4) and a
 computed as one (B, N, k) float32 array and actions come in as one (B, N, m) array;
 the faces only pack and unpack:
 
-==============================================  ============================  =====
-face                                            observation / action          B
-==============================================  ============================  =====
-:class:`CoverageEnv` (``gymnasium.make``)       (N, k) / (N, m)               1
-:class:`CoverageVectorEnv` (``make_vec``)       (B, N, k) / (B, N, m)         B
-``coverage_v0.parallel_env`` (PettingZoo)       {agent: (k,)} / {agent: (m,)} 1
-``coverage_v0.env`` (PettingZoo AEC)            one agent at a time           1
-:class:`~swarm_envs.wrappers.AgentVecEnv` (SB3)  (B·N, k) / (B·N, m) in [−1, 1]  B
-==============================================  ============================  =====
+* :class:`CoverageEnv` (``gymnasium.make``): B = 1, observation (N, k), action (N, m);
+* :class:`CoverageVectorEnv` (``gymnasium.make_vec``): (B, N, k) and (B, N, m);
+* ``coverage_v0.parallel_env`` (PettingZoo): B = 1, ``{agent: (k,)}``,
+  ``{agent: (m,)}``; ``coverage_v0.env``: its AEC form;
+* :class:`~swarm_envs.wrappers.AgentVecEnv` (SB3): B·N slots of (k,) and (m,), actions
+  normalised to [−1, 1].
 
-Default settings and how they were chosen (2-D, case-1 field; commands in the module
-``benchmarks/bench_envs.py`` and the report of issue 3):
+Default settings and how they were chosen (2-D, case-1 field; measured by
+``python benchmarks/bench_envs.py --defaults``):
 
 * ``d_max = 1``: the diffusion law D = c/√F with c = d_max·√min F has a mean-field
   spectral gap of 1.152·d_max² (``DiffusionLaw.from_bounds(field, d_max=1)
   .mean_field(field, 64).spectral_gap()``).
 * ``dt = 0.002``: the RMS step per axis at the fastest point is √(2 dt)·d_max =
-  0.063 of the box side. Particle runs (16 swarms × 3000 agents) put the stationary
-  TV on 8×8 cells at floor + 0.003 (Euler–Maruyama wall bias; + 0.0015 at dt =
-  0.00125, + 0.005 at dt = 0.00245).
+  0.063 of the box side. Particle runs (16 swarms × 3000 agents, 2000 steps) put the
+  stationary TV on 8×8 cells at 1.055× the floor, + 0.0027 (the Euler–Maruyama wall
+  bias; + 0.0006 at dt = 0.00125, + 0.0045 at dt = 0.00245).
 * ``max_steps = 600`` (T = 1.2 time units, 1.4 e-foldings of the slowest mode): from
-  the Gaussian start (TV 0.48) the diffusion law reaches 1.2× the floor after about
-  450 steps and ends the episode within about 10 % of the floor.
+  the Gaussian start (TV 0.482, 10× the floor) the diffusion law reaches 1.2× the
+  floor after 436 steps and ends the episode at 1.09× the floor (at dt = 0.00125 it
+  would need 681 steps); the advection–diffusion law at v_max gets there in 107.
 * ``metric = "tv"`` on 64 cells (64 in 1-D, 8×8 in 2-D, 4×4×4 in 3-D): at N = 3000
   the floor is 0.049, a tenth of the starting distance (16×16 cells: 0.097, a fifth).
 * ``n_agents = 3000`` (the paper's swarm), ``v_max = 30`` (a drift step v_max·dt of
@@ -391,6 +389,11 @@ class CoverageTask:
         return self.steps * self.dt
 
     @property
+    def clock(self) -> NDArray[np.float64]:
+        """t/T of each swarm (B,), at most 1 (stepping past the end keeps it at 1)."""
+        return np.minimum(self.steps / self.max_steps, 1.0)
+
+    @property
     def agent_reward_mode(self) -> bool:
         """Whether rewards are per agent (``"difference"``) rather than shared."""
         return self.reward == "difference"
@@ -490,16 +493,14 @@ class CoverageTask:
             raise ValueError(f"actions must be numeric, got dtype {arr.dtype}")
         if not batched:
             arr = arr[None]
-        total = np.add.reduce(arr, axis=None, dtype=np.float64)
-        if not np.isfinite(total):
+        if not np.isfinite(arr).all():
             bad = ~np.isfinite(arr)
-            if bad.any():  # else: finite values whose sum overflowed
-                sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
-                who = (describe or _default_describe(b))(int(sb), int(si))
-                raise ValueError(
-                    f"action of {who} contains {arr[sb, si, sc]} in "
-                    f"{self.action_names[sc]} (actions must be finite)"
-                )
+            sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
+            who = (describe or _default_describe(b))(int(sb), int(si))
+            raise ValueError(
+                f"action of {who} contains {arr[sb, si, sc]} in "
+                f"{self.action_names[sc]} (actions must be finite)"
+            )
         # Axis-major buffer (m, B, N): each control is one contiguous (B, N) block,
         # which the core step reads several times faster than strided columns.
         out = self._act
@@ -603,7 +604,7 @@ class CoverageTask:
             elif name == "state":
                 obs[..., sl.start] = self.swarm.active
             else:
-                obs[..., sl.start] = (self.steps / self.max_steps)[:, None]
+                obs[..., sl.start] = self.clock[:, None]
         return obs
 
     # ---------------------------------------------------------------- rewards
@@ -644,7 +645,7 @@ class CoverageTask:
             [
                 self.swarm.positions[swarm].ravel(),
                 self.swarm.active[swarm].astype(np.float32),
-                np.asarray([self.steps[swarm] / self.max_steps], dtype=np.float32),
+                self.clock[swarm : swarm + 1].astype(np.float32),
             ]
         ).astype(np.float32, copy=False)
 
@@ -770,10 +771,14 @@ class _TaskFace:
         """Sampling floor of the metric at N agents."""
         return self.task.floor
 
+    _batched: ClassVar[bool] = False
+
     @property
     def distance(self) -> NDArray[np.float64] | float:
-        """Current distance to μ_F (per swarm for the batched faces)."""
-        return self.task.distance.copy()
+        """Current distance to μ_F: a float, or one per swarm (B,) on batched faces."""
+        if self._batched:
+            return self.task.distance.copy()
+        return float(self.task.distance[0])
 
 
 class CoverageEnv(_TaskFace, gym.Env):
@@ -848,6 +853,11 @@ class CoverageEnv(_TaskFace, gym.Env):
     Never terminated. Truncated after `max_steps` steps (T = `max_steps`·`dt`).
     `info` holds `distance`, `floor` (the expected distance of N i.i.d. samples
     of μ_F: the best a swarm of N agents can do), `step` and `time`.
+
+    The env's `positions` (N, d) and `active` (N,) are copies of the swarm's
+    state (float32, bool). Gymnasium 1.x wrappers do not forward attributes: use
+    `env.unwrapped.positions` or `env.get_wrapper_attr("positions")`;
+    `DiffusionLaw.for_env(env)` unwraps by itself.
 
     ## Arguments
     ```python
@@ -1053,6 +1063,7 @@ class CoverageVectorEnv(_TaskFace, VectorEnv):
         "render_fps": 30,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
+    _batched: ClassVar[bool] = True
 
     def __init__(
         self,

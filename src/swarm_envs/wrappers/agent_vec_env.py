@@ -101,6 +101,8 @@ class AgentVecEnv(_TaskFace, VecEnv):
     * v0: Initial version.
     """
 
+    _batched = True
+
     def __init__(
         self,
         n_swarms: int = 1,
