@@ -6,7 +6,7 @@ import pytest
 
 import swarm_envs  # noqa: F401
 from swarm_envs import coverage_v0
-from swarm_envs.core import CoverageMetric, as_field
+from swarm_envs.core import Box, CoverageMetric, as_field
 from swarm_envs.envs.coverage import CoverageTask
 from swarm_envs.policies import DiffusionLaw
 
@@ -195,3 +195,24 @@ def test_metric_grid_and_uniform_init():
     gauss.reset(seed=0)
     np.testing.assert_allclose(gauss.unwrapped.positions.std(0), 0.05, rtol=0.05)
     np.testing.assert_allclose(gauss.unwrapped.positions.mean(0), 0.5, atol=0.005)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"dim": 1},
+        {"dim": 3},
+        {"metric_grid": 10},
+        {"field": as_field("case1", Box([0, 0], [2, 2]))},
+        {"field": as_field("case1", Box([-1, 0], [0.5, 1]))},
+    ],
+)
+def test_reported_distance_is_the_metric_of_the_positions(kw):
+    """Whatever fast binning the step uses, it bins agents as CellGrid does."""
+    vec = gym.make_vec("swarm_envs/Coverage-v0", num_envs=2, n_agents=3000, **kw)
+    vec.reset(seed=0)
+    task = vec.unwrapped.task
+    metric = CoverageMetric(task.field, task.metric_grid, "tv")
+    for _ in range(10):
+        _, _, _, _, info = vec.step(vec.action_space.sample())
+        np.testing.assert_array_equal(info["distance"], metric(vec.unwrapped.positions))

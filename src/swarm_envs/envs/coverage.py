@@ -37,6 +37,7 @@ Default settings and how they were chosen (2-D, case-1 field; measured by
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from functools import lru_cache
 from typing import Any, ClassVar
@@ -116,6 +117,10 @@ def _make_field(
             f"dim={dim} disagrees with the field array's shape {arr.shape}"
         )
     return as_field(arr), None
+
+
+def _power_of_two(v: float) -> bool:
+    return v > 0 and math.frexp(v)[0] == 0.5
 
 
 def _check_int(name: str, value: Any, low: int = 1) -> int:
@@ -265,15 +270,20 @@ class CoverageTask:
         self.floor = float(self.coverage_metric.floor(self.n_agents))
         self._cell_metric = self.metric in CELL_METRICS or self.dim > 1
         self._inv_target = (1.0 / self.target).astype(np.float32)
-        # Fast path of _locate: a cube domain and metric cells that are unions of
-        # table cells, so one scaled integer coordinate gives both indices.
+        # Fast path of _locate: a cube at the origin whose table and metric grids
+        # scale positions by powers of two (exact in floating point), metric cells
+        # being unions of table cells: then one integer coordinate per axis gives
+        # both cell indices, exactly as CellGrid.cell_index would.
         res = self.table.grid.shape
-        lengths = self.domain.lengths
+        length = float(self.domain.lengths[0])
         self._fast_locate = (
             len(set(res)) == 1
             and len(set(self.metric_grid)) == 1
-            and bool(np.all(lengths == lengths[0]))
+            and bool(np.all(self.domain.lengths == length))
+            and bool(np.all(self.domain.low == 0))
             and res[0] % self.metric_grid[0] == 0
+            and _power_of_two(res[0] / length)
+            and _power_of_two(self.metric_grid[0] / length)
         )
 
     def _build_layout(self) -> None:
@@ -546,15 +556,10 @@ class CoverageTask:
             self._tidx = self.table.grid.cell_index(x)
             self._cells = self.coverage_metric.grid.cell_index(x)
             return
-        # Same arithmetic as CellGrid.cell_index (so the same cells), on the whole
-        # (B, N, d) array at once; positions are inside the box, so only the upper
-        # wall needs clipping.
+        # CellGrid.cell_index's arithmetic on the whole (B, N, d) array at once;
+        # positions are inside the box, so only the upper wall needs clipping.
         res = self.table.grid.shape[0]
-        scale = np.float32(res / self.domain.lengths[0])
-        t = np.multiply(x, scale)
-        low = float(self.domain.low[0])
-        if low != 0:
-            t -= np.float32(low * res / self.domain.lengths[0])
+        t = np.multiply(x, np.float32(res / self.domain.lengths[0]))
         np.minimum(t, np.float32(res - 1), out=t)
         ij = t.astype(np.int32)
         c = ij // np.int32(res // self.metric_grid[0])
