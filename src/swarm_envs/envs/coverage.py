@@ -343,6 +343,7 @@ class CoverageTask:
         self.distance = np.zeros(b)
         self._prev_distance = np.zeros(b)
         self._cells = np.zeros((b, n), dtype=np.intp)
+        self._flat_cells = self._cells
         self._tidx = np.zeros((b, n), dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
         self._act = np.zeros((m, b, n), dtype=np.float32)
@@ -578,11 +579,10 @@ class CoverageTask:
         x = self.swarm.positions
         cells = self._cells
         nc = self.target.size
-        if self.n_swarms == 1:
-            counts = np.bincount(cells.ravel(), minlength=nc)[None]
-        else:
-            flat = (cells + self._cell_offsets).ravel()
-            counts = np.bincount(flat, minlength=self.n_swarms * nc).reshape(-1, nc)
+        # Cell index into the flattened (B, n_cells) fractions.
+        flat = cells if self.n_swarms == 1 else cells + self._cell_offsets
+        counts = np.bincount(flat.ravel(), minlength=self.n_swarms * nc).reshape(-1, nc)
+        self._flat_cells = flat
         self._fractions = counts / float(self.n_agents)
         if self._cell_metric:
             self.distance = np.asarray(
@@ -621,13 +621,8 @@ class CoverageTask:
         on the χ² distance between the cell fractions and μ_F. Its mean over the
         agents is −χ².
         """
-        ratio = (self._fractions * self._inv_target).astype(np.float32)
-        if self.n_swarms == 1:
-            r = ratio[0][self._cells]
-        else:
-            r = np.take_along_axis(ratio, self._cells, axis=1)
-        np.subtract(np.float32(1.0), r, out=r)
-        return r
+        per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
+        return np.take(per_cell.ravel(), self._flat_cells)
 
     def team_rewards(self) -> NDArray[np.float64]:
         """The shared reward of each swarm (B,).
