@@ -8,7 +8,14 @@ import matplotlib
 import numpy as np
 import pettingzoo
 import pytest
-from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, render_test
+from pettingzoo.test import (
+    api_test,
+    max_cycles_test,
+    parallel_api_test,
+    parallel_seed_test,
+    render_test,
+    seed_test,
+)
 from pettingzoo.test.state_test import state_test
 
 import swarm_envs  # noqa: F401
@@ -47,6 +54,11 @@ def test_aec_api(kw):
         warnings.filterwarnings("ignore", "Observation is a single number")
         warnings.filterwarnings("ignore", "Observation numpy array is all zeros")
         api_test(coverage_v0.env(**SMALL, **kw), num_cycles=40)
+
+
+def test_upstream_seed_tests():
+    parallel_seed_test(lambda: coverage_v0.parallel_env(n_agents=8, max_steps=20))
+    seed_test(lambda: coverage_v0.env(n_agents=8, max_steps=20))
 
 
 def test_state_api():
