@@ -2,7 +2,10 @@
 
 Subcommands:
 
-* ``swarm-envs demo``: the main job on its defaults (what ``make demo`` runs).
+* ``swarm-envs demo``: the main job on its defaults (what ``make demo`` runs): the
+  paper's Fig. 1 on the core, then a quick benchmark.
+* ``swarm-envs benchmark``: analytic laws vs shipped learned policies vs baselines on
+  the coverage env (table, CSV, figures).
 * ``swarm-envs coverage``: the paper's coverage experiment on the simulator core: the
   diffusion law with N agents on a field, the distance to μ_F over time against the
   sampling floor and the mean-field prediction, and the paper's Fig. 1 (density at
@@ -31,7 +34,7 @@ def run_coverage(
     metric: str = "tv",
     metric_grid: int = 8,
     seed: int = 0,
-    out: str | Path = "demo_output",
+    out: str | Path = "results/coverage",
     reports: int = 12,
 ) -> dict[str, object]:
     """Run the diffusion law on the core and report distance vs floor and mean field.
@@ -146,24 +149,73 @@ def run_coverage(
     }
 
 
+def _add_env_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--field", default="case1", help="field preset (default case1)")
+    p.add_argument("--dim", type=int, default=None, help="dimension of a preset field")
+    p.add_argument("--n-agents", type=int, default=None, help="agents per swarm")
+    p.add_argument("--d-max", type=float, default=None, help="bound on D")
+    p.add_argument("--v-max", type=float, default=None, help="bound on |a|")
+    p.add_argument("--h-max", type=float, default=None, help="bound on H")
+    p.add_argument("--k", type=float, default=None, help="passive→active rate")
+    p.add_argument("--dt", type=float, default=None, help="time step")
+    p.add_argument("--max-steps", type=int, default=None, help="episode length")
+    p.add_argument("--metric", default=None, help="distance to μ_F (default tv)")
+
+
+def _env_kwargs(args: argparse.Namespace) -> dict[str, object]:
+    keys = (
+        "field",
+        "dim",
+        "n_agents",
+        "d_max",
+        "v_max",
+        "h_max",
+        "k",
+        "dt",
+        "max_steps",
+        "metric",
+    )
+    kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    if kw.get("field") == "case1":
+        kw.pop("field")
+    return kw
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``swarm-envs`` command."""
     ap = argparse.ArgumentParser(
         prog="swarm-envs", description="Diffusive swarm environments."
     )
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name, help_ in (
-        ("demo", "the main job on its defaults"),
-        ("coverage", "the paper's coverage run on the core"),
-    ):
-        p = sub.add_parser(name, help=help_)
-        p.add_argument("--field", default="case1")
-        p.add_argument("--n-agents", type=int, default=3000)
-        p.add_argument("--d-max", type=float, default=1.0)
-        p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--out", default="demo_output")
+    p = sub.add_parser(
+        "demo", help="quick benchmark + the paper's Fig. 1 (what `make demo` runs)"
+    )
+    p.add_argument("--seeds", type=int, default=4)
+    p.add_argument("--out", default="results/demo")
+    p = sub.add_parser(
+        "benchmark", help="analytic vs learned vs baseline policies on one task"
+    )
+    _add_env_options(p)
+    p.add_argument(
+        "--policies",
+        nargs="*",
+        default=None,
+        help="names (default: all); learned:<name> or a .npz path",
+    )
+    p.add_argument("--seeds", type=int, default=8, help="swarms per policy")
+    p.add_argument("--seed", type=int, default=0, help="batch seed")
+    p.add_argument("--out", default="results/benchmark")
+    p.add_argument("--no-figure", action="store_true")
+    p = sub.add_parser(
+        "coverage", help="the paper's coverage run on the simulator core (Fig. 1)"
+    )
+    p.add_argument("--field", default="case1")
+    p.add_argument("--n-agents", type=int, default=3000)
+    p.add_argument("--d-max", type=float, default=1.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="results/coverage")
     args = ap.parse_args(argv)
-    if args.cmd in ("demo", "coverage"):
+    if args.cmd == "coverage":
         run_coverage(
             field=args.field,
             n_agents=args.n_agents,
@@ -171,6 +223,37 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             out=args.out,
         )
+    elif args.cmd == "benchmark":
+        from swarm_envs.benchmark import run_benchmark
+
+        run_benchmark(
+            args.policies,
+            seeds=args.seeds,
+            seed=args.seed,
+            env_kwargs=_env_kwargs(args),
+            out=args.out,
+            figure=not args.no_figure,
+        )
+        print(
+            f"\nwrote {args.out}/benchmark.csv, curves.csv"
+            + ("" if args.no_figure else ", benchmark.png, snapshots.png")
+        )
+    else:  # demo
+        from swarm_envs.benchmark import run_benchmark
+
+        t0 = time.perf_counter()
+        print(
+            "== 1. The paper's coverage experiment on the simulator core (Fig. 1) ==\n"
+        )
+        run_coverage(out=args.out)
+        print(
+            "\n== 2. The benchmark on the default coverage env (quick: few seeds) ==\n"
+        )
+        run_benchmark(None, seeds=args.seeds, out=args.out)
+        print(
+            f"\nwrote {args.out}/: fig1_case1.png, benchmark.csv, curves.csv, benchmark.png, snapshots.png"
+        )
+        print(f"demo finished in {time.perf_counter() - t0:.0f} s")
     return 0
 
 

@@ -279,7 +279,11 @@ class MeanField:
         scale = float(np.abs(q.diagonal()).max())
         sigma = 1e-7 * scale
         kk = min(n_eigs, self.size - 2)
-        vals = spla.eigs(q, k=kk, sigma=sigma, which="LM", return_eigenvectors=False)
+        # A fixed start vector makes the result reproducible to the last digit.
+        v0 = np.random.default_rng(0).random(self.size) + 0.5
+        vals = spla.eigs(
+            q, k=kk, sigma=sigma, which="LM", return_eigenvectors=False, v0=v0
+        )
         vals = vals[np.argsort(np.abs(vals))]
         nonzero = vals[np.abs(vals) > 1e-9 * scale]
         return float(np.min(-nonzero.real))

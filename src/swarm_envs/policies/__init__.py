@@ -1,4 +1,9 @@
-"""Policies: the paper's analytic laws, and learned policies as numpy-only networks."""
+"""Policies: the paper's analytic laws, and learned policies as numpy-only networks.
+
+All of them map a batch of per-agent observations (n, k) to actions (n, m) by
+``policy(obs)``, act on PettingZoo observation dicts by ``policy.act(obs_dict)``, and
+are built for an env by ``Policy.for_env(env)`` (learned ones by ``load_policy(name)``).
+"""
 
 from swarm_envs.policies.graph_laws import GraphDiffusionLaw
 from swarm_envs.policies.laws import (
@@ -7,11 +12,15 @@ from swarm_envs.policies.laws import (
     DiffusionLaw,
     ReactionLaw,
 )
+from swarm_envs.policies.learned import MLPPolicy, available_policies, load_policy
 
 __all__ = [
     "AdvectionDiffusionLaw",
     "AnalyticLaw",
     "DiffusionLaw",
     "GraphDiffusionLaw",
+    "MLPPolicy",
     "ReactionLaw",
+    "available_policies",
+    "load_policy",
 ]

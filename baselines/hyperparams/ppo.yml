@@ -1,0 +1,71 @@
+# PPO hyperparameters keyed by setting (rl-baselines3-zoo style).
+# `env` holds AgentVecEnv keywords on top of the coverage defaults; every other key is
+# a PPO argument except n_swarms / total_timesteps / normalize_obs /
+# log_std_schedule ([start, end] of the exploration log std, annealed linearly).
+# Timesteps count agent-steps (one SB3 "env step" per agent slot).
+
+# Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
+diffusion_field:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+  n_swarms: 2
+  total_timesteps: 12_000_000
+  normalize_obs: true
+  log_std_schedule: [-1.0, -3.0]
+  n_steps: 32
+  batch_size: 12000
+  n_epochs: 4
+  learning_rate: 1.0e-3
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -1.0
+
+# Diffusion plus active→passive switching, field observation.
+diffusion_switching:
+  env:
+    controls: [diffusion, switching]
+    observations: [field]
+    reward: difference
+  n_swarms: 2
+  total_timesteps: 12_000_000
+  normalize_obs: true
+  log_std_schedule: [-1.0, -3.0]
+  n_steps: 32
+  batch_size: 12000
+  n_epochs: 4
+  learning_rate: 1.0e-3
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -1.0
+
+# All controls with field, gradient and time: can it beat the laws on time-to-floor?
+all_controls:
+  env:
+    controls: [diffusion, drift, switching]
+    observations: [field, gradient, time]
+    reward: difference
+  n_swarms: 2
+  total_timesteps: 12_000_000
+  normalize_obs: true
+  log_std_schedule: [-1.0, -3.0]
+  n_steps: 32
+  batch_size: 12000
+  n_epochs: 4
+  learning_rate: 1.0e-3
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.0

@@ -1,0 +1,287 @@
+"""PPO with parameter sharing on the coverage task (one readable script, CleanRL-style).
+
+Every agent of every swarm is one slot of ``swarm_envs.wrappers.AgentVecEnv``; one MLP
+policy is shared by all of them and sees only its agent's local observation. The
+setting (controls, observations, reward, PPO hyperparameters) comes from
+``baselines/hyperparams/ppo.yml``; any argument below overrides it.
+
+Run, e.g.::
+
+    .venv/bin/python baselines/train_ppo.py --setting diffusion_field --seed 0 \
+        --export src/swarm_envs/policies/weights/diffusion_field.npz
+
+Logs (CSV, and TensorBoard with ``--tensorboard``) and the SB3 checkpoint go to a
+git-ignored ``runs/<run_name>/``. ``progress.csv`` there has SB3's per-rollout
+statistics; ``eval.csv`` has the learning curve: the deterministic policy's final
+distance to μ_F (and its area under the curve) on fresh swarms at regular intervals,
+comparable across reward choices (the rewards themselves are not).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+import yaml
+from stable_baselines3 import PPO
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecNormalize
+
+from swarm_envs.benchmark import rollout
+from swarm_envs.wrappers import AgentVecEnv
+
+HERE = Path(__file__).resolve().parent
+sys.path.insert(0, str(HERE))
+from export import build_policy, export_policy  # noqa: E402  (script-local module)
+
+
+@dataclass
+class Args:
+    """Command-line arguments (``--name value``; None means: take it from the YAML)."""
+
+    setting: str = "diffusion_field"
+    """key of baselines/hyperparams/ppo.yml"""
+    seed: int = 0
+    total_timesteps: int | None = None
+    """agent-steps of training"""
+    n_swarms: int | None = None
+    n_agents: int | None = None
+    """agents per swarm (coverage default when unset)"""
+    reward: str | None = None
+    """'difference' or 'distance' (shared team reward), overrides the YAML"""
+    max_steps: int | None = None
+    """episode length override"""
+    run_name: str | None = None
+    run_dir: str = "runs"
+    export: str | None = None
+    """write the numpy-only policy (.npz) here at the end"""
+    eval_every: int | None = None
+    """agent-steps between deterministic evaluations (default: total / 12)"""
+    eval_swarms: int = 2
+    tensorboard: bool = False
+    progress: bool = True
+    hyperparams: str = str(HERE / "hyperparams" / "ppo.yml")
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """Build an argparse parser from the dataclass fields."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for f in dataclasses.fields(Args):
+        if f.name == "extra":
+            continue
+        default = f.default
+        if f.type in ("bool", bool):
+            ap.add_argument(
+                f"--{f.name.replace('_', '-')}",
+                action=argparse.BooleanOptionalAction,
+                default=default,
+            )
+            continue
+        typ = {"int | None": int, "str | None": str, "int": int, "str": str}.get(
+            str(f.type), str
+        )
+        ap.add_argument(f"--{f.name.replace('_', '-')}", type=typ, default=default)
+    return Args(**vars(ap.parse_args(argv)))
+
+
+class ProgressCallback(BaseCallback):
+    """Drives a tqdm bar and evaluates the deterministic policy now and then.
+
+    Each evaluation exports the current network to numpy and runs it for one full
+    episode on ``eval_swarms`` fresh swarms (fixed seed) of the coverage VectorEnv;
+    the final distance to μ_F and the area under the distance curve go to
+    ``eval.csv``: the learning curve, comparable across reward choices.
+    """
+
+    def __init__(
+        self,
+        total: int,
+        show: bool,
+        every: int,
+        evaluate,
+        log_std_schedule=None,
+    ) -> None:
+        super().__init__()
+        self.log_std_schedule = log_std_schedule
+        self.total = total
+        self.show = show
+        self.every = every
+        self.evaluate = evaluate
+        self.next_eval = 0
+        self.bar = None
+        self.t0 = time.perf_counter()
+        self.rows: list[dict[str, float]] = []
+
+    def _on_training_start(self) -> None:
+        if self.show:
+            from tqdm import tqdm
+
+            self.bar = tqdm(
+                total=self.total, unit="agent-step", unit_scale=True, smoothing=0.1
+            )
+
+    def _on_step(self) -> bool:
+        if self.bar is not None:
+            self.bar.update(self.training_env.num_envs)
+        return True
+
+    def _on_rollout_start(self) -> None:
+        # Exploration noise annealed from start to end (log std, normalised actions):
+        # the deterministic (mean) action is what gets shipped, and with a large
+        # final noise the mean learns to compensate for it (E[D²] = mean² + σ²).
+        if self.log_std_schedule is not None:
+            start, end = self.log_std_schedule
+            frac = min(self.num_timesteps / self.total, 1.0)
+            with torch.no_grad():
+                self.model.policy.log_std.fill_(start + (end - start) * frac)
+
+    def _on_rollout_end(self) -> None:
+        if self.num_timesteps >= self.next_eval:
+            self.next_eval += self.every
+            self._eval()
+
+    def _eval(self) -> None:
+        t = time.perf_counter()
+        final, auc, floor = self.evaluate(self.model)
+        row = {
+            "agent_steps": self.num_timesteps,
+            "wall_s": t - self.t0,
+            "final_distance": final,
+            "auc": auc,
+            "floor": floor,
+        }
+        self.rows.append(row)
+        self.logger.record("eval/final_distance", final)
+        self.logger.record("eval/auc", auc)
+        if self.bar is not None:
+            self.bar.set_postfix(final=f"{final:.4f}", floor=f"{floor:.4f}")
+
+    def _on_training_end(self) -> None:
+        self._eval()
+        if self.bar is not None:
+            self.bar.close()
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Train, save the checkpoint, optionally export; return a summary."""
+    args = parse_args(argv)
+    with open(args.hyperparams) as fh:
+        table = yaml.safe_load(fh)
+    if args.setting not in table:
+        raise SystemExit(f"unknown setting {args.setting!r}; known: {sorted(table)}")
+    hp = dict(table[args.setting])
+    env_kwargs: dict[str, Any] = dict(hp.pop("env", {}))
+    n_swarms = args.n_swarms or hp.pop("n_swarms", 1)
+    hp.pop("n_swarms", None)
+    total = args.total_timesteps or int(hp.pop("total_timesteps"))
+    hp.pop("total_timesteps", None)
+    normalize_obs = bool(hp.pop("normalize_obs", False))
+    log_std_schedule = hp.pop("log_std_schedule", None)
+    if args.reward:
+        env_kwargs["reward"] = args.reward
+    if args.n_agents:
+        env_kwargs["n_agents"] = args.n_agents
+    if args.max_steps:
+        env_kwargs["max_steps"] = args.max_steps
+    run_name = (
+        args.run_name
+        or f"{args.setting}_{env_kwargs.get('reward', 'difference')}_s{args.seed}"
+    )
+    run = Path(args.run_dir) / run_name
+    run.mkdir(parents=True, exist_ok=True)
+
+    # --- the env: B swarms × N agents as B·N SB3 slots, normalised actions ---
+    venv = AgentVecEnv(n_swarms, **env_kwargs)
+    venv.seed(args.seed)
+    env = (
+        VecNormalize(
+            venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99)
+        )
+        if normalize_obs
+        else venv
+    )
+
+    # --- PPO, parameter-shared MLP ---
+    hp["batch_size"] = min(
+        int(hp.get("batch_size", 64)), hp.get("n_steps", 2048) * env.num_envs
+    )
+    model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **hp)
+    formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
+    model.set_logger(configure(str(run), formats))
+    t0 = time.perf_counter()
+    eval_kwargs = dict(env_kwargs)
+    eval_kwargs.pop("reward", None)
+
+    def evaluate(m: PPO) -> tuple[float, float, float]:
+        pol = build_policy(
+            m, env if normalize_obs else None, venv, args.setting, {}, {}
+        )
+        curve, ev = rollout(pol, eval_kwargs, args.eval_swarms, 10_000 + args.seed)
+        auc = float((0.5 * (curve[1:] + curve[:-1]) * ev.dt).sum(0).mean())
+        return float(curve[-1].mean()), auc, float(ev.floor)
+
+    every = args.eval_every or max(total // 12, 1)
+    callback = ProgressCallback(total, args.progress, every, evaluate, log_std_schedule)
+    model.learn(total_timesteps=total, callback=callback)
+    wall = time.perf_counter() - t0
+    model.save(run / "model.zip")
+    if normalize_obs:
+        env.save(str(run / "vecnormalize.pkl"))
+
+    full_kwargs = {
+        "n_agents": venv.n_agents,
+        "field": env_kwargs.get("field", "case1"),
+        "controls": list(venv.controls),
+        "observations": list(venv.observations),
+        "d_max": venv.d_max,
+        "v_max": venv.v_max,
+        "h_max": venv.h_max,
+        "k": venv.k,
+        "dt": venv.dt,
+        "max_steps": venv.max_steps,
+    }
+    info = {
+        "script": "baselines/train_ppo.py",
+        "command": "baselines/train_ppo.py "
+        + " ".join(argv if argv is not None else sys.argv[1:]),
+        "setting": args.setting,
+        "seed": args.seed,
+        "agent_steps": int(model.num_timesteps),
+        "n_swarms": n_swarms,
+        "reward": env_kwargs.get("reward", "difference"),
+        "wall_s": round(wall, 1),
+        "hyperparams": table[args.setting],
+    }
+    with open(run / "eval.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(callback.rows[0]))
+        w.writeheader()
+        w.writerows(callback.rows)
+    info["final_eval"] = callback.rows[-1]
+    (run / "train_info.json").write_text(json.dumps(info, indent=2, default=str))
+    if args.export:
+        export_policy(
+            model,
+            env if normalize_obs else None,
+            venv,
+            args.export,
+            name=args.setting,
+            env_kwargs=full_kwargs,
+            info=info,
+        )
+    env.close()
+    print(f"trained {model.num_timesteps:,} agent-steps in {wall:.0f} s -> {run}")
+    return {"run": str(run), "wall_s": wall, "agent_steps": int(model.num_timesteps)}
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,264 @@
+"""Learned policies as numpy-only networks, with weights shipped inside the package.
+
+A learned policy is a small MLP exported from a stable-baselines3 PPO policy
+(``baselines/export.py``): observations are (optionally) normalised, passed through the
+hidden layers, and the deterministic action (the Gaussian mean) is clipped to [−1, 1]
+and mapped affinely onto the physical action bounds — exactly what SB3's
+``predict(deterministic=True)`` followed by ``AgentVecEnv``'s rescaling does. Using a
+shipped policy needs no torch.
+
+Example:
+    >>> from swarm_envs.policies import available_policies, load_policy
+    >>> policy = load_policy(available_policies()[0])   # doctest: +SKIP
+    >>> actions = policy(obs)                            # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from swarm_envs.policies.laws import action_size, observation_size
+
+__all__ = ["MLPPolicy", "available_policies", "load_policy"]
+
+_ACTIVATIONS = {
+    "tanh": np.tanh,
+    "relu": lambda x: np.maximum(x, 0.0),
+    "identity": lambda x: x,
+}
+
+
+class MLPPolicy:
+    """A numpy MLP mapping per-agent observations (n, k) to physical actions (n, m).
+
+    Args:
+        weights: Weight matrices, layer by layer, each (in, out).
+        biases: Bias vectors, one per layer.
+        activation: Hidden activation name (``"tanh"`` or ``"relu"``).
+        action_low: Physical lower bounds of the action, (m,).
+        action_high: Physical upper bounds of the action, (m,).
+        obs_mean: Observation normalisation mean (k,), or None.
+        obs_std: Observation normalisation std (k,), or None.
+        obs_clip: Clip of normalised observations (SB3 ``VecNormalize`` style).
+        observations: Observation layout the policy was trained with.
+        controls: Action layout the policy was trained with.
+        dim: Spatial dimension.
+        env_kwargs: The env settings it was trained for.
+        info: Free-form training record (script, args, seed, steps, wall time).
+        name: The policy's name.
+    """
+
+    def __init__(
+        self,
+        weights: Sequence[NDArray],
+        biases: Sequence[NDArray],
+        activation: str,
+        action_low: NDArray,
+        action_high: NDArray,
+        obs_mean: NDArray | None = None,
+        obs_std: NDArray | None = None,
+        obs_clip: float = 10.0,
+        observations: Sequence[str] = ("field",),
+        controls: Sequence[str] = ("diffusion",),
+        dim: int = 2,
+        env_kwargs: Mapping[str, Any] | None = None,
+        info: Mapping[str, Any] | None = None,
+        name: str = "mlp",
+    ) -> None:
+        if activation not in _ACTIVATIONS:
+            raise ValueError(
+                f"unknown activation {activation!r}; known: {sorted(_ACTIVATIONS)}"
+            )
+        if len(weights) != len(biases) or not weights:
+            raise ValueError(
+                "weights and biases must be non-empty lists of equal length"
+            )
+        self.weights = [np.asarray(w, dtype=np.float64) for w in weights]
+        self.biases = [np.asarray(b, dtype=np.float64) for b in biases]
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            if w.ndim != 2 or b.shape != (w.shape[1],):
+                raise ValueError(
+                    f"layer {i}: weight {w.shape} and bias {b.shape} disagree"
+                )
+            if i and w.shape[0] != self.weights[i - 1].shape[1]:
+                raise ValueError(f"layer {i} input {w.shape[0]} != previous output")
+        self.activation = activation
+        self.observations = tuple(observations)
+        self.controls = tuple(controls)
+        self.dim = int(dim)
+        self.obs_size = observation_size(self.observations, self.dim)
+        self.action_size = action_size(self.controls, self.dim)
+        if self.weights[0].shape[0] != self.obs_size:
+            raise ValueError(
+                f"network input {self.weights[0].shape[0]} != observation size {self.obs_size}"
+            )
+        if self.weights[-1].shape[1] != self.action_size:
+            raise ValueError(
+                f"network output {self.weights[-1].shape[1]} != action size {self.action_size}"
+            )
+        self.action_low = np.asarray(action_low, dtype=np.float64).reshape(
+            self.action_size
+        )
+        self.action_high = np.asarray(action_high, dtype=np.float64).reshape(
+            self.action_size
+        )
+        self.obs_mean = (
+            None if obs_mean is None else np.asarray(obs_mean, dtype=np.float64)
+        )
+        self.obs_std = (
+            None if obs_std is None else np.asarray(obs_std, dtype=np.float64)
+        )
+        self.obs_clip = float(obs_clip)
+        self.env_kwargs = dict(env_kwargs or {})
+        self.info = dict(info or {})
+        self.name = name
+
+    # --------------------------------------------------------------- forward
+    def normalized_action(self, obs: NDArray) -> NDArray:
+        """The deterministic action in [−1, 1] (the network's mean, clipped)."""
+        h = np.asarray(obs, dtype=np.float64)
+        if self.obs_mean is not None and self.obs_std is not None:
+            h = np.clip(
+                (h - self.obs_mean) / self.obs_std, -self.obs_clip, self.obs_clip
+            )
+        act = _ACTIVATIONS[self.activation]
+        for w, b in zip(self.weights[:-1], self.biases[:-1]):
+            h = act(h @ w + b)
+        out = h @ self.weights[-1] + self.biases[-1]
+        return np.clip(out, -1.0, 1.0)
+
+    def __call__(self, obs: NDArray) -> NDArray[np.float32]:
+        """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
+        o = np.asarray(obs, dtype=np.float64)
+        single = o.ndim == 1
+        if single:
+            o = o[None]
+        if o.ndim != 2 or o.shape[1] != self.obs_size:
+            raise ValueError(
+                f"observations must have shape (n, {self.obs_size}) for layout "
+                f"{list(self.observations)}, got {np.shape(obs)}"
+            )
+        if not np.isfinite(o).all():
+            raise ValueError("observations contain NaN or inf")
+        u = self.normalized_action(o)
+        phys = self.action_low + 0.5 * (u + 1.0) * (self.action_high - self.action_low)
+        phys = phys.astype(np.float32)
+        return phys[0] if single else phys
+
+    def predict(
+        self,
+        obs: NDArray,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], None]:
+        """SB3-style ``predict``: (physical actions, None)."""
+        return self(obs), None
+
+    def act(self, obs_dict: Mapping[str, NDArray]) -> dict[str, NDArray[np.float32]]:
+        """PettingZoo face: ``{agent: obs}`` -> ``{agent: action}``, in one batch."""
+        agents = list(obs_dict)
+        if not agents:
+            return {}
+        acts = self(np.stack([np.asarray(obs_dict[a]) for a in agents]))
+        return dict(zip(agents, acts))
+
+    def for_env(self, env: Any) -> MLPPolicy:
+        """Check that ``env`` has this policy's layout and bounds; return the policy."""
+        base = env
+        for attr in ("unwrapped", "swarm_env"):
+            base = getattr(base, attr, base)
+        got = (tuple(base.observations), tuple(base.controls), int(base.dim))
+        want = (self.observations, self.controls, self.dim)
+        if got != want:
+            raise ValueError(
+                f"policy {self.name!r} was trained for observations/controls/dim {want}, "
+                f"the env has {got}; make the env with policy.env_kwargs"
+            )
+        return self
+
+    # -------------------------------------------------------------- storage
+    def save(self, path: str | Path) -> None:
+        """Write the policy to an ``.npz`` (arrays) plus metadata in the same file."""
+        meta = {
+            "activation": self.activation,
+            "observations": list(self.observations),
+            "controls": list(self.controls),
+            "dim": self.dim,
+            "obs_clip": self.obs_clip,
+            "env_kwargs": self.env_kwargs,
+            "info": self.info,
+            "name": self.name,
+            "n_layers": len(self.weights),
+        }
+        arrays: dict[str, NDArray] = {
+            "action_low": self.action_low,
+            "action_high": self.action_high,
+            "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),
+        }
+        for i, (w, b) in enumerate(zip(self.weights, self.biases)):
+            arrays[f"w{i}"] = w.astype(np.float32)
+            arrays[f"b{i}"] = b.astype(np.float32)
+        if self.obs_mean is not None and self.obs_std is not None:
+            arrays["obs_mean"] = self.obs_mean
+            arrays["obs_std"] = self.obs_std
+        np.savez_compressed(path, **arrays)
+
+    @classmethod
+    def load(cls, path: str | Path) -> MLPPolicy:
+        """Read a policy written by :meth:`save`."""
+        with np.load(path, allow_pickle=False) as z:
+            meta = json.loads(bytes(z["meta"]).decode())
+            n = meta["n_layers"]
+            return cls(
+                [z[f"w{i}"] for i in range(n)],
+                [z[f"b{i}"] for i in range(n)],
+                meta["activation"],
+                z["action_low"],
+                z["action_high"],
+                z["obs_mean"] if "obs_mean" in z else None,
+                z["obs_std"] if "obs_std" in z else None,
+                meta["obs_clip"],
+                meta["observations"],
+                meta["controls"],
+                meta["dim"],
+                meta["env_kwargs"],
+                meta["info"],
+                meta["name"],
+            )
+
+    def __repr__(self) -> str:
+        sizes = [self.weights[0].shape[0]] + [w.shape[1] for w in self.weights]
+        return f"MLPPolicy({self.name!r}, layers={sizes}, {self.activation})"
+
+
+def _weights_dir() -> Path:
+    return Path(str(resources.files("swarm_envs.policies") / "weights"))
+
+
+def available_policies() -> list[str]:
+    """Names of the learned policies shipped with the package."""
+    d = _weights_dir()
+    return sorted(p.stem for p in d.glob("*.npz")) if d.is_dir() else []
+
+
+def load_policy(name: str) -> MLPPolicy:
+    """A shipped learned policy by name (see :func:`available_policies`).
+
+    The result has the analytic laws' interface (``policy(obs)``, ``.act``,
+    ``.for_env``) and an ``env_kwargs`` dict of the settings it was trained for.
+
+    Raises:
+        ValueError: Unknown name; the message lists the known ones.
+    """
+    known = available_policies()
+    if name not in known:
+        raise ValueError(f"unknown learned policy {name!r}; known: {known}")
+    return MLPPolicy.load(_weights_dir() / f"{name}.npz")
