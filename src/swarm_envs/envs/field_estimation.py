@@ -20,6 +20,7 @@ from swarm_envs.core.swarm import Swarm
 from swarm_envs.estimation.data import (
     INIT_CONDITIONS,
     CountRecord,
+    LawTable,
     ObservedCells,
     converge,
     estimation_error,
@@ -83,11 +84,13 @@ class FieldEstimationEnv(gym.Env):
     step (reflected Brownian motion in a box is folded free Brownian motion).
     Time is in the units of d: side² / time.
 
-    Euler–Maruyama with reflection is only weakly order ½ where D varies sharply
-    at a wall: for `"sin"` (F/min F up to 101) the swarm's histogram at T1 is off
-    μ_F by a relative L² of ≈ 0.05 at `dt = 5e-4`, 0.035 at 2e-4 and 0.024 at 1e-4
-    (2·10⁵ agents, 50 cells); `init="stationary"` skips phase 1 (i.i.d. samples of
-    μ_F, the T1 → ∞ limit) where that bias is unwanted.
+    The mean field is within a relative L² of 7e-8 (`"sin"`) and 5e-4
+    (`"quadratic"`) of μ_F by the default T1 = 0.5. Euler–Maruyama with reflection
+    is only weakly order ½ where D varies sharply at a wall, though: for `"sin"`
+    (max F / min F = 101) the swarm's histogram at T1 is off μ_F by a relative L²
+    of ≈ 0.053 at `dt = 5e-4`, 0.037 at 2e-4 and 0.024 at 1e-4 (2·10⁵ agents, 50
+    cells, sampling floor removed). `init="stationary"` skips phase 1 (i.i.d.
+    samples of μ_F, the T1 → ∞ limit) where that bias is unwanted.
 
     ## Observation Space
     | Num | Observation | Min | Max |
@@ -125,7 +128,7 @@ class FieldEstimationEnv(gym.Env):
     gymnasium.make(
         "swarm_envs/FieldEstimation-v0",
         field="sin", n_agents=1000, observed=None, cell_width=None,
-        t1=1.0, t2=2.0, diffusivity=0.1, dt=1e-4, grid=None, dim=None,
+        t1=0.5, t2=1.5, diffusivity=0.1, dt=1e-4, grid=None, dim=None,
         n_snapshots=100, init="gaussian", init_std=0.1, law_gain=None,
         render_mode=None,
     )
@@ -155,8 +158,8 @@ class FieldEstimationEnv(gym.Env):
         n_agents: int = 1000,
         observed: Box | ArrayLike | None = None,
         cell_width: float | ArrayLike | None = None,
-        t1: float = 1.0,
-        t2: float = 2.0,
+        t1: float = 0.5,
+        t2: float = 1.5,
         diffusivity: float = 0.1,
         dt: float = 1e-4,
         grid: int | tuple[int, ...] | None = None,
@@ -212,6 +215,7 @@ class FieldEstimationEnv(gym.Env):
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self.action_space = spaces.Box(0.0, 1.0, (self.grid.n_cells,), dtype=np.float32)
 
+        self._law: LawTable | None = None  # built at the first reset that needs it
         self._swarm: Swarm | None = None
         self._counts = np.zeros((self.times.size, n_obs), dtype=np.int64)
         self._k = 0
@@ -264,6 +268,8 @@ class FieldEstimationEnv(gym.Env):
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Run phase 1 and observe the swarm at T1."""
         super().reset(seed=seed)
+        if self._law is None and self.init != "stationary" and self.t1 > 0:
+            self._law = LawTable(self.field, self.law_gain)
         self._swarm = converge(
             self.field,
             self.n_agents,
@@ -274,6 +280,7 @@ class FieldEstimationEnv(gym.Env):
             self.init,
             self.init_std,
             self.law_gain,
+            self._law,
         )
         self._counts[:] = 0
         self._counts[0] = self.cells.counts(self._swarm.positions)[0]

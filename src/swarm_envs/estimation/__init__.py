@@ -18,6 +18,7 @@ from swarm_envs.estimation.adjoint import AdjointEstimator, project_simplex
 from swarm_envs.estimation.data import (
     INIT_CONDITIONS,
     CountRecord,
+    LawTable,
     ObservedCells,
     converge,
     disperse,
@@ -39,6 +40,7 @@ __all__ = [
     "AdjointEstimator",
     "CountRecord",
     "EstimationResult",
+    "LawTable",
     "ObservedCells",
     "ObserverPolicy",
     "SpectralEstimator",

@@ -38,6 +38,7 @@ from swarm_envs.policies.laws import DiffusionLaw
 __all__ = [
     "INIT_CONDITIONS",
     "CountRecord",
+    "LawTable",
     "ObservedCells",
     "as_region",
     "converge",
@@ -53,7 +54,7 @@ __all__ = [
 INIT_CONDITIONS = ("gaussian", "uniform", "stationary")
 
 # Resolution of the lookup table of D = c / sqrt(F) used in phase 1, per dimension.
-_TABLE_RES = {1: 1 << 16, 2: 2048, 3: 128}
+_TABLE_RES = {1: 1 << 16, 2: 1024, 3: 128}
 
 
 def as_region(observed: Box | ArrayLike, domain: Box) -> Box:
@@ -329,8 +330,12 @@ def phase1_gain(field: ScalarField) -> float:
 
     Then D² = F̄ / F is dimensionless in F's scale (a field multiplied by a constant
     gives the same motion). For the paper's fields (∫F = 1 on (0, 1)) c = 1, and the
-    finite-volume mean field has spectral gap 14.1 (sin) and 15.7 (quadratic), so at
-    the default T1 = 1 the distance to μ_F has decayed by ≈ e^{-14}.
+    finite-volume mean field has spectral gap 14.1 (sin) and 15.7 (quadratic). From
+    the paper's Gaussian start (std 0.1) its relative L² distance to μ_F is 0.93 /
+    1.31 at t = 0, 0.0057 / 0.25 at t = 0.1, 4e-5 / 0.051 at 0.2 and 7e-8 / 4.5e-4
+    at the default T1 = 0.5 (sin / quadratic; 200 finite volumes, implicit steps of
+    1e-4; the symmetric start does not excite the slowest mode of the symmetric sin
+    field).
     """
     return float(np.sqrt(field.normalizer / field.domain.volume))
 
@@ -367,6 +372,36 @@ def sample_density(
     return x.reshape(*shape, field.dim)
 
 
+class LawTable:
+    """The phase-1 law D = c / sqrt(F) tabulated on a fine grid (nearest-cell lookup).
+
+    The hot path of phase 1: a lookup is a few vectorised integer operations. Only
+    F is evaluated (not its gradient), once, at the cell centres.
+
+    Args:
+        field: The field F.
+        gain: c; :func:`phase1_gain` by default.
+        resolution: Cells per axis (2^16 in 1-D, 1024 in 2-D, 128 in 3-D by
+            default); the lookup error in D is at most |∇D| h / 2.
+    """
+
+    def __init__(
+        self,
+        field: ScalarField,
+        gain: float | None = None,
+        resolution: int | None = None,
+    ) -> None:
+        c = phase1_gain(field) if gain is None else float(gain)
+        self.law = DiffusionLaw(c, dim=field.dim)
+        self.gain = self.law.c
+        self.grid = CellGrid(field.domain, resolution or _TABLE_RES[field.dim])
+        self.values = self.law.evaluate(field.value(self.grid.centers()))[0]
+
+    def __call__(self, x: NDArray) -> NDArray:
+        """D at positions (..., d)."""
+        return self.values[self.grid.cell_index(x)]
+
+
 def converge(
     field: ScalarField,
     n_agents: int,
@@ -377,12 +412,13 @@ def converge(
     init: str = "gaussian",
     init_std: float = 0.1,
     gain: float | None = None,
+    law: LawTable | None = None,
 ) -> Swarm:
     """Phase 1: B swarms run the diffusion law D = c / sqrt(F) from t = 0 to T1.
 
     The phase is split into ceil(T1 / dt) equal Euler–Maruyama steps (so it ends
     exactly at T1). D is read from a fine lookup table of the law (2^16 cells in
-    1-D), the vectorised hot path of :class:`~swarm_envs.core.fields.FieldTable`.
+    1-D, :class:`LawTable`).
 
     Args:
         field: The field F.
@@ -396,6 +432,8 @@ def converge(
             limit; phase 1 is then skipped).
         init_std: Standard deviation of the Gaussian start, as a fraction of the side.
         gain: c of the law; :func:`phase1_gain` by default.
+        law: A prebuilt :class:`LawTable` (overrides ``gain``), to reuse across
+            calls.
 
     Returns:
         The swarm at T1 (positions (B, N, d)).
@@ -425,13 +463,11 @@ def converge(
     n_steps = math.ceil(t1 / dt - 1e-9)
     if n_steps == 0:
         return swarm
-    c = phase1_gain(field) if gain is None else float(gain)
-    law = DiffusionLaw(c, dim=field.dim)
-    table = field.table(_TABLE_RES[field.dim])
-    d_table = law.evaluate(table.values)[0]
+    if law is None:
+        law = LawTable(field, gain)
     h = t1 / n_steps
     for _ in range(n_steps):  # time steps; each is vectorised over all agents
-        swarm.step(rng, h, d_table[table.index(swarm.positions)], check=False)
+        swarm.step(rng, h, law(swarm.positions), check=False)
     return swarm
 
 
@@ -478,8 +514,8 @@ def simulate_counts(
     n_agents: int = 1000,
     observed: Box | ArrayLike = (0.7, 1.0),
     cell_width: float | ArrayLike = 0.01,
-    t1: float = 1.0,
-    t2: float = 2.0,
+    t1: float = 0.5,
+    t2: float = 1.5,
     diffusivity: float = 0.1,
     dt: float = 1e-4,
     n_snapshots: int = 100,

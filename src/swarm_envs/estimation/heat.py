@@ -234,6 +234,8 @@ def heat_transfer(
         out[cos] = transfer_cosine(se, de, low, length, ts[cos], diffusivity)
     if img.any():
         out[img] = transfer_images(se, de, low, length, ts[img], diffusivity)
+    # The kernel is positive; remove round-off negatives (~1e-14) of the image sums.
+    np.maximum(out, 0.0, out=out)
     return out
 
 
