@@ -161,18 +161,21 @@ def test_infos_positions_active_and_laws_on_every_face(face):
 def test_law_runs_on_agent_vec_env_through_normalisation():
     env = AgentVecEnv(1, **KW, reward="distance")
     par = coverage_v0.parallel_env(**KW)
-    law = DiffusionLaw.for_env(env)
+    law = DiffusionLaw.for_env(env)  # emits AgentVecEnv's normalised actions
+    law_par = DiffusionLaw.for_env(par)  # physical actions
+    assert law.c == law_par.c
     env.seed(5)
     obs = env.reset()
     par_obs, _ = par.reset(seed=5)
     for _ in range(5):
-        phys = law(obs)
-        u = env.normalize_actions(phys)
+        u = law(obs)
         assert np.all(np.abs(u) <= 1)
+        phys = law_par(obs)
         np.testing.assert_allclose(env.physical_actions(u), phys, atol=1e-6)
+        np.testing.assert_allclose(env.normalize_actions(phys), u, atol=1e-6)
         env.step_async(u)
         obs, _rew, *_ = env.step_wait()
-        par_obs, _par_rew, *_ = par.step(law.act(par_obs))
+        par_obs, _par_rew, *_ = par.step(law_par.act(par_obs))
         np.testing.assert_allclose(env.positions[0], par.positions, atol=1e-5)
 
 

@@ -139,3 +139,23 @@ def test_as_field_dispatch():
     with pytest.raises(ValueError, match="defined on"):
         as_field(f, Box.unit(2))
     assert as_field(np.ones((3, 4))).dim == 2
+
+
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: as_field("case1"),
+        lambda: as_field("case2", Box([0.0, 1.0], [2.0, 2.0]), seed=4, modes=3),
+        lambda: as_field("gaussian_mixture", Box.unit(3), stds=0.2),
+        lambda: as_field(np.ones((4, 3)) + np.arange(12).reshape(4, 3)),
+    ],
+)
+def test_fields_pickle_and_keep_their_values(make):
+    import pickle
+
+    f = make()
+    g = pickle.loads(pickle.dumps(f))
+    x = _points(f.domain, 50)
+    np.testing.assert_array_equal(f.value(x), g.value(x))
+    np.testing.assert_array_equal(f.gradient(x), g.gradient(x))
+    assert g.domain == f.domain and g.name == f.name

@@ -208,6 +208,15 @@ class ScalarField:
         state["_table_cache"] = {}
         return state
 
+    def __reduce__(self) -> Any:
+        # Presets hold closures, which pickle cannot store: rebuild them from their
+        # recipe (factory name, box, keywords) instead. Other fields pickle as is.
+        spec = self.__dict__.get("_preset_spec")
+        if spec is not None:
+            name, low, high, kwargs = spec
+            return (_rebuild_preset, (name, low, high, kwargs))
+        return super().__reduce__()
+
     def __repr__(self) -> str:
         return f"{type(self).__name__}({self.name!r}, {self.domain!r})"
 
@@ -536,6 +545,34 @@ def constant_field(domain: Box | None = None, value: float = 1.0) -> ScalarField
         name="constant",
     )
 
+
+def _rebuild_preset(
+    name: str, low: list[float], high: list[float], kwargs: dict[str, Any]
+) -> ScalarField:
+    return _PRESETS[name](Box(low, high), **kwargs)
+
+
+def _stamp(
+    name: str, factory: Callable[..., ScalarField]
+) -> Callable[..., ScalarField]:
+    """Wrap a preset factory so that its fields remember how to rebuild themselves."""
+
+    def make(domain: Box | None = None, **kwargs: Any) -> ScalarField:
+        f = factory(domain, **kwargs)
+        f._preset_spec = (name, f.domain.low.tolist(), f.domain.high.tolist(), kwargs)
+        return f
+
+    make.__doc__ = factory.__doc__
+    make.__name__ = factory.__name__
+    return make
+
+
+case1_field = _stamp("case1", case1_field)
+case2_field = _stamp("case2", case2_field)
+sin_field = _stamp("sin", sin_field)
+quadratic_field = _stamp("quadratic", quadratic_field)
+gaussian_mixture_field = _stamp("gaussian_mixture", gaussian_mixture_field)
+constant_field = _stamp("constant", constant_field)
 
 _PRESETS: dict[str, Callable[..., ScalarField]] = {
     "case1": case1_field,

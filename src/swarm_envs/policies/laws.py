@@ -130,6 +130,9 @@ class AnalyticLaw:
             )
         self.obs_size = observation_size(self.observations, dim)
         self.action_size = action_size(self.controls, dim)
+        #: Maps the law's physical actions to what the env expects (set by
+        #: :meth:`for_env` for envs with normalised actions, e.g. AgentVecEnv).
+        self.action_transform: Any = None
 
     # -------------------------------------------------------- the law itself
     def evaluate(
@@ -168,6 +171,8 @@ class AnalyticLaw:
             )
         d, a, h = self.evaluate(f, parts.get("gradient"))
         act = self._assemble(f.shape[0], d, a, h)
+        if self.action_transform is not None:
+            act = np.asarray(self.action_transform(act), dtype=np.float32)
         return act[0] if single else act
 
     def _assemble(
@@ -229,7 +234,10 @@ class AnalyticLaw:
         """The law for an env's field, bounds and observation/action layout.
 
         Parameters not given are derived from the env's actuation bounds with
-        :meth:`from_bounds`, so the law never exceeds them.
+        :meth:`from_bounds`, so the law never exceeds them. For an env that takes
+        normalised actions in [−1, 1] (``AgentVecEnv``, which has
+        ``normalize_actions``), the law's outputs are normalised the same way, so
+        ``env.step(law(obs))`` works on every face.
         """
         base = env
         for attr in ("unwrapped", "swarm_env"):
@@ -240,7 +248,9 @@ class AnalyticLaw:
             "controls": base.controls,
         }
         bounds = {"d_max": base.d_max, "v_max": base.v_max, "h_max": base.h_max}
-        return cls.from_bounds(base.field, **bounds, **kwargs, **params)
+        law = cls.from_bounds(base.field, **bounds, **kwargs, **params)
+        law.action_transform = normalizer_of(base)
+        return law
 
     @classmethod
     def from_bounds(cls, field: ScalarField, **kwargs: Any) -> AnalyticLaw:
@@ -255,6 +265,12 @@ class AnalyticLaw:
     def params(self) -> dict[str, float]:
         """The law's parameters."""
         return {}
+
+
+def normalizer_of(env: Any) -> Any:
+    """The env's physical→normalised action map, if it takes normalised actions."""
+    fn = getattr(env, "normalize_actions", None)
+    return fn if callable(fn) else None
 
 
 def _positive(name: str, value: float, allow_zero: bool = False) -> float:

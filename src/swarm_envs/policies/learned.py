@@ -15,6 +15,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 import json
 from collections.abc import Mapping, Sequence
 from importlib import resources
@@ -24,7 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_envs.policies.laws import action_size, observation_size
+from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
 
 __all__ = ["MLPPolicy", "available_policies", "load_policy"]
 
@@ -119,6 +120,9 @@ class MLPPolicy:
         self.env_kwargs = dict(env_kwargs or {})
         self.info = dict(info or {})
         self.name = name
+        #: Emit the network's [−1, 1] actions instead of physical ones (set by
+        #: :meth:`for_env` for envs with normalised actions, e.g. AgentVecEnv).
+        self.emit_normalized = False
 
     # --------------------------------------------------------------- forward
     def normalized_action(self, obs: NDArray) -> NDArray:
@@ -148,9 +152,12 @@ class MLPPolicy:
         if not np.isfinite(o).all():
             raise ValueError("observations contain NaN or inf")
         u = self.normalized_action(o)
-        phys = self.action_low + 0.5 * (u + 1.0) * (self.action_high - self.action_low)
-        phys = phys.astype(np.float32)
-        return phys[0] if single else phys
+        if self.emit_normalized:
+            out = u.astype(np.float32)
+        else:
+            lo, hi = self.action_low, self.action_high
+            out = (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
+        return out[0] if single else out
 
     def predict(
         self,
@@ -171,7 +178,11 @@ class MLPPolicy:
         return dict(zip(agents, acts))
 
     def for_env(self, env: Any) -> MLPPolicy:
-        """Check that ``env`` has this policy's layout and bounds; return the policy."""
+        """Check that ``env`` has this policy's layout; return the policy for it.
+
+        For an env that takes normalised actions (``AgentVecEnv``) the result is a
+        copy that emits them; otherwise the policy itself (physical actions).
+        """
         base = env
         for attr in ("unwrapped", "swarm_env"):
             base = getattr(base, attr, base)
@@ -182,7 +193,11 @@ class MLPPolicy:
                 f"policy {self.name!r} was trained for observations/controls/dim {want}, "
                 f"the env has {got}; make the env with policy.env_kwargs"
             )
-        return self
+        if normalizer_of(base) is None:
+            return self
+        out = copy.copy(self)
+        out.emit_normalized = True
+        return out
 
     # -------------------------------------------------------------- storage
     def save(self, path: str | Path) -> None:
