@@ -65,6 +65,16 @@ def test_both_estimators_agree_on_exact_data():
     # finite-difference error of the adjoint's forward map.
     assert estimation_error(slow.probabilities, fast.probabilities, GRID, True) < 0.01
     assert slow.objective == pytest.approx(fast.objective, rel=0.02)
+    # The paper's constraint set (u ≥ 0 only) in both.
+    free = SpectralEstimator(GRID, cells, taus, 0.1, lam=lam, constraint="nonnegative")
+    fast_free = free.fit(y)
+    assert (
+        estimation_error(paper.probabilities, fast_free.probabilities, GRID, True)
+        < 0.01
+    )
+    assert fast_free.info["mass_before_normalising"] == pytest.approx(
+        paper.info["mass_before_normalising"], rel=0.01
+    )
 
 
 def test_spectral_recovers_a_2d_field_from_a_corner():
@@ -221,3 +231,5 @@ def test_bad_estimator_input():
         AdjointEstimator(GRID, odd, taus, 0.1)
     with pytest.raises(ValueError, match="projection"):
         AdjointEstimator(GRID, cells, taus, 0.1, projection="box")
+    with pytest.raises(ValueError, match="constraint"):
+        SpectralEstimator(GRID, cells, taus, 0.1, constraint="box")

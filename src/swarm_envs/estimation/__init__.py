@@ -31,9 +31,10 @@ from swarm_envs.estimation.data import (
 )
 from swarm_envs.estimation.objective import EstimationResult, trapezoid_weights
 from swarm_envs.estimation.policy import METHODS, ObserverPolicy, observer_policy
-from swarm_envs.estimation.spectral import LAMBDA_RULES, SpectralEstimator
+from swarm_envs.estimation.spectral import CONSTRAINTS, LAMBDA_RULES, SpectralEstimator
 
 __all__ = [
+    "CONSTRAINTS",
     "INIT_CONDITIONS",
     "LAMBDA_RULES",
     "METHODS",

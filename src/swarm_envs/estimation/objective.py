@@ -76,8 +76,9 @@ class EstimationResult:
         probabilities: Cell probabilities p̂_j = |c_j| û_j (n_cells,), ≥ 0, sum 1.
         density: The density û on each cell (n_cells,).
         lam: The regularisation weight λ used (integral scaling).
-        misfit: ‖Cu − ŷ‖² (the discretised time–space integral).
-        penalty: ‖û‖²_{L²(Ω)}.
+        misfit: ‖Cu − ŷ‖² of the minimiser (the discretised time–space integral).
+        penalty: ‖u‖²_{L²(Ω)} of the minimiser (which, with the constraint u ≥ 0
+            alone, may have mass below 1 before ``density`` is normalised).
         method: ``"spectral"`` or ``"adjoint"``.
         info: Method-specific details (λ-rule curve, iterations, …).
     """
@@ -92,5 +93,5 @@ class EstimationResult:
 
     @property
     def objective(self) -> float:
-        """J = misfit + λ · penalty."""
+        """J = misfit + λ · penalty, the objective at the minimiser."""
         return self.misfit + self.lam * self.penalty

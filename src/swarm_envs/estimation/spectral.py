@@ -11,7 +11,8 @@ of :mod:`~swarm_envs.estimation.objective`, the paper's objective becomes
 with rows of A and b weighted by sqrt(w_k |ω|). It is solved as non-negative least
 squares (``scipy.optimize.nnls``) on the stacked system [A; sqrt(λ) I; μ·mass row]
 (the equality by a heavy weight μ, then an exact rescaling), after one QR of A so
-that the NNLS problem has only 2n + 1 rows.
+that the NNLS problem has only 2n + 1 rows. ``constraint="nonnegative"`` drops the
+mass row: the paper's constraint set u ≥ 0, as the adjoint estimator's default.
 
 λ is chosen by a rule, computed in closed form from one SVD of the problem with the
 mass constraint but without the sign constraint:
@@ -41,9 +42,10 @@ from swarm_envs.estimation.objective import (
     trapezoid_weights,
 )
 
-__all__ = ["LAMBDA_RULES", "SpectralEstimator", "check_lambda"]
+__all__ = ["CONSTRAINTS", "LAMBDA_RULES", "SpectralEstimator", "check_lambda"]
 
 LAMBDA_RULES = ("gcv", "discrepancy", "lcurve")
+CONSTRAINTS = ("simplex", "nonnegative")
 
 
 def check_lambda(lam: str | float) -> str | float:
@@ -101,6 +103,9 @@ class SpectralEstimator:
         lam: λ rule (``"gcv"``, ``"discrepancy"``, ``"lcurve"``) or a fixed λ > 0.
         lam_bounds: Search range of the λ rules.
         noise_factor: τ of the discrepancy principle (target ‖r‖² = τ δ²).
+        constraint: ``"simplex"`` (u ≥ 0 and ∫u = 1, the default) or
+            ``"nonnegative"`` (u ≥ 0 only, the paper's constraint set; the estimate
+            is normalised afterwards, as the adjoint estimator's is).
 
     Example:
         >>> from swarm_envs.core import as_field
@@ -122,6 +127,7 @@ class SpectralEstimator:
         lam: str | float = "lcurve",
         lam_bounds: tuple[float, float] = (1e-8, 1e2),
         noise_factor: float = 1.0,
+        constraint: str = "simplex",
     ) -> None:
         self.taus = check_setup(grid, cells, taus, diffusivity)
         self.lam = check_lambda(lam)
@@ -132,6 +138,11 @@ class SpectralEstimator:
             )
         if not (np.isfinite(noise_factor) and noise_factor > 0):
             raise ValueError(f"noise_factor must be > 0, got {noise_factor!r}")
+        if constraint not in CONSTRAINTS:
+            raise ValueError(
+                f"constraint must be one of {CONSTRAINTS}, got {constraint!r}"
+            )
+        self.constraint = constraint
         self.lam_bounds = (lo, hi)
         self.noise_factor = float(noise_factor)
         self.grid = grid
@@ -152,9 +163,13 @@ class SpectralEstimator:
         self._q, self._r = np.linalg.qr(a / np.sqrt(self._vol_c))
         self._e = np.full(n, np.sqrt(self._vol_c))  # mass row in s: e·s = 1
         self._omega = n * self._vol_c  # |Ω|
-        self._s0 = self._e / self._omega  # the uniform density (minimum norm, mass 1)
-        basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
-        z = basis[:, 1:]  # orthonormal complement of e
+        if constraint == "simplex":
+            self._s0 = self._e / self._omega  # uniform density: min norm, mass 1
+            basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
+            z = basis[:, 1:]  # orthonormal complement of e
+        else:
+            self._s0 = np.zeros(n)
+            z = np.eye(n)
         self._z = z
         self._u, self._sv, self._vt = np.linalg.svd(self._r @ z, full_matrices=False)
         self._rs0 = self._r @ self._s0
@@ -261,18 +276,30 @@ class SpectralEstimator:
         return float(grid[int(np.argmax(kappa))]), info
 
     # --------------------------------------------------------------- solve
-    def solve(self, fractions: ArrayLike, lam: float) -> NDArray[np.float64]:
-        """The constrained minimiser u ≥ 0, ∫u = 1 (densities on the grid) for λ."""
+    def solve(
+        self, fractions: ArrayLike, lam: float, normalise: bool = True
+    ) -> NDArray[np.float64]:
+        """The constrained minimiser (densities on the grid) for λ.
+
+        With ``constraint="nonnegative"`` the minimiser's mass is free;
+        ``normalise`` (default) rescales it to 1, otherwise it is returned as is.
+        """
         b = self.data_vector(fractions)
         n = self.grid.n_cells
         qb = self._q.T @ b
-        mu = 1e3 * max(float(np.abs(self._r).max()), np.sqrt(lam), 1.0)
-        mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n), mu * self._e[None, :]])
-        rhs = np.concatenate([qb, np.zeros(n), [mu]])
+        if self.constraint == "simplex":
+            mu = 1e3 * max(float(np.abs(self._r).max()), np.sqrt(lam), 1.0)
+            mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n), mu * self._e[None, :]])
+            rhs = np.concatenate([qb, np.zeros(n), [mu]])
+        else:
+            mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n)])
+            rhs = np.concatenate([qb, np.zeros(n)])
         s, _ = so.nnls(mat, rhs, maxiter=50 * n)
         u = s / np.sqrt(self._vol_c)
+        if not normalise and self.constraint == "nonnegative":
+            return u
         mass = float(u.sum() * self._vol_c)
-        if not mass > 0:  # cannot happen with μ > 0, but never divide by zero
+        if not mass > 0:  # only u = 0 (no data mass at all): the uniform guess
             return np.full(n, 1.0 / self._omega)
         return u / mass
 
@@ -294,16 +321,19 @@ class SpectralEstimator:
         """
         t0 = time.perf_counter()
         lam_v, info = self.choose_lambda(fractions, n_agents, lam)
-        u = self.solve(fractions, lam_v)
+        u_min = self.solve(fractions, lam_v, normalise=False)
+        mass = float(u_min.sum() * self._vol_c)
+        u = u_min / mass if mass > 0 else np.full(u_min.size, 1.0 / self._omega)
         b = self.data_vector(fractions)
-        r = self.matrix @ u - b
+        r = self.matrix @ u_min - b
         info["seconds"] = time.perf_counter() - t0
+        info["mass_before_normalising"] = mass
         return EstimationResult(
             probabilities=u * self._vol_c,
             density=u,
             lam=lam_v,
             misfit=float(r @ r),
-            penalty=float((u**2).sum() * self._vol_c),
+            penalty=float((u_min**2).sum() * self._vol_c),
             method=self.method,
             info=info,
         )

@@ -1,0 +1,316 @@
+"""Reproduce the paper's field-estimation experiment (Section V, Figs. 3 and 4).
+
+F = c(sin πx + 0.01) and F = c(x² + 0.01) on Ω = (0, 1), observed on O = (0.7, 1)
+in coarse (1/10) and fine (1/100) cells, N ∈ {100, 1000, 10 000} agents, several
+seeds. Settings (the FieldEstimation env's defaults):
+
+* phase 1: D = c/sqrt(F), c = 1 (= sqrt(mean F)), from the paper's Gaussian at the
+  centre (std 0.1), Euler–Maruyama with dt = 1e-4 up to T1 = 0.5;
+* phase 2: constant diffusivity d = 0.1 up to T2 = 1.5, 101 snapshots (every 0.01);
+* reconstruction on 50 cells; error = relative L² distance of the estimated density
+  to μ_F (both piecewise constant on the 50 cells).
+
+For each N and seed one swarm is simulated and observed in fine cells; the coarse
+observer sees the same agents (counts summed over ten fine cells), so coarse and
+fine are compared on identical experiments.
+
+Estimators: the fast one (spectral, λ by the L-curve, u ≥ 0 and ∫u = 1), the
+paper-faithful one (adjoint + projected gradient onto u ≥ 0, λ = 0.1), and the fast
+solver on the paper's problem (λ = 0.1, u ≥ 0 only: the same minimiser as the
+adjoint's, up to its finite-difference error). "all-Ω
+histogram" is what an observer of the whole domain would get at T1 (the swarm's
+histogram on the 50 cells); "uniform" is the flat guess.
+
+Then the T1 study (the paper's remark that too small T1 spoils the estimate): N =
+10 000, fine cells, T1 from 0.005 to 0.5, and T1 → ∞ (i.i.d. samples of μ_F).
+
+Writes the tables to stdout and docs/estimation_table.md, and the figures
+docs/figures/estimation_sin.png, estimation_quadratic.png, estimation_t1.png.
+
+    .venv/bin/python benchmarks/estimation_table.py [--seeds 10] [--quick]
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from swarm_envs.core import CellGrid, as_field  # noqa: E402
+from swarm_envs.estimation import (  # noqa: E402
+    AdjointEstimator,
+    SpectralEstimator,
+    estimation_error,
+    simulate_counts,
+)
+
+ROOT = Path(__file__).resolve().parents[1]
+SETTINGS = dict(t1=0.5, t2=1.5, diffusivity=0.1, dt=1e-4, n_snapshots=100)
+FIELDS = ("sin", "quadratic")
+WIDTHS = (0.1, 0.01)
+
+
+def ms(values) -> str:
+    v = np.asarray(values, dtype=float)
+    sd = v.std(ddof=1) if v.size > 1 else 0.0
+    return f"{v.mean():.3f} ± {sd:.3f}"
+
+
+def reproduce(seeds: int, ns: tuple[int, ...]) -> tuple[list[str], dict]:
+    lines = [
+        "| F | cells | N | fast, L-curve λ | time | adjoint, λ = 0.1 (paper) | time | "
+        "iterations | fast, paper's problem | time | all-Ω histogram at T1 | uniform |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    curves: dict = {}
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        uniform = estimation_error(np.full(50, 0.02), f, grid, True)
+        for n in ns:
+            t0 = time.perf_counter()
+            fine, x1 = simulate_counts(
+                f,
+                n,
+                cell_width=0.01,
+                n_trials=seeds,
+                rng=1000 + n,
+                return_swarm=True,
+                **SETTINGS,
+            )
+            sim = time.perf_counter() - t0
+            hist = [
+                estimation_error(grid.fractions(x1[i][None])[0], f, grid, True)
+                for i in range(seeds)
+            ]
+            for width in WIDTHS:
+                rec = fine if width == 0.01 else fine.coarsen(width)
+                fast = SpectralEstimator(grid, rec.cells, rec.taus, rec.diffusivity)
+                free = SpectralEstimator(
+                    grid,
+                    rec.cells,
+                    rec.taus,
+                    rec.diffusivity,
+                    lam=0.1,
+                    constraint="nonnegative",
+                )
+                paper = AdjointEstimator(
+                    grid, rec.cells, rec.taus, rec.diffusivity, lam=0.1
+                )
+                e_fast, t_fast, e_free, t_free, e_adj, t_adj, it_adj = (
+                    [] for _ in range(7)
+                )
+                for i in range(seeds):
+                    y = rec.trial(i).fractions
+                    t0 = time.perf_counter()
+                    r = fast.fit(y, n)
+                    t_fast.append(time.perf_counter() - t0)
+                    e_fast.append(estimation_error(r.probabilities, f, grid, True))
+                    t0 = time.perf_counter()
+                    rf = free.fit(y, n)
+                    t_free.append(time.perf_counter() - t0)
+                    e_free.append(estimation_error(rf.probabilities, f, grid, True))
+                    t0 = time.perf_counter()
+                    ra = paper.fit(y)
+                    t_adj.append(time.perf_counter() - t0)
+                    e_adj.append(estimation_error(ra.probabilities, f, grid, True))
+                    it_adj.append(ra.info["iterations"])
+                    if i == 0:
+                        curves[name, width, n] = (r.density, ra.density)
+                lines.append(
+                    f"| {name} | 1/{round(1 / width)} | {n} | {ms(e_fast)} | "
+                    f"{1e3 * np.mean(t_fast):.1f} ms | {ms(e_adj)} | "
+                    f"{1e3 * np.mean(t_adj):.0f} ms | {np.mean(it_adj):.0f} | {ms(e_free)} | "
+                    f"{1e3 * np.mean(t_free):.1f} ms | {ms(hist)} | {uniform:.3f} |"
+                )
+                print(lines[-1], flush=True)
+            print(
+                f"  (simulated {seeds} × N = {n} for {name} in {sim:.1f} s)", flush=True
+            )
+    return lines, curves
+
+
+def t1_study(seeds: int, n: int) -> tuple[list[str], dict]:
+    t1s = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
+    lines = [
+        "| F | T1 | fast, L-curve λ | histogram of the swarm at T1 |",
+        "|---|---|---|---|",
+    ]
+    out: dict = {}
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        for t1 in (*t1s, np.inf):
+            kw = dict(
+                SETTINGS,
+                t1=t1 if np.isfinite(t1) else 0.5,
+                t2=(t1 if np.isfinite(t1) else 0.5) + 1.0,
+            )
+            init = "gaussian" if np.isfinite(t1) else "stationary"
+            rec, x1 = simulate_counts(
+                f,
+                n,
+                cell_width=0.01,
+                n_trials=seeds,
+                rng=77,
+                init=init,
+                return_swarm=True,
+                **kw,
+            )
+            est = SpectralEstimator(grid, rec.cells, rec.taus, rec.diffusivity)
+            errs = [
+                estimation_error(
+                    est.fit(rec.trial(i).fractions, n).probabilities, f, grid, True
+                )
+                for i in range(seeds)
+            ]
+            hist = [
+                estimation_error(grid.fractions(x1[i][None])[0], f, grid, True)
+                for i in range(seeds)
+            ]
+            out[name, t1] = (np.mean(errs), np.std(errs, ddof=1), np.mean(hist))
+            label = f"{t1:g}" if np.isfinite(t1) else "∞ (i.i.d. μ_F)"
+            lines.append(f"| {name} | {label} | {ms(errs)} | {ms(hist)} |")
+            print(lines[-1], flush=True)
+    return lines, out
+
+
+def plot_fields(curves: dict, ns: tuple[int, ...], fig_dir: Path) -> list[Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    colors = {100: "tab:orange", 1000: "tab:green", 10000: "tab:blue"}
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        x = np.linspace(0, 1, 400)
+        fig, axes = plt.subplots(2, 2, figsize=(7.0, 4.6), sharex=True, sharey=True)
+        for col, width in enumerate(WIDTHS):
+            for row, method in enumerate(
+                ("fast (L-curve λ)", "adjoint (λ = 0.1, paper)")
+            ):
+                ax = axes[row, col]
+                ax.plot(x, f.density(x[:, None]), "k", lw=2, label="μ_F")
+                ax.axvspan(0.7, 1.0, color="0.9")
+                for n in ns:
+                    dens = curves[name, width, n][row]
+                    ax.stairs(
+                        dens,
+                        grid.edges(0),
+                        color=colors.get(n),
+                        lw=1.2,
+                        label=f"N = {n}",
+                    )
+                ax.set_title(f"{method}, cells 1/{round(1 / width)}", fontsize=9)
+                ax.set_xlim(0, 1)
+        axes[0, 0].legend(fontsize=7, loc="upper left")
+        for ax in axes[1]:
+            ax.set_xlabel("x (O = (0.7, 1) shaded)")
+        for ax in axes[:, 0]:
+            ax.set_ylabel("density")
+        label = "c(sin πx + 0.01)" if name == "sin" else "c(x² + 0.01)"
+        fig.suptitle(
+            f"F = {label}: estimates of μ_F from counts in O (seed 0)", fontsize=10
+        )
+        fig.tight_layout()
+        path = fig_dir / f"estimation_{name}.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def plot_t1(study: dict, fig_dir: Path) -> Path:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.5, 3.4))
+    for name, color in zip(FIELDS, ("tab:blue", "tab:red")):
+        t1s = sorted(t for (nm, t) in study if nm == name and np.isfinite(t))
+        m = np.array([study[name, t][0] for t in t1s])
+        s = np.array([study[name, t][1] for t in t1s])
+        h = np.array([study[name, t][2] for t in t1s])
+        ax.errorbar(
+            t1s,
+            m,
+            s,
+            color=color,
+            marker="o",
+            ms=4,
+            capsize=2,
+            label=f"{name}: estimate",
+        )
+        ax.plot(t1s, h, color=color, ls=":", marker=".", label=f"{name}: swarm at T1")
+        ax.axhline(study[name, np.inf][0], color=color, ls="--", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("T1 (end of the convergence phase)")
+    ax.set_ylabel("relative L² error")
+    ax.set_title("Too small T1 spoils the estimate (N = 10⁴, cells 1/100)", fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    path = fig_dir / "estimation_t1.png"
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--quick", action="store_true", help="3 seeds, N ≤ 1000")
+    parser.add_argument("--out", type=Path, default=ROOT / "docs")
+    args = parser.parse_args()
+    seeds = 3 if args.quick else args.seeds
+    ns = (100, 1000) if args.quick else (100, 1000, 10000)
+    fig_dir = args.out / "figures"
+    fig_dir.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    table, curves = reproduce(seeds, ns)
+    t1_lines, study = t1_study(min(seeds, 5), ns[-1])
+    figs = [*plot_fields(curves, ns, fig_dir), plot_t1(study, fig_dir)]
+    wall = time.perf_counter() - t0
+    settings = (
+        f"T1 = {SETTINGS['t1']}, T2 = {SETTINGS['t2']}, d = {SETTINGS['diffusivity']}, "
+        f"dt = {SETTINGS['dt']} (phase 1), {SETTINGS['n_snapshots'] + 1} snapshots, "
+        f"50 reconstruction cells, c = 1, Gaussian start (std 0.1); {seeds} seeds"
+    )
+    md = [
+        "# Field estimation: reproduction of the paper's Section V",
+        "",
+        f"Relative L² error of the estimated μ_F (mean ± sd over seeds). {settings}.",
+        "Times are per estimate on one core (the one-off setup excluded).",
+        "",
+        *table,
+        "",
+        f"## Dependence on T1 (N = {ns[-1]}, cells 1/100, {min(seeds, 5)} seeds)",
+        "",
+        *t1_lines,
+        "",
+        f"Produced by `python benchmarks/estimation_table.py` in {wall:.0f} s.",
+        "",
+    ]
+    text = "\n".join(md)
+    print("\n" + text)
+    (args.out / "estimation_table.md").write_text(text, encoding="utf-8")
+    for p in figs:
+        print(
+            f"wrote {p.relative_to(ROOT) if p.is_relative_to(ROOT) else p} "
+            f"({p.stat().st_size / 1024:.0f} kB)"
+        )
+
+
+if __name__ == "__main__":
+    main()
