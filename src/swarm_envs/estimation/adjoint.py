@@ -229,8 +229,9 @@ class AdjointEstimator:
 
     def _lipschitz(self, n_iter: int = 30) -> float:
         """L = 2 (‖A‖² + λ) by power iteration on the data term's Hessian."""
-        rng = np.random.default_rng(0)  # a fixed start vector, not a simulation draw
-        v = rng.random(self.grid.n_cells) + 0.5
+        # A deterministic start with components along every cosine mode.
+        x = (np.arange(self.grid.n_cells) + 0.5) / self.grid.n_cells
+        v = 1.0 + 0.5 * np.sin(7.3 * x) + 0.25 * np.cos(19.1 * x**2)
         norm = 0.0
         for _ in range(n_iter):
             v /= np.sqrt((v**2).sum() * self._vol_c)

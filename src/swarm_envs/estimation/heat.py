@@ -44,8 +44,8 @@ __all__ = [
     "transfer_images",
 ]
 
-# Cosine series where d (π/L)² τ ≥ this (≤ 22 modes), images below it.
-_COSINE_THRESHOLD = 0.1
+# Cosine series where d (π/L)² τ ≥ this (≤ 47 modes), images below it.
+_COSINE_THRESHOLD = 0.02
 _TINY = 1e-17
 
 
@@ -160,8 +160,8 @@ def transfer_images(
         length: Its length L.
         taus: Times τ > 0 (K,).
         diffusivity: d > 0.
-        n_images: Images m = −n_images … n_images on each side; by default enough
-            that the first neglected image is 8 standard deviations away.
+        n_images: Images m = −n_images … n_images; by default all images closer
+            than 8 standard deviations to the target cells.
 
     Returns:
         Array (K, n_dst, n_src).
@@ -173,7 +173,10 @@ def transfer_images(
     de = np.asarray(dst_edges, dtype=np.float64) - low
     sigma = np.sqrt(2.0 * diffusivity * ts)[:, None, None]
     if n_images is None:
-        n_images = int(np.ceil(8.0 * float(sigma.max(initial=0.0)) / (2 * length))) + 1
+        # Direct images sit ≥ (2|m| − 1) L from the target interval, mirrored ones
+        # ≥ (2m − 2) L (m ≥ 1) or 2|m| L (m ≤ 0): keep all within 8 σ.
+        r = float(sigma.max(initial=0.0)) / length
+        n_images = int(max(1.0, np.floor((8 * r + 1) / 2), np.floor(1 + 4 * r)))
     a1, b1 = de[None, :-1, None], de[None, 1:, None]
     a2, b2 = se[None, None, :-1], se[None, None, 1:]
     acc = np.zeros((ts.size, de.size - 1, se.size - 1))
