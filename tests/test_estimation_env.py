@@ -171,3 +171,13 @@ def test_field_object_and_observed_box():
     assert env.grid == CellGrid(f.domain, (8, 4))
     obs, _ = env.reset(seed=0)
     assert obs.shape == (5,) and env.positions.shape == (300, 2)
+
+
+def test_pickled_env_continues_the_same_episode():
+    import pickle
+
+    env = FieldEstimationEnv(**QUICK)
+    env.reset(seed=0)
+    env.step(np.zeros(50))
+    copy = pickle.loads(pickle.dumps(env))
+    np.testing.assert_array_equal(env.step(np.zeros(50))[0], copy.step(np.zeros(50))[0])
