@@ -23,11 +23,15 @@ install: $(STAMP)
 demo: install
 	$(VENV)/bin/swarm-envs demo
 
+# Two pytest workers on two cores: one BLAS thread each (oversubscribed OpenBLAS made
+# a 3030×50 QR 100× slower under -n 2).
+TEST_ENV := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
+
 test: install
-	$(PY) -m pytest -q -n 2 --durations=15
+	$(TEST_ENV) $(PY) -m pytest -q -n 2 --durations=15
 
 test-fast: install
-	$(PY) -m pytest -q -n 2 -m "not slow"
+	$(TEST_ENV) $(PY) -m pytest -q -n 2 -m "not slow"
 
 bench: install
 	$(PY) benchmarks/bench_core.py

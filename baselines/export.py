@@ -52,6 +52,7 @@ def build_policy(
     name: str,
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
+    features: str = "raw",
 ) -> MLPPolicy:
     """The numpy policy equivalent to ``model`` (with ``vecnormalize``'s obs stats)."""
     weights, biases, act = mlp_from_sb3(model)
@@ -77,6 +78,7 @@ def build_policy(
         env_kwargs=env_kwargs,
         info=info,
         name=name,
+        features=features,
     )
 
 
@@ -88,9 +90,10 @@ def export_policy(
     name: str,
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
+    features: str = "raw",
 ) -> MLPPolicy:
     """Build the numpy policy, save it to ``path`` and return it."""
-    pol = build_policy(model, vecnormalize, swarm_env, name, env_kwargs, info)
+    pol = build_policy(model, vecnormalize, swarm_env, name, env_kwargs, info, features)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pol.save(path)
@@ -126,10 +129,18 @@ def main() -> None:
     env_kwargs = dict(hp.get("env", {}))
     venv = AgentVecEnv(1, **env_kwargs)
     vn = None
-    if (args.run / "vecnormalize.pkl").exists():
-        vn = VecNormalize.load(str(args.run / "vecnormalize.pkl"), venv)
     model = PPO.load(args.run / "model.zip", device="cpu")
-    export_policy(model, vn, venv, args.out, info["setting"], env_kwargs, info)
+    features = hp.get("features", "raw")
+    inner = venv
+    if features == "log":
+        from train_ppo import LogFeatures
+
+        inner = LogFeatures(venv)
+    if (args.run / "vecnormalize.pkl").exists():
+        vn = VecNormalize.load(str(args.run / "vecnormalize.pkl"), inner)
+    export_policy(
+        model, vn, venv, args.out, info["setting"], env_kwargs, info, features
+    )
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.1f} kB)")
 
 

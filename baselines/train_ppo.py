@@ -29,14 +29,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
 import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
 from swarm_envs.benchmark import rollout
+from swarm_envs.policies.learned import log_features, log_features_column
 from swarm_envs.wrappers import AgentVecEnv
 
 HERE = Path(__file__).resolve().parent
@@ -63,10 +66,10 @@ class Args:
     run_name: str | None = None
     run_dir: str = "runs"
     export: str | None = None
-    """write the numpy-only policy (.npz) here at the end"""
+    """write the numpy-only policy (.npz) of the best evaluated checkpoint here"""
     eval_every: int | None = None
-    """agent-steps between deterministic evaluations (default: total / 12)"""
-    eval_swarms: int = 2
+    """agent-steps between deterministic evaluations (default: total / 24)"""
+    eval_swarms: int = 4
     tensorboard: bool = False
     progress: bool = True
     hyperparams: str = str(HERE / "hyperparams" / "ppo.yml")
@@ -92,6 +95,54 @@ def parse_args(argv: list[str] | None = None) -> Args:
         )
         ap.add_argument(f"--{f.name.replace('_', '-')}", type=typ, default=default)
     return Args(**vars(ap.parse_args(argv)))
+
+
+class LogFeatures(VecEnvWrapper):
+    """Feed the network log F and ∇F/F instead of F and ∇F (``features: log``).
+
+    The same transform is stored in the exported policy (``MLPPolicy.features``), so
+    the shipped numpy policy sees exactly what the trained network saw.
+    """
+
+    def __init__(self, venv: Any) -> None:
+        lo, hi = (
+            venv.observation_space.low.astype(np.float64),
+            venv.observation_space.high.astype(np.float64),
+        )
+        obs_names, dim = venv.observations, venv.dim
+        f_col = log_features_column(obs_names, dim)
+        new_lo, new_hi = (
+            log_features(lo, obs_names, dim),
+            log_features(hi, obs_names, dim),
+        )
+        j = 0
+        for name in obs_names:  # |∇F / F| ≤ max|∇F| / min F
+            if name == "gradient":
+                g = (
+                    max(np.abs(lo[j : j + dim]).max(), np.abs(hi[j : j + dim]).max())
+                    / lo[f_col]
+                )
+                new_lo[j : j + dim], new_hi[j : j + dim] = -g, g
+            j += dim if name == "gradient" else 1
+        space = gym.spaces.Box(
+            new_lo.astype(np.float32), new_hi.astype(np.float32), dtype=np.float32
+        )
+        super().__init__(venv, observation_space=space)
+
+    def _tf(self, obs: np.ndarray) -> np.ndarray:
+        return log_features(obs, self.venv.observations, self.venv.dim).astype(
+            np.float32
+        )
+
+    def reset(self) -> np.ndarray:
+        return self._tf(self.venv.reset())
+
+    def step_wait(self):
+        obs, rew, done, infos = self.venv.step_wait()
+        for info in infos:
+            if "terminal_observation" in info:
+                info["terminal_observation"] = self._tf(info["terminal_observation"])
+        return self._tf(obs), rew, done, infos
 
 
 class ProgressCallback(BaseCallback):
@@ -121,6 +172,7 @@ class ProgressCallback(BaseCallback):
         self.bar = None
         self.t0 = time.perf_counter()
         self.rows: list[dict[str, float]] = []
+        self.best: tuple[float, Any, dict[str, float]] | None = None
 
     def _on_training_start(self) -> None:
         if self.show:
@@ -152,15 +204,20 @@ class ProgressCallback(BaseCallback):
 
     def _eval(self) -> None:
         t = time.perf_counter()
-        final, auc, floor = self.evaluate(self.model)
+        final, auc, floor, late, policy = self.evaluate(self.model)
         row = {
             "agent_steps": self.num_timesteps,
             "wall_s": t - self.t0,
             "final_distance": final,
+            "late_distance": late,
             "auc": auc,
             "floor": floor,
         }
         self.rows.append(row)
+        # Keep the best checkpoint (SB3's EvalCallback habit). The selection swarms
+        # are seeded apart from the benchmark's, so this is not tuning on the test.
+        if self.best is None or late < self.best[0]:
+            self.best = (late, policy, dict(row))
         self.logger.record("eval/final_distance", final)
         self.logger.record("eval/auc", auc)
         if self.bar is not None:
@@ -187,6 +244,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     hp.pop("total_timesteps", None)
     normalize_obs = bool(hp.pop("normalize_obs", False))
     log_std_schedule = hp.pop("log_std_schedule", None)
+    features = hp.pop("features", "raw")
+    if hp.pop("lr_schedule", "constant") == "linear":  # SB3 passes progress 1 -> 0
+        lr0 = float(hp.get("learning_rate", 3e-4))
+        hp["learning_rate"] = lambda progress: lr0 * progress
     if args.reward:
         env_kwargs["reward"] = args.reward
     if args.n_agents:
@@ -203,12 +264,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     # --- the env: B swarms × N agents as B·N SB3 slots, normalised actions ---
     venv = AgentVecEnv(n_swarms, **env_kwargs)
     venv.seed(args.seed)
+    inner = LogFeatures(venv) if features == "log" else venv
     env = (
         VecNormalize(
-            venv, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99)
+            inner, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99)
         )
         if normalize_obs
-        else venv
+        else inner
     )
 
     # --- PPO, parameter-shared MLP ---
@@ -219,18 +281,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(run), formats))
     t0 = time.perf_counter()
-    eval_kwargs = dict(env_kwargs)
-    eval_kwargs.pop("reward", None)
+    # Evaluate on the benchmark task: training-only choices (reward, start) dropped.
+    eval_kwargs = {
+        k: v
+        for k, v in env_kwargs.items()
+        if k not in ("reward", "init", "init_std", "metric_grid")
+    }
 
-    def evaluate(m: PPO) -> tuple[float, float, float]:
+    def evaluate(m: PPO) -> tuple[float, float, float, float, Any]:
         pol = build_policy(
-            m, env if normalize_obs else None, venv, args.setting, {}, {}
+            m, env if normalize_obs else None, venv, args.setting, {}, {}, features
         )
         curve, ev = rollout(pol, eval_kwargs, args.eval_swarms, 10_000 + args.seed)
         auc = float((0.5 * (curve[1:] + curve[:-1]) * ev.dt).sum(0).mean())
-        return float(curve[-1].mean()), auc, float(ev.floor)
+        late = float(curve[-max(1, len(curve) // 5) :].mean())  # last 20 % of steps
+        return float(curve[-1].mean()), auc, float(ev.floor), late, pol
 
-    every = args.eval_every or max(total // 12, 1)
+    every = args.eval_every or max(total // 24, 1)
     callback = ProgressCallback(total, args.progress, every, evaluate, log_std_schedule)
     model.learn(total_timesteps=total, callback=callback)
     wall = time.perf_counter() - t0
@@ -267,17 +334,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         w.writeheader()
         w.writerows(callback.rows)
     info["final_eval"] = callback.rows[-1]
+    assert callback.best is not None
+    info["selected_eval"] = callback.best[2]
+    info["selection"] = (
+        "checkpoint with the lowest mean distance over the last 20 % of an episode "
+        f"on {args.eval_swarms} evaluation swarms (batch seed {10_000 + args.seed})"
+    )
     (run / "train_info.json").write_text(json.dumps(info, indent=2, default=str))
+    # The final network too (the SB3 checkpoint model.zip's exact numpy twin).
+    export_policy(
+        model,
+        env if normalize_obs else None,
+        venv,
+        run / "final_policy.npz",
+        name=args.setting,
+        env_kwargs=full_kwargs,
+        info=info,
+        features=features,
+    )
     if args.export:
-        export_policy(
-            model,
-            env if normalize_obs else None,
-            venv,
-            args.export,
-            name=args.setting,
-            env_kwargs=full_kwargs,
-            info=info,
-        )
+        best = callback.best[1]
+        best.env_kwargs, best.info, best.name = full_kwargs, info, args.setting
+        Path(args.export).parent.mkdir(parents=True, exist_ok=True)
+        best.save(args.export)
     env.close()
     print(f"trained {model.num_timesteps:,} agent-steps in {wall:.0f} s -> {run}")
     return {"run": str(run), "wall_s": wall, "agent_steps": int(model.num_timesteps)}

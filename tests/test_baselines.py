@@ -10,6 +10,7 @@ import pytest
 
 from swarm_envs.benchmark import run_benchmark
 from swarm_envs.policies import DiffusionLaw, MLPPolicy, available_policies, load_policy
+from swarm_envs.policies.learned import log_features
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -51,13 +52,17 @@ def test_training_script_end_to_end_and_export_round_trip(tmp_path):
     info = json.loads((run / "train_info.json").read_text())
     assert info["agent_steps"] >= 6000 and info["seed"] == 0
 
-    # The numpy export gives the SB3 policy's deterministic actions, rescaled.
+    # The exported (best) checkpoint loads and has the layout of the setting.
+    best = MLPPolicy.load(out)
+    assert best.controls == ("diffusion", "switching") and best.info["selected_eval"]
+    # The numpy export of the final network gives the SB3 policy's deterministic
+    # actions, rescaled to the physical bounds.
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import VecNormalize
 
     from swarm_envs.wrappers import AgentVecEnv
 
-    pol = MLPPolicy.load(out)
+    pol = MLPPolicy.load(run / "final_policy.npz")
     assert pol.controls == ("diffusion", "switching") and pol.observations == ("field",)
     venv = AgentVecEnv(
         1, n_agents=100, controls=pol.controls, observations=pol.observations
@@ -66,7 +71,12 @@ def test_training_script_end_to_end_and_export_round_trip(tmp_path):
     vn.training = False
     model = PPO.load(run / "model.zip", device="cpu")
     obs = np.random.default_rng(0).uniform(0.01, 0.38, size=(500, 1)).astype(np.float32)
-    sb3, _ = model.predict(vn.normalize_obs(obs), deterministic=True)
+    net_in = (
+        log_features(obs, pol.observations, pol.dim) if pol.features == "log" else obs
+    )
+    sb3, _ = model.predict(
+        vn.normalize_obs(net_in.astype(np.float32)), deterministic=True
+    )
     sb3 = np.clip(sb3, -1, 1)
     phys = pol.action_low + 0.5 * (sb3 + 1) * (pol.action_high - pol.action_low)
     np.testing.assert_allclose(pol(obs), phys, rtol=1e-5, atol=1e-6)

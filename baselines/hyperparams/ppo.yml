@@ -1,7 +1,9 @@
 # PPO hyperparameters keyed by setting (rl-baselines3-zoo style).
 # `env` holds AgentVecEnv keywords on top of the coverage defaults; every other key is
 # a PPO argument except n_swarms / total_timesteps / normalize_obs /
-# log_std_schedule ([start, end] of the exploration log std, annealed linearly).
+# log_std_schedule ([start, end] of the exploration log std, annealed linearly) /
+# lr_schedule ("linear": decay to 0) / features ("log": the network sees log F and
+# ∇F/F, the same transform ships inside the numpy policy).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -10,14 +12,22 @@ diffusion_field:
     controls: [diffusion]
     observations: [field]
     reward: difference
+    # Start uniform: from the default Gaussian at the centre (where F peaks) the
+    # transient rewards high D at high F, the opposite of the invariant law.
+    init: uniform
+    # A finer reward grid than the 8x8 metric: the difference reward cannot tell
+    # apart agents of one cell, and case 1's mid-range F lives in a thin annulus.
+    metric_grid: 16
   n_swarms: 2
   total_timesteps: 12_000_000
   normalize_obs: true
+  features: log
   log_std_schedule: [-1.0, -3.0]
   n_steps: 32
   batch_size: 12000
   n_epochs: 4
   learning_rate: 1.0e-3
+  lr_schedule: linear
   gamma: 0.95
   gae_lambda: 0.9
   ent_coef: 0.0
@@ -32,14 +42,22 @@ diffusion_switching:
     controls: [diffusion, switching]
     observations: [field]
     reward: difference
+    # Start uniform: from the default Gaussian at the centre (where F peaks) the
+    # transient rewards high D at high F, the opposite of the invariant law.
+    init: uniform
+    # A finer reward grid than the 8x8 metric: the difference reward cannot tell
+    # apart agents of one cell, and case 1's mid-range F lives in a thin annulus.
+    metric_grid: 16
   n_swarms: 2
   total_timesteps: 12_000_000
   normalize_obs: true
+  features: log
   log_std_schedule: [-1.0, -3.0]
   n_steps: 32
   batch_size: 12000
   n_epochs: 4
   learning_rate: 1.0e-3
+  lr_schedule: linear
   gamma: 0.95
   gae_lambda: 0.9
   ent_coef: 0.0
@@ -54,14 +72,22 @@ all_controls:
     controls: [diffusion, drift, switching]
     observations: [field, gradient, time]
     reward: difference
+    # Start uniform: from the default Gaussian at the centre (where F peaks) the
+    # transient rewards high D at high F, the opposite of the invariant law.
+    init: uniform
+    # A finer reward grid than the 8x8 metric: the difference reward cannot tell
+    # apart agents of one cell, and case 1's mid-range F lives in a thin annulus.
+    metric_grid: 16
   n_swarms: 2
   total_timesteps: 12_000_000
   normalize_obs: true
+  features: log
   log_std_schedule: [-1.0, -3.0]
   n_steps: 32
   batch_size: 12000
   n_epochs: 4
   learning_rate: 1.0e-3
+  lr_schedule: linear
   gamma: 0.95
   gae_lambda: 0.9
   ent_coef: 0.0

@@ -27,13 +27,53 @@ from numpy.typing import NDArray
 
 from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
 
-__all__ = ["MLPPolicy", "available_policies", "load_policy"]
+__all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
 
 _ACTIVATIONS = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0.0),
     "identity": lambda x: x,
 }
+
+
+FEATURES = ("raw", "log")
+
+
+def log_features(obs: NDArray, observations: Sequence[str], dim: int) -> NDArray:
+    """(F, ∇F, state, time) -> (log F, ∇F / F, state, time), column by column.
+
+    The analytic laws are smooth in log F (c/√F = exp(log c − ½ log F)) and the drift
+    law is linear in ∇ log F, so these inputs are easy for a small MLP; raw F puts the
+    steep part of c/√F into a sliver of the input range. Only local quantities are
+    used: the policy still senses F (and ∇F) alone.
+    """
+    out = np.array(obs, dtype=np.float64, copy=True)
+    j = 0
+    f_col = None
+    for name in observations:
+        if name == "field":
+            f_col = j
+        j += dim if name == "gradient" else 1
+    if f_col is None:
+        return out
+    f = np.asarray(obs[..., f_col], dtype=np.float64)
+    j = 0
+    for name in observations:
+        if name == "gradient":
+            out[..., j : j + dim] = obs[..., j : j + dim] / f[..., None]
+        j += dim if name == "gradient" else 1
+    out[..., f_col] = np.log(f)
+    return out
+
+
+def log_features_column(observations: Sequence[str], dim: int) -> int:
+    """Column of the field value in an observation of this layout."""
+    j = 0
+    for name in observations:
+        if name == "field":
+            return j
+        j += dim if name == "gradient" else 1
+    raise ValueError("layout has no field observation")
 
 
 class MLPPolicy:
@@ -54,6 +94,8 @@ class MLPPolicy:
         env_kwargs: The env settings it was trained for.
         info: Free-form training record (script, args, seed, steps, wall time).
         name: The policy's name.
+        features: ``"raw"`` (the observation as is) or ``"log"`` (see
+            :func:`log_features`), applied before the normalisation.
     """
 
     def __init__(
@@ -72,7 +114,11 @@ class MLPPolicy:
         env_kwargs: Mapping[str, Any] | None = None,
         info: Mapping[str, Any] | None = None,
         name: str = "mlp",
+        features: str = "raw",
     ) -> None:
+        if features not in FEATURES:
+            raise ValueError(f"unknown features {features!r}; known: {list(FEATURES)}")
+        self.features = features
         if activation not in _ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {activation!r}; known: {sorted(_ACTIVATIONS)}"
@@ -128,6 +174,8 @@ class MLPPolicy:
     def normalized_action(self, obs: NDArray) -> NDArray:
         """The deterministic action in [−1, 1] (the network's mean, clipped)."""
         h = np.asarray(obs, dtype=np.float64)
+        if self.features == "log":
+            h = log_features(h, self.observations, self.dim)
         if self.obs_mean is not None and self.obs_std is not None:
             h = np.clip(
                 (h - self.obs_mean) / self.obs_std, -self.obs_clip, self.obs_clip
@@ -151,6 +199,10 @@ class MLPPolicy:
             )
         if not np.isfinite(o).all():
             raise ValueError("observations contain NaN or inf")
+        if self.features == "log" and "field" in self.observations:
+            fcol = log_features_column(self.observations, self.dim)
+            if np.any(o[:, fcol] <= 0):
+                raise ValueError("field observations must be > 0 for log features")
         u = self.normalized_action(o)
         if self.emit_normalized:
             out = u.astype(np.float32)
@@ -212,6 +264,7 @@ class MLPPolicy:
             "info": self.info,
             "name": self.name,
             "n_layers": len(self.weights),
+            "features": self.features,
         }
         arrays: dict[str, NDArray] = {
             "action_low": self.action_low,
@@ -247,6 +300,7 @@ class MLPPolicy:
                 meta["env_kwargs"],
                 meta["info"],
                 meta["name"],
+                meta.get("features", "raw"),
             )
 
     def __repr__(self) -> str:
