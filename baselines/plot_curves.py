@@ -36,7 +36,10 @@ def main(argv: list[str] | None = None) -> None:
     for run in args.runs:
         rows = list(csv.DictReader(open(run / "eval.csv")))
         info = json.loads((run / "train_info.json").read_text())
-        label = f"{info['setting']}, {info['reward']} reward"
+        reward = {"distance": "shared team", "difference": "difference"}.get(
+            info["reward"], info["reward"]
+        )
+        label = f"{info['setting']}, {reward} reward"
         steps = [int(r["agent_steps"]) / 1e6 for r in rows]
         axes[0].plot(
             steps,

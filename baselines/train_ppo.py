@@ -229,6 +229,15 @@ class ProgressCallback(BaseCallback):
             self.bar.close()
 
 
+def _action_columns(controls: tuple[str, ...], dim: int) -> dict[str, slice]:
+    cols, j = {}, 0
+    for c in controls:
+        w = dim if c == "drift" else 1
+        cols[c] = slice(j, j + w)
+        j += w
+    return cols
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Train, save the checkpoint, optionally export; return a summary."""
     args = parse_args(argv)
@@ -245,6 +254,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     normalize_obs = bool(hp.pop("normalize_obs", False))
     log_std_schedule = hp.pop("log_std_schedule", None)
     features = hp.pop("features", "raw")
+    action_bias_init = hp.pop("action_bias_init", None)
     if hp.pop("lr_schedule", "constant") == "linear":  # SB3 passes progress 1 -> 0
         lr0 = float(hp.get("learning_rate", 3e-4))
         hp["learning_rate"] = lambda progress: lr0 * progress
@@ -278,6 +288,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         int(hp.get("batch_size", 64)), hp.get("n_steps", 2048) * env.num_envs
     )
     model = PPO("MlpPolicy", env, seed=args.seed, device="cpu", verbose=0, **hp)
+    if action_bias_init:
+        # Start chosen controls at a given normalised value (e.g. switching at -1,
+        # i.e. H = 0: agents start active instead of half of them parked).
+        cols = _action_columns(venv.controls, venv.dim)
+        with torch.no_grad():
+            for name, value in action_bias_init.items():
+                model.policy.action_net.bias[cols[name]] = float(value)
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(run), formats))
     t0 = time.perf_counter()

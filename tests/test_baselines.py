@@ -78,8 +78,11 @@ def test_training_script_end_to_end_and_export_round_trip(tmp_path):
         vn.normalize_obs(net_in.astype(np.float32)), deterministic=True
     )
     sb3 = np.clip(sb3, -1, 1)
+    # Same network in float32 (torch) and float64 (numpy, float32 weights on disk).
+    np.testing.assert_allclose(pol.normalized_action(obs), sb3, atol=1e-5)
     phys = pol.action_low + 0.5 * (sb3 + 1) * (pol.action_high - pol.action_low)
-    np.testing.assert_allclose(pol(obs), phys, rtol=1e-5, atol=1e-6)
+    span = pol.action_high - pol.action_low
+    assert np.all(np.abs(pol(obs) - phys) <= 1e-5 * span)
     assert out.stat().st_size < 100_000
 
 

@@ -3,7 +3,8 @@
 # a PPO argument except n_swarms / total_timesteps / normalize_obs /
 # log_std_schedule ([start, end] of the exploration log std, annealed linearly) /
 # lr_schedule ("linear": decay to 0) / features ("log": the network sees log F and
-# ∇F/F, the same transform ships inside the numpy policy).
+# ∇F/F, the same transform ships inside the numpy policy) / action_bias_init (start
+# named controls at a normalised value, e.g. switching: -1 is H = 0).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -51,6 +52,7 @@ diffusion_switching:
   n_swarms: 2
   total_timesteps: 12_000_000
   normalize_obs: true
+  action_bias_init: {switching: -1.0}
   features: log
   log_std_schedule: [-1.0, -3.0]
   n_steps: 32
@@ -81,12 +83,13 @@ all_controls:
   n_swarms: 2
   total_timesteps: 12_000_000
   normalize_obs: true
+  action_bias_init: {switching: -1.0}
   features: log
-  log_std_schedule: [-1.0, -3.0]
-  n_steps: 32
-  batch_size: 12000
+  log_std_schedule: [-1.5, -3.0]
+  n_steps: 64
+  batch_size: 24000
   n_epochs: 4
-  learning_rate: 1.0e-3
+  learning_rate: 2.0e-4
   lr_schedule: linear
   gamma: 0.95
   gae_lambda: 0.9
@@ -94,4 +97,4 @@ all_controls:
   clip_range: 0.2
   policy_kwargs:
     net_arch: [64, 64]
-    log_std_init: -1.0
+    log_std_init: -1.5
