@@ -10,7 +10,7 @@ order given), to hop rates (n, 1).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.graph import Graph, GraphMeanField, node_values
+from swarm_envs.policies.base import BatchPolicy
 
 __all__ = ["GRAPH_OBSERVATION_NAMES", "GraphDiffusionLaw"]
 
@@ -44,7 +45,7 @@ def check_graph_observations(observations: Sequence[str]) -> tuple[str, ...]:
     return names
 
 
-class GraphDiffusionLaw:
+class GraphDiffusionLaw(BatchPolicy):
     """Hop rate r = c / f(node) to each neighbour: f / Σf is invariant and stable.
 
     Args:
@@ -104,24 +105,6 @@ class GraphDiffusionLaw:
             )
         act = (self.c / f)[:, None].astype(np.float32)
         return act[0] if single else act
-
-    def predict(
-        self,
-        obs: ArrayLike,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3-style ``predict``: (actions, None)."""
-        return self(obs), None
-
-    def act(self, obs_dict: Mapping[str, ArrayLike]) -> dict[str, NDArray[np.float32]]:
-        """PettingZoo face: ``{agent: obs}`` -> ``{agent: action}``, in one batch."""
-        agents = list(obs_dict)
-        if not agents:
-            return {}
-        acts = self(np.stack([np.asarray(obs_dict[a]) for a in agents]))
-        return dict(zip(agents, acts, strict=True))
 
     # ------------------------------------------------------------ analysis
     def node_rates(self, graph: Graph, field: Any) -> NDArray[np.float64]:

@@ -19,7 +19,7 @@ law                         D                     a               H
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
 from swarm_envs.core.mean_field import MeanField
+from swarm_envs.policies.base import BatchPolicy
 
 __all__ = [
     "CONTROL_NAMES",
@@ -81,7 +82,7 @@ def split_observation(
     return out
 
 
-class AnalyticLaw:
+class AnalyticLaw(BatchPolicy):
     """Base class: a law D, a, H of the local field, with an observation/action layout.
 
     Subclasses implement :meth:`evaluate`. Calling the law on a batch of observations
@@ -189,24 +190,6 @@ class AnalyticLaw:
                     np.zeros((n, 1)) if h is None else np.broadcast_to(h, (n,))[:, None]
                 )
         return np.concatenate(cols, axis=1).astype(np.float32)
-
-    def predict(
-        self,
-        obs: NDArray,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3-style ``predict``: (actions, None)."""
-        return self(obs), None
-
-    def act(self, obs_dict: Mapping[str, NDArray]) -> dict[str, NDArray[np.float32]]:
-        """PettingZoo face: ``{agent: obs}`` -> ``{agent: action}``, in one batch."""
-        agents = list(obs_dict)
-        if not agents:
-            return {}
-        acts = self(np.stack([np.asarray(obs_dict[a]) for a in agents]))
-        return dict(zip(agents, acts))
 
     # ------------------------------------------------------------ analysis
     def control_fn(self):

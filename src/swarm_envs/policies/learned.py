@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_envs.policies.base import BatchPolicy
 from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
 
 __all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
@@ -76,7 +77,7 @@ def log_features_column(observations: Sequence[str], dim: int) -> int:
     raise ValueError("layout has no field observation")
 
 
-class MLPPolicy:
+class MLPPolicy(BatchPolicy):
     """A numpy MLP mapping per-agent observations (n, k) to physical actions (n, m).
 
     Args:
@@ -210,24 +211,6 @@ class MLPPolicy:
             lo, hi = self.action_low, self.action_high
             out = (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
         return out[0] if single else out
-
-    def predict(
-        self,
-        obs: NDArray,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], None]:
-        """SB3-style ``predict``: (physical actions, None)."""
-        return self(obs), None
-
-    def act(self, obs_dict: Mapping[str, NDArray]) -> dict[str, NDArray[np.float32]]:
-        """PettingZoo face: ``{agent: obs}`` -> ``{agent: action}``, in one batch."""
-        agents = list(obs_dict)
-        if not agents:
-            return {}
-        acts = self(np.stack([np.asarray(obs_dict[a]) for a in agents]))
-        return dict(zip(agents, acts))
 
     def for_env(self, env: Any) -> MLPPolicy:
         """Check that ``env`` has this policy's layout; return the policy for it.
