@@ -51,9 +51,13 @@ def main(argv: list[str] | None = None) -> None:
         axes[1].plot(
             steps, [float(r["auc"]) for r in rows], marker="o", ms=3, label=label
         )
+        sel = info.get("selected_eval")
+        if sel and info.get("reward") == "difference":  # the shipped checkpoint
+            axes[0].plot(sel["agent_steps"] / 1e6, sel["late_distance"], "k*", ms=10)
         floor = float(rows[0]["floor"])
     if floor is not None:
         axes[0].axhline(floor, color="k", ls="--", lw=1, label="sampling floor")
+        axes[0].plot([], [], "k*", ms=10, label="shipped checkpoint")
     if args.law is not None:
         axes[0].axhline(
             args.law, color="tab:gray", ls=":", lw=1.5, label="diffusion law"
