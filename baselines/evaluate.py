@@ -17,6 +17,7 @@ import csv
 from pathlib import Path
 
 from swarm_envs.benchmark import default_policies, run_benchmark
+from swarm_envs.cli import add_env_options, env_kwargs_from_args
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -28,32 +29,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", type=int, default=16)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/eval")
-    ap.add_argument("--field", default=None)
-    ap.add_argument("--dim", type=int, default=None)
-    ap.add_argument("--n-agents", type=int, default=None)
-    ap.add_argument("--d-max", type=float, default=None)
-    ap.add_argument("--v-max", type=float, default=None)
-    ap.add_argument("--h-max", type=float, default=None)
-    ap.add_argument("--k", type=float, default=None)
-    ap.add_argument("--dt", type=float, default=None)
-    ap.add_argument("--max-steps", type=int, default=None)
-    ap.add_argument("--metric", default=None)
-    ap.add_argument("--metric-grid", type=int, default=None)
+    add_env_options(ap)
     args = ap.parse_args(argv)
-    keys = (
-        "field",
-        "dim",
-        "n_agents",
-        "d_max",
-        "v_max",
-        "h_max",
-        "k",
-        "dt",
-        "max_steps",
-        "metric",
-        "metric_grid",
-    )
-    kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
+    kw = env_kwargs_from_args(args)
     results = run_benchmark(
         args.policies, seeds=args.seeds, seed=args.seed, env_kwargs=kw, out=args.out
     )

@@ -149,7 +149,8 @@ def run_coverage(
     }
 
 
-def _add_env_options(p: argparse.ArgumentParser) -> None:
+def add_env_options(p: argparse.ArgumentParser) -> None:
+    """Coverage-env options shared by ``benchmark`` and ``baselines/evaluate.py``."""
     p.add_argument("--field", default="case1", help="field preset (default case1)")
     p.add_argument("--dim", type=int, default=None, help="dimension of a preset field")
     p.add_argument("--n-agents", type=int, default=None, help="agents per swarm")
@@ -160,9 +161,13 @@ def _add_env_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt", type=float, default=None, help="time step")
     p.add_argument("--max-steps", type=int, default=None, help="episode length")
     p.add_argument("--metric", default=None, help="distance to μ_F (default tv)")
+    p.add_argument(
+        "--metric-grid", type=int, default=None, help="metric cells per axis"
+    )
 
 
-def _env_kwargs(args: argparse.Namespace) -> dict[str, object]:
+def env_kwargs_from_args(args: argparse.Namespace) -> dict[str, object]:
+    """The coverage-env keywords the user set (None means: the env default)."""
     keys = (
         "field",
         "dim",
@@ -174,6 +179,7 @@ def _env_kwargs(args: argparse.Namespace) -> dict[str, object]:
         "dt",
         "max_steps",
         "metric",
+        "metric_grid",
     )
     kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
     if kw.get("field") == "case1":
@@ -195,7 +201,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     p = sub.add_parser(
         "benchmark", help="analytic vs learned vs baseline policies on one task"
     )
-    _add_env_options(p)
+    add_env_options(p)
     p.add_argument(
         "--policies",
         nargs="*",
@@ -230,7 +236,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             args.policies,
             seeds=args.seeds,
             seed=args.seed,
-            env_kwargs=_env_kwargs(args),
+            env_kwargs=env_kwargs_from_args(args),
             out=args.out,
             figure=not args.no_figure,
         )
