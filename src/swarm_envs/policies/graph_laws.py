@@ -87,17 +87,7 @@ class GraphDiffusionLaw(BatchPolicy):
 
     def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Hop rates (n, 1) for observations (n, k) (a single (k,) row is allowed)."""
-        o = np.asarray(obs, dtype=np.float64)
-        single = o.ndim == 1
-        if single:
-            o = o[None]
-        if o.ndim != 2 or o.shape[1] != self.obs_size:
-            raise ValueError(
-                f"observations must have shape (n, {self.obs_size}) for layout "
-                f"{list(self.observations)}, got {np.shape(obs)}"
-            )
-        if not np.isfinite(o).all():
-            raise ValueError("observations contain NaN or inf")
+        o, single = self._batch(obs)
         f = o[:, self._field_col]
         if f.size and f.min() <= 0:
             raise ValueError(

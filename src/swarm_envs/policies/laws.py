@@ -153,17 +153,7 @@ class AnalyticLaw(BatchPolicy):
     # ---------------------------------------------------------- batch policy
     def __call__(self, obs: NDArray) -> NDArray[np.float32]:
         """Actions (n, m) for observations (n, k) (a single (k,) row is allowed)."""
-        o = np.asarray(obs, dtype=np.float64)
-        single = o.ndim == 1
-        if single:
-            o = o[None]
-        if o.ndim != 2 or o.shape[1] != self.obs_size:
-            raise ValueError(
-                f"observations must have shape (n, {self.obs_size}) for layout "
-                f"{list(self.observations)}, got {np.shape(obs)}"
-            )
-        if not np.isfinite(o).all():
-            raise ValueError("observations contain NaN or inf")
+        o, single = self._batch(obs)
         parts = split_observation(o, self.observations, self.dim)
         f = parts["field"]
         if np.any(f <= 0):

@@ -189,17 +189,7 @@ class MLPPolicy(BatchPolicy):
 
     def __call__(self, obs: NDArray) -> NDArray[np.float32]:
         """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
-        o = np.asarray(obs, dtype=np.float64)
-        single = o.ndim == 1
-        if single:
-            o = o[None]
-        if o.ndim != 2 or o.shape[1] != self.obs_size:
-            raise ValueError(
-                f"observations must have shape (n, {self.obs_size}) for layout "
-                f"{list(self.observations)}, got {np.shape(obs)}"
-            )
-        if not np.isfinite(o).all():
-            raise ValueError("observations contain NaN or inf")
+        o, single = self._batch(obs)
         if self.features == "log" and "field" in self.observations:
             fcol = log_features_column(self.observations, self.dim)
             if np.any(o[:, fcol] <= 0):
