@@ -54,10 +54,9 @@ def test_both_estimators_agree_on_exact_data():
     y = exact_data(f, cells, taus)
     lam = 1e-2
     fast = SpectralEstimator(GRID, cells, taus, 0.1, lam=lam).fit(y)
-    slow = AdjointEstimator(
-        GRID, cells, taus, 0.1, lam=lam, projection="simplex", time_step=0.01
-    ).fit(y)
-    paper = AdjointEstimator(GRID, cells, taus, 0.1, lam=lam, time_step=0.01).fit(y)
+    kw = dict(lam=lam, time_step=0.01, scaling="integral")
+    slow = AdjointEstimator(GRID, cells, taus, 0.1, projection="simplex", **kw).fit(y)
+    paper = AdjointEstimator(GRID, cells, taus, 0.1, **kw).fit(y)
     assert slow.info["converged"] and paper.info["converged"]
     for res in (fast, slow, paper):  # measured 0.045, 0.048, 0.033
         assert estimation_error(res.probabilities, f, GRID, relative=True) < 0.06

@@ -33,15 +33,26 @@ from swarm_envs.core.domain import CellGrid
 from swarm_envs.estimation.data import ObservedCells
 from swarm_envs.estimation.heat import FiniteDifferenceHeat
 from swarm_envs.estimation.objective import (
+    SCALINGS,
     EstimationResult,
     check_fractions,
-    trapezoid_weights,
+    scaling_weights,
 )
 from swarm_envs.estimation.spectral import check_setup
 
-__all__ = ["PROJECTIONS", "AdjointEstimator", "project_simplex"]
+__all__ = [
+    "ADJOINT_DEFAULT_SCALING",
+    "PROJECTIONS",
+    "SOLVERS",
+    "AdjointEstimator",
+    "project_simplex",
+]
 
 PROJECTIONS = ("nonnegative", "simplex")
+SOLVERS = ("pgd", "fista")
+# The reading of the paper's objective that reproduces its three claims best (see
+# docs/estimation.md for the measurements).
+ADJOINT_DEFAULT_SCALING = "sum"
 
 
 def project_simplex(v: NDArray, total: float) -> NDArray:
@@ -79,7 +90,7 @@ class AdjointEstimator:
         cells: The observed cells of O.
         taus: Snapshot times after T1, ascending, ≥ 0.
         diffusivity: d of the dispersion phase.
-        lam: λ > 0 (integral scaling; the paper's value 0.1 by default).
+        lam: λ > 0 (the paper's value 0.1 by default), in the reading ``scaling``.
         time_step: Largest implicit-Euler step; each snapshot interval is split into
             equal steps no longer than this.
         refine: Finite-difference cells per reconstruction cell (by default the
@@ -89,6 +100,15 @@ class AdjointEstimator:
             partition, by default).
         max_iter: Iteration cap of the projected gradient.
         tol: Stop when ‖u_{k+1} − u_k‖ ≤ tol · ‖u_k‖ (L² norms).
+        scaling: How the paper's ‖y − ŷ‖²₂ + λ‖u_T‖²₂ is read, one of
+            :data:`~swarm_envs.estimation.objective.SCALINGS` (see
+            :func:`~swarm_envs.estimation.objective.scaling_weights`); by default
+            :data:`ADJOINT_DEFAULT_SCALING`, the reading that reproduces the
+            paper's claims best.
+        n_agents: N, needed by the ``"counts"`` scaling only.
+        solver: ``"pgd"`` (the paper's projected gradient, fixed step 1/L) or
+            ``"fista"`` (the same projection with Nesterov momentum: the same
+            minimiser in far fewer iterations when λ is small).
         projection: ``"nonnegative"`` (the paper's u_T ≥ 0) or ``"simplex"``
             (u_T ≥ 0 and ∫u_T = 1, the fast estimator's constraint set).
 
@@ -111,6 +131,9 @@ class AdjointEstimator:
         max_iter: int = 5000,
         tol: float = 1e-6,
         projection: str = "nonnegative",
+        scaling: str = ADJOINT_DEFAULT_SCALING,
+        n_agents: int | None = None,
+        solver: str = "pgd",
     ) -> None:
         self.taus = check_setup(grid, cells, taus, diffusivity)
         if grid.dim != 1:
@@ -130,7 +153,14 @@ class AdjointEstimator:
             raise ValueError(
                 f"projection must be one of {PROJECTIONS}, got {projection!r}"
             )
+        if scaling not in SCALINGS:
+            raise ValueError(f"scaling must be one of {SCALINGS}, got {scaling!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         t0 = time.perf_counter()
+        self.scaling = scaling
+        self.solver = solver
+        self.n_agents = None if n_agents is None else int(n_agents)
         self.grid = grid
         self.cells = cells
         self.diffusivity = float(diffusivity)
@@ -174,9 +204,14 @@ class AdjointEstimator:
                     self.n_fd, length, self.diffusivity, key
                 )
             self._interval_stepper.append(self._steppers[key])
-        self.weights = trapezoid_weights(self.taus)
         self._vol_o = cells.cell_volume
         self._vol_c = grid.cell_volume
+        self.weights, self.penalty_weight = scaling_weights(
+            scaling, self.taus, self._vol_o, self._vol_c, n_agents
+        )
+        # L² gradient of Σ α_k res² with respect to u: jumps 2 α_k / |ω| per snapshot.
+        self._jumps = 2.0 * self.weights / self._vol_o
+        self._pen = self.lam * self.penalty_weight / self._vol_c
         self.lipschitz = self._lipschitz()
         self.setup_seconds = time.perf_counter() - t0
 
@@ -210,10 +245,10 @@ class AdjointEstimator:
 
     def _adjoint(self, residual: NDArray) -> NDArray:
         """p(T1) restricted to the grid (cell means) for residuals (K, n_obs)."""
-        p = 2.0 * self.weights[-1] * self._observe_adjoint(residual[-1])
+        p = self._jumps[-1] * self._observe_adjoint(residual[-1])
         for k in range(self.taus.size - 2, -1, -1):
             p = self._interval_stepper[k].step(p, int(self._substeps[k]))
-            p = p + 2.0 * self.weights[k] * self._observe_adjoint(residual[k])
+            p = p + self._jumps[k] * self._observe_adjoint(residual[k])
         return p.reshape(-1, self._r).mean(axis=1)
 
     def objective_and_gradient(
@@ -222,9 +257,9 @@ class AdjointEstimator:
         """J(u) and its L² gradient on the grid, for observed densities (K, n_obs)."""
         u = np.asarray(density, dtype=np.float64)
         res = self.forward(u) - data
-        j = float((self.weights[:, None] * res**2).sum() * self._vol_o)
-        j += self.lam * float((u**2).sum() * self._vol_c)
-        g = self._adjoint(res) + 2.0 * self.lam * u
+        j = float((self.weights[:, None] * res**2).sum())
+        j += self.lam * self.penalty_weight * float((u**2).sum())
+        g = self._adjoint(res) + 2.0 * self._pen * u
         return j, g
 
     def _lipschitz(self, n_iter: int = 30) -> float:
@@ -238,7 +273,7 @@ class AdjointEstimator:
             hv = self._adjoint(self.forward(v))  # = 2 A*A v
             norm = float(np.sqrt((hv**2).sum() * self._vol_c))
             v = hv
-        return 1.05 * norm + 2.0 * self.lam
+        return 1.05 * norm + 2.0 * self._pen
 
     def _project(self, u: NDArray) -> NDArray:
         if self.projection == "nonnegative":
@@ -256,14 +291,22 @@ class AdjointEstimator:
 
         Args:
             fractions: y_ω(t_k), shape (K, n_obs).
-            n_agents: Unused (the λ is fixed); accepted for a common interface.
+            n_agents: N; only checked against the estimator's (``"counts"``).
             initial: Starting density on the grid (uniform by default).
 
         Returns:
             The :class:`EstimationResult`; ``info`` holds ``iterations``,
             ``converged``, ``objective_history`` and ``seconds``.
         """
-        del n_agents
+        if (
+            self.scaling == "counts"
+            and n_agents is not None
+            and int(n_agents) != self.n_agents
+        ):
+            raise ValueError(
+                f"n_agents = {n_agents} differs from the N = {self.n_agents} this "
+                "'counts'-scaled estimator was built for"
+            )
         t0 = time.perf_counter()
         y = check_fractions(fractions, self.taus.size, self.cells.n_cells)
         data = y / self._vol_o
@@ -279,18 +322,26 @@ class AdjointEstimator:
         history = []
         converged = False
         it = 0
+        v, t_mom = u.copy(), 1.0  # FISTA's extrapolated point and momentum
         for it in range(1, self.max_iter + 1):  # noqa: B007 - reported below
-            j, g = self.objective_and_gradient(u, data)
+            if self.solver == "pgd":
+                j, g = self.objective_and_gradient(u, data)
+                new = self._project(u - step * g)
+            else:
+                j, g = self.objective_and_gradient(v, data)
+                new = self._project(v - step * g)
+                t_new = 0.5 * (1.0 + np.sqrt(1.0 + 4.0 * t_mom**2))
+                v = new + ((t_mom - 1.0) / t_new) * (new - u)
+                t_mom = t_new
             history.append(j)
-            new = self._project(u - step * g)
             change = np.sqrt(((new - u) ** 2).sum())
             u = new
             if change <= self.tol * max(np.sqrt((u**2).sum()), 1e-300):
                 converged = True
                 break
         res = self.forward(u) - data
-        misfit = float((self.weights[:, None] * res**2).sum() * self._vol_o)
-        penalty = float((u**2).sum() * self._vol_c)
+        misfit = float((self.weights[:, None] * res**2).sum())
+        penalty = self.penalty_weight * float((u**2).sum())
         mass = float(u.sum() * self._vol_c)
         u_out = u / mass if mass > 0 else np.full_like(u, 1.0 / omega)
         return EstimationResult(

@@ -25,7 +25,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["EstimationResult", "check_fractions", "trapezoid_weights"]
+__all__ = [
+    "SCALINGS",
+    "EstimationResult",
+    "check_fractions",
+    "scaling_weights",
+    "trapezoid_weights",
+]
+
+# Readings of the paper's "‖y − ŷ‖²₂ + λ‖u_T‖²₂" (see :func:`scaling_weights`).
+SCALINGS = ("integral", "sum", "fractions", "counts")
 
 
 def trapezoid_weights(times: ArrayLike) -> NDArray[np.float64]:
@@ -45,6 +54,65 @@ def trapezoid_weights(times: ArrayLike) -> NDArray[np.float64]:
     w[:-1] += dt / 2
     w[1:] += dt / 2
     return w
+
+
+def scaling_weights(
+    scaling: str,
+    taus: ArrayLike,
+    obs_volume: float,
+    grid_volume: float,
+    n_agents: int | None = None,
+) -> tuple[NDArray[np.float64], float]:
+    """Snapshot weights and penalty weight of one reading of the paper's objective.
+
+    Every reading is written in the same variables — the model's cell averages
+    ⟨u(t_k)⟩_ω and the observed densities ŷ_ω = y_ω/|ω| on each observed cell, the
+    density values u_j on the reconstruction cells — as
+
+        J = Σ_k α_k Σ_ω (⟨u(t_k)⟩_ω − ŷ_ω(t_k))² + λ β Σ_j u_j²,
+
+    and the readings differ only in (α_k, β):
+
+    * ``"integral"``: the L²(T1, T2; L²(O)) and L²(Ω) norms, α_k = w_k |ω|
+      (trapezoid weights w_k), β = |c|; λ does not depend on the number of snapshots
+      or cells;
+    * ``"sum"``: a plain sum over snapshots × cells of the density misfit and of
+      the squared coefficients of u_T, α_k = 1, β = 1;
+    * ``"fractions"``: a plain sum of the misfit in fractions y_ω (= |ω| ŷ_ω),
+      α_k = |ω|², β = 1;
+    * ``"counts"``: a plain sum of the misfit in agent counts (N y_ω),
+      α_k = N² |ω|², β = 1 (needs N).
+
+    Args:
+        scaling: One of :data:`SCALINGS`.
+        taus: Snapshot times after T1 (K,).
+        obs_volume: |ω|.
+        grid_volume: |c|, the volume of a reconstruction cell.
+        n_agents: N (``"counts"`` only).
+
+    Returns:
+        (α (K,), β).
+
+    Raises:
+        ValueError: On an unknown scaling, or ``"counts"`` without N.
+    """
+    ts = np.asarray(taus, dtype=np.float64)
+    if scaling == "integral":
+        return trapezoid_weights(ts) * obs_volume, float(grid_volume)
+    if scaling == "sum":
+        return np.ones(ts.size), 1.0
+    if scaling == "fractions":
+        return np.full(ts.size, obs_volume**2), 1.0
+    if scaling == "counts":
+        if n_agents is None or not (
+            isinstance(n_agents, int | np.integer) and n_agents >= 1
+        ):
+            raise ValueError(
+                f"the 'counts' scaling needs n_agents, a positive integer, got "
+                f"{n_agents!r}"
+            )
+        return np.full(ts.size, (float(n_agents) * obs_volume) ** 2), 1.0
+    raise ValueError(f"scaling must be one of {SCALINGS}, got {scaling!r}")
 
 
 def check_fractions(fractions: ArrayLike, n_times: int, n_cells: int) -> NDArray:
@@ -79,8 +147,10 @@ class EstimationResult:
         misfit: ‖Cu − ŷ‖² of the minimiser (the discretised time–space integral).
         penalty: ‖u‖²_{L²(Ω)} of the minimiser (which, with the constraint u ≥ 0
             alone, may have mass below 1 before ``density`` is normalised).
-        method: ``"spectral"`` or ``"adjoint"``.
+        method: ``"spectral"``, ``"adjoint"`` or ``"identification"``.
         info: Method-specific details (λ-rule curve, iterations, …).
+        std: Per-cell standard deviation of ``probabilities`` (n_cells,), where the
+            estimator provides one (the Gaussian posterior), else None.
     """
 
     probabilities: NDArray[np.float64]
@@ -90,6 +160,7 @@ class EstimationResult:
     penalty: float
     method: str
     info: dict[str, Any] = field(default_factory=dict)
+    std: NDArray[np.float64] | None = None
 
     @property
     def objective(self) -> float:

@@ -21,7 +21,24 @@ mass constraint but without the sign constraint:
 * ``"discrepancy"`` — Morozov's principle: ‖r_λ‖² = τ δ², with the multinomial noise
   level δ² = Σ_k w_k Σ_ω y_ω(1 − y_ω) / (N |ω|) (needs N);
 * ``"lcurve"`` — the corner (maximum curvature) of (log ‖r_λ‖, log ‖u_λ − ū‖);
+* ``"evidence"`` — the marginal likelihood of the Gaussian model (prior and white
+  noise of unknown level), maximised in closed form over the noise level and λ;
 * a number — a fixed λ (the paper used 0.1).
+
+**Priors.** ``prior="l2"`` is the paper's ‖u‖²_{L²}. ``"h1"`` and ``"h2"`` weigh the
+cosine coefficients a_n = ∫u φ_n of u by the Laplacian's eigenvalues,
+Σ_n μ_n^s a_n² with μ_n = Σ_axes (n π / L)², s = 1 (‖∇u‖², the H¹ seminorm) or s = 2
+(‖Δu‖²): a smoothness prior matched to the heat semigroup, whose mode n is damped by
+exp(−d μ_n τ) in the data. On the grid the coefficients are those of the discrete
+cosine transform of the cell values. The constant mode is not penalised; the mass
+constraint fixes it.
+
+**Error bars.** With the prior read as a Gaussian (z ~ N(0, σ²/λ I) in the whitened
+coefficients) and the data noise as white with the level σ² that maximises the
+evidence, the posterior of the linear problem (mass constraint, no sign constraint)
+is Gaussian; :meth:`SpectralEstimator.fit` returns its per-cell standard deviation
+of the cell probabilities in ``EstimationResult.std``, widened by ``std_inflation``
+(see docs/estimation.md for its calibration).
 """
 
 from __future__ import annotations
@@ -35,17 +52,91 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.estimation.data import ObservedCells
-from swarm_envs.estimation.heat import heat_forward_matrix
+from swarm_envs.estimation.heat import heat_forward_matrix, heat_transfer
 from swarm_envs.estimation.objective import (
     EstimationResult,
     check_fractions,
-    trapezoid_weights,
+    scaling_weights,
 )
 
-__all__ = ["CONSTRAINTS", "LAMBDA_RULES", "SpectralEstimator", "check_lambda"]
+__all__ = [
+    "CONSTRAINTS",
+    "LAMBDA_RULES",
+    "PRIORS",
+    "SpectralEstimator",
+    "check_lambda",
+    "cosine_basis",
+    "prior_weights",
+]
 
-LAMBDA_RULES = ("gcv", "discrepancy", "lcurve")
+LAMBDA_RULES = ("gcv", "discrepancy", "lcurve", "evidence")
 CONSTRAINTS = ("simplex", "nonnegative")
+PRIORS = ("l2", "h1", "h2")
+_PRIOR_POWER = {"l2": 0, "h1": 1, "h2": 2}
+
+
+def _dct_matrix(n: int) -> NDArray[np.float64]:
+    """Orthonormal DCT-II basis on n cells: column m is the discrete cosine mode m."""
+    j = np.arange(n)[:, None] + 0.5
+    m = np.arange(n)[None, :]
+    out = np.cos(np.pi * m * j / n) * np.sqrt(2.0 / n)
+    out[:, 0] = 1.0 / np.sqrt(n)
+    return out
+
+
+def cosine_basis(grid: CellGrid) -> NDArray[np.float64]:
+    """Orthonormal discrete cosine modes on the cells of a grid (n_cells × n_cells).
+
+    Column order is C order over the per-axis mode numbers (mode 0 = constant first).
+    """
+    out = _dct_matrix(grid.shape[0])
+    for n in grid.shape[1:]:
+        out = np.kron(out, _dct_matrix(n))
+    return out
+
+
+def prior_weights(grid: CellGrid, prior: str) -> NDArray[np.float64]:
+    """Penalty weight μ_n^s of each cosine mode (C order), μ_n the eigenvalue of −Δ."""
+    if prior not in PRIORS:
+        raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
+    power = _PRIOR_POWER[prior]
+    if power == 0:
+        return np.ones(grid.n_cells)
+    mu = np.zeros(())
+    for n, length in zip(grid.shape, grid.box.lengths):
+        mu = np.add.outer(mu, (np.arange(n) * np.pi / length) ** 2)
+    return mu.ravel() ** power
+
+
+def observed_transfer(
+    cells: CellGrid, domain: Any, taus: ArrayLike, diffusivity: float
+) -> NDArray[np.float64]:
+    """Probabilities T(τ)[i, j] that an agent uniform in cell j is in cell i after τ.
+
+    The cells lie in a sub-box of the domain (the walls are the domain's); the
+    result is the product over the axes of the 1-D transfer matrices.
+
+    Returns:
+        Array (K, n_cells, n_cells).
+    """
+    per_axis = [
+        heat_transfer(
+            cells.edges(a),
+            cells.edges(a),
+            domain.low[a],
+            domain.lengths[a],
+            taus,
+            diffusivity,
+        )
+        for a in range(cells.dim)
+    ]
+    out = per_axis[0]
+    for t in per_axis[1:]:
+        k = out.shape[0]
+        out = np.einsum("kij,kab->kiajb", out, t).reshape(
+            k, out.shape[1] * t.shape[1], out.shape[2] * t.shape[2]
+        )
+    return out
 
 
 def check_lambda(lam: str | float) -> str | float:
@@ -124,12 +215,28 @@ class SpectralEstimator:
         cells: ObservedCells,
         taus: ArrayLike,
         diffusivity: float,
-        lam: str | float = "lcurve",
+        lam: str | float = "evidence",
         lam_bounds: tuple[float, float] = (1e-8, 1e2),
         noise_factor: float = 1.0,
         constraint: str = "simplex",
+        prior: str = "h2",
+        scaling: str = "integral",
+        n_agents: int | None = None,
+        std_inflation: float = 1.0,
     ) -> None:
         self.taus = check_setup(grid, cells, taus, diffusivity)
+        if prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
+        if prior != "l2" and constraint != "simplex":
+            raise ValueError(
+                f"prior {prior!r} leaves the constant mode free: it needs "
+                "constraint='simplex' (mass one)"
+            )
+        if not (np.isfinite(std_inflation) and std_inflation > 0):
+            raise ValueError(f"std_inflation must be > 0, got {std_inflation!r}")
+        self.prior = prior
+        self.scaling = scaling
+        self.std_inflation = float(std_inflation)
         self.lam = check_lambda(lam)
         lo, hi = (float(v) for v in lam_bounds)
         if not (0 < lo < hi < np.inf):
@@ -152,27 +259,59 @@ class SpectralEstimator:
         self.forward = heat_forward_matrix(
             grid, cells.all_edges(), self.taus, diffusivity
         )
-        self.weights = trapezoid_weights(self.taus)
         n = grid.n_cells
         self._vol_c = grid.cell_volume
         self._vol_o = cells.cell_volume
-        self._row_scale = np.sqrt(self.weights)[:, None] * np.sqrt(self._vol_o)
+        alpha, beta = scaling_weights(
+            scaling, self.taus, self._vol_o, self._vol_c, n_agents
+        )
+        self.n_agents = None if n_agents is None else int(n_agents)
+        # Any reading is the integral one with rescaled rows and λ: rows sqrt(α_k),
+        # and λ β Σu² = (λ β / |c|) ‖s‖² with s = sqrt(|c|) u.
+        self.weights = alpha
+        self._lam_factor = beta / self._vol_c
+        self._row_scale = np.broadcast_to(
+            np.sqrt(alpha)[:, None], (self.taus.size, cells.n_cells)
+        )
         # Rows of A act on u; in s = sqrt(|c|) u the penalty is ‖s‖² and u ≥ 0 ⇔ s ≥ 0.
         a = (self.forward * self._row_scale[:, :, None]).reshape(-1, n)
         self.matrix = a
         self._q, self._r = np.linalg.qr(a / np.sqrt(self._vol_c))
         self._e = np.full(n, np.sqrt(self._vol_c))  # mass row in s: e·s = 1
         self._omega = n * self._vol_c  # |Ω|
+        # The penalty is ‖L s‖² with L = diag(sqrt(w)) Φᵀ (Φ the cosine modes; for
+        # the L² prior L = I). Mode 0 is the constant, ∝ e: the mass row fixes it.
+        if prior == "l2":
+            self._penalty_root = np.eye(n)
+        else:
+            w = prior_weights(grid, prior)
+            self._penalty_root = np.sqrt(w)[:, None] * cosine_basis(grid).T
         if constraint == "simplex":
             self._s0 = self._e / self._omega  # uniform density: min norm, mass 1
-            basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
-            z = basis[:, 1:]  # orthonormal complement of e
+            if prior == "l2":
+                basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
+                z = basis[:, 1:]  # orthonormal complement of e
+            else:  # whitened coordinates: s = s0 + Z z with penalty ‖z‖²
+                z = cosine_basis(grid)[:, 1:] / np.sqrt(w[1:])
         else:
             self._s0 = np.zeros(n)
             z = np.eye(n)
         self._z = z
         self._u, self._sv, self._vt = np.linalg.svd(self._r @ z, full_matrices=False)
         self._rs0 = self._r @ self._s0
+        self._zv = self._z @ self._vt.T  # posterior directions in s
+        # Heat transfer between the observed cells over ℓ snapshot intervals, for
+        # the count-noise covariance (equally spaced snapshots only).
+        gaps = np.diff(self.taus)
+        self._lags: NDArray[np.float64] | None = None
+        if gaps.size and np.allclose(gaps, gaps[0], rtol=1e-9, atol=0.0):
+            obs_grid = CellGrid(cells.region, cells.shape)
+            lag_taus = gaps[0] * np.arange(1, self.taus.size)
+            self._lags = np.stack(
+                [
+                    observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)
+                ]
+            )[0]
         self.setup_seconds = time.perf_counter() - t0
 
     # ----------------------------------------------------------------- data
@@ -187,11 +326,11 @@ class SpectralEstimator:
         return (y / self._vol_o * self._row_scale).ravel()
 
     def noise_level(self, fractions: ArrayLike, n_agents: int) -> float:
-        """δ² = Σ_k w_k Σ_ω y(1 − y) / (N |ω|): the expected ‖noise‖² (multinomial)."""
+        """δ² = Σ_k α_k Σ_ω y(1 − y) / (N |ω|²): the expected ‖noise‖² (multinomial)."""
         y = check_fractions(fractions, self.taus.size, self.cells.n_cells)
         if not (isinstance(n_agents, int | np.integer) and n_agents >= 1):
             raise ValueError(f"n_agents must be a positive integer, got {n_agents!r}")
-        var = y * (1 - y) / (n_agents * self._vol_o)
+        var = y * (1 - y) / (n_agents * self._vol_o**2)  # of the observed densities
         return float((self.weights[:, None] * var).sum())
 
     # ------------------------------------------------------- λ rule curves
@@ -202,12 +341,19 @@ class SpectralEstimator:
         beta = self._u.T @ c
         in2 = max(float(c @ c - beta @ beta), 0.0)
         s2 = self._sv**2
-        lam = np.asarray(lams, dtype=np.float64)[:, None]
+        # λ in the estimator's reading → λ of the whitened integral problem.
+        lam = np.asarray(lams, dtype=np.float64)[:, None] * self._lam_factor
         filt = lam / (s2 + lam)
         res2 = ((filt * beta) ** 2).sum(1) + in2 + out2
         norm2 = ((self._sv * beta / (s2 + lam)) ** 2).sum(1)
         dof = (s2 / (s2 + lam)).sum(1)
-        return {"res2": res2, "norm2": norm2, "dof": dof}
+        # Gaussian model b = M z + e, z ~ N(0, σ²/λ), e ~ N(0, σ²): with σ² at its
+        # maximum-likelihood value q/m, −2 log evidence = m log q + Σ log(1 + s²/λ)
+        # up to constants.
+        q = (beta**2 * filt).sum(1) + in2 + out2
+        m = self.n_rows
+        evid = m * np.log(np.maximum(q, 1e-300)) + np.log1p(s2 / lam).sum(1)
+        return {"res2": res2, "norm2": norm2, "dof": dof, "q": q, "evidence": evid}
 
     def choose_lambda(
         self, fractions: ArrayLike, n_agents: int | None = None, rule: str | None = None
@@ -264,6 +410,23 @@ class SpectralEstimator:
 
             root = so.brentq(gap, lo, hi, xtol=1e-6)
             return float(10.0**root), info
+        if rule == "evidence":
+            score = cur["evidence"]
+            i = int(np.argmin(score))
+
+            def neg_evidence(loglam: float) -> float:
+                return float(self._curves(b, np.array([10.0**loglam]))["evidence"][0])
+
+            a, c = grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]
+            lam = float(grid[i])
+            if a < c:
+                opt = so.minimize_scalar(
+                    neg_evidence, bounds=(np.log10(a), np.log10(c)), method="bounded"
+                )
+                if opt.fun <= score[i]:
+                    lam = float(10.0**opt.x)
+            info["score"] = score
+            return lam, info
         # L-curve: maximum signed curvature of (log ‖r‖, log ‖v‖) in t = log λ.
         x = 0.5 * np.log(np.maximum(cur["res2"], 1e-300))
         y = 0.5 * np.log(np.maximum(cur["norm2"], 1e-300))
@@ -287,12 +450,13 @@ class SpectralEstimator:
         b = self.data_vector(fractions)
         n = self.grid.n_cells
         qb = self._q.T @ b
+        pen = np.sqrt(lam * self._lam_factor) * self._penalty_root
         if self.constraint == "simplex":
-            mu = 1e3 * max(float(np.abs(self._r).max()), np.sqrt(lam), 1.0)
-            mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n), mu * self._e[None, :]])
+            mu = 1e3 * max(float(np.abs(self._r).max()), float(np.abs(pen).max()), 1.0)
+            mat = np.vstack([self._r, pen, mu * self._e[None, :]])
             rhs = np.concatenate([qb, np.zeros(n), [mu]])
         else:
-            mat = np.vstack([self._r, np.sqrt(lam) * np.eye(n)])
+            mat = np.vstack([self._r, pen])
             rhs = np.concatenate([qb, np.zeros(n)])
         s, _ = so.nnls(mat, rhs, maxiter=50 * n)
         u = s / np.sqrt(self._vol_c)
@@ -326,20 +490,93 @@ class SpectralEstimator:
         u = u_min / mass if mass > 0 else np.full(u_min.size, 1.0 / self._omega)
         b = self.data_vector(fractions)
         r = self.matrix @ u_min - b
+        std, sigma2 = self.posterior_std(b, lam_v, u, n_agents)
         info["seconds"] = time.perf_counter() - t0
         info["mass_before_normalising"] = mass
+        info["noise_variance"] = sigma2
         return EstimationResult(
             probabilities=u * self._vol_c,
             density=u,
             lam=lam_v,
             misfit=float(r @ r),
-            penalty=float((u_min**2).sum() * self._vol_c),
+            penalty=self.penalty(u_min),
             method=self.method,
             info=info,
+            std=std,
         )
 
+    def posterior_std(
+        self,
+        b: NDArray[np.float64],
+        lam: float,
+        density: NDArray[np.float64] | None = None,
+        n_agents: int | None = None,
+    ) -> tuple[NDArray[np.float64], float]:
+        """Per-cell posterior std of the cell probabilities, and the noise level σ².
+
+        The linear-Gaussian posterior of the problem without the sign constraint,
+        cov(z) = σ² (MᵀM + λI)⁻¹ in the whitened coefficients, is the sum of a
+        prior (smoothing-bias) part σ²/λ · V diag(λ²/(s² + λ)²) Vᵀ and a noise part
+        σ² V diag(s²/(s² + λ)²) Vᵀ; σ² = q(λ)/m is the maximum-likelihood noise
+        level (see the module docstring). With ``density`` and ``n_agents`` (and
+        equally spaced snapshots) the noise part is instead the exact covariance of
+        the linear estimate under the count noise of N independent agents started
+        from ``density``, whose snapshots are correlated in time (an agent seen in
+        a cell is likely seen nearby at the next snapshot); the white-noise part
+        under-covers. The result is multiplied by ``std_inflation``.
+
+        Args:
+            b: The weighted data vector (:meth:`data_vector`).
+            lam: λ in the estimator's reading.
+            density: The estimated density at T1 (plugged into the noise model).
+            n_agents: N.
+        """
+        cur = self._curves(b, np.array([lam]))
+        sigma2 = float(cur["q"][0]) / self.n_rows
+        lam_eff = lam * self._lam_factor
+        s2 = self._sv**2
+        bias = (self._zv**2 * (lam_eff / (s2 + lam_eff) ** 2)).sum(1) * sigma2
+        if density is None or n_agents is None or self._lags is None:
+            noise = (self._zv**2 * (s2 / (s2 + lam_eff) ** 2)).sum(1) * sigma2
+        else:
+            noise = self._agent_noise(lam_eff, density, int(n_agents))
+        var = (bias + noise) * self._vol_c
+        return self.std_inflation * np.sqrt(var), sigma2
+
+    def _agent_noise(
+        self, lam_eff: float, density: NDArray[np.float64], n_agents: int
+    ) -> NDArray[np.float64]:
+        """diag(G Σ Gᵀ) in s for the linear estimate s = G b, Σ the count noise.
+
+        An agent is in cell j at t_k with probability m_k(j) (the model's fractions
+        from ``density``) and, given that, in cell i at t_{k+ℓ} with probability
+        T_ℓ[i, j] (the heat transfer between observed cells over ℓ intervals, the
+        agent taken uniform in its cell). So the fractions have covariance
+        (P − m mᵀ)/N with P[(k, j), (k + ℓ, i)] = m_k(j) T_ℓ[i, j].
+        """
+        k, n_obs = self.taus.size, self.cells.n_cells
+        m = np.clip(
+            np.einsum("kin,n->ki", self.forward, density) * self._vol_o, 0.0, 1.0
+        )
+        # G = Z V diag(s/(s² + λ)) Uᵀ Qᵀ, acting on b = sqrt(α_k) y / |ω|.
+        filt = self._sv / (self._sv**2 + lam_eff)
+        g = (self._zv * filt) @ self._u.T @ self._q.T  # (n, m)
+        h = g.reshape(-1, k, n_obs) * (self._row_scale / self._vol_o)[None]
+        out = np.einsum("akj,kj,akj->a", h, m, h)  # lag 0: diag(m_k)
+        for lag in range(1, k):  # snapshot lags, not agents
+            hm = h[:, : k - lag] * m[None, : k - lag]
+            ht = h[:, lag:] @ self._lags[lag - 1]  # Σ_i h[i] T[i, j]
+            out += 2.0 * np.einsum("akj,akj->a", hm, ht)
+        hm_all = np.einsum("akj,kj->a", h, m)
+        return (out - hm_all**2) / n_agents
+
+    def penalty(self, density: ArrayLike) -> float:
+        """The penalty term (without λ) of a density, in the estimator's reading."""
+        s = np.asarray(density, dtype=np.float64) * np.sqrt(self._vol_c)
+        return float(self._lam_factor * ((self._penalty_root @ s) ** 2).sum())
+
     def objective(self, density: ArrayLike, fractions: ArrayLike, lam: float) -> float:
-        """J(u) = ‖Au − b‖² + λ‖u‖² for a density on the grid (exact forward map)."""
+        """J(u) = ‖Au − b‖² + λ · penalty(u) for a density on the grid."""
         u = np.asarray(density, dtype=np.float64)
         r = self.matrix @ u - self.data_vector(fractions)
-        return float(r @ r + lam * (u**2).sum() * self._vol_c)
+        return float(r @ r + lam * self.penalty(u))
