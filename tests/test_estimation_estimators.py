@@ -33,14 +33,18 @@ def uniform_error(field, grid):
 # ------------------------------------------------------------ noise-free data
 @pytest.mark.parametrize("name", ["sin", "quadratic"])
 @pytest.mark.parametrize("width", [0.1, 0.01])
-def test_spectral_recovers_mu_F_from_exact_data(name, width):
+@pytest.mark.parametrize(
+    ("prior", "rule"),
+    [("h2", "evidence"), ("h1", "evidence"), ("l2", "lcurve"), ("h2", "gcv")],
+)
+def test_spectral_recovers_mu_F_from_exact_data(name, width, prior, rule):
     f = as_field(name, dim=1)
     cells = ObservedCells(UNIT, (0.7, 1.0), width)
     taus = snapshot_times(0.5, 1.5, 50) - 0.5
-    est = SpectralEstimator(GRID, cells, taus, 0.1)
+    est = SpectralEstimator(GRID, cells, taus, 0.1, prior=prior, lam=rule)
     res = est.fit(exact_data(f, cells, taus))
     err = estimation_error(res.probabilities, f, GRID, relative=True)
-    # Measured 0.034 / 0.054 (sin) and 0.012 / 0.002 (quadratic); uniform: 0.43, 0.66.
+    # Measured ≤ 0.054 (sin) and ≤ 0.014 (quadratic) for all four; uniform: 0.43, 0.66.
     assert err < 0.07
     assert err < 0.15 * uniform_error(f, GRID)
     assert res.probabilities.min() >= 0
@@ -53,8 +57,8 @@ def test_both_estimators_agree_on_exact_data():
     taus = snapshot_times(0.5, 1.5, 10) - 0.5
     y = exact_data(f, cells, taus)
     lam = 1e-2
-    fast = SpectralEstimator(GRID, cells, taus, 0.1, lam=lam).fit(y)
     kw = dict(lam=lam, time_step=0.01, scaling="integral")
+    fast = SpectralEstimator(GRID, cells, taus, 0.1, lam=lam, prior="l2").fit(y)
     slow = AdjointEstimator(GRID, cells, taus, 0.1, projection="simplex", **kw).fit(y)
     paper = AdjointEstimator(GRID, cells, taus, 0.1, **kw).fit(y)
     assert slow.info["converged"] and paper.info["converged"]
@@ -65,7 +69,9 @@ def test_both_estimators_agree_on_exact_data():
     assert estimation_error(slow.probabilities, fast.probabilities, GRID, True) < 0.01
     assert slow.objective == pytest.approx(fast.objective, rel=0.02)
     # The paper's constraint set (u ≥ 0 only) in both.
-    free = SpectralEstimator(GRID, cells, taus, 0.1, lam=lam, constraint="nonnegative")
+    free = SpectralEstimator(
+        GRID, cells, taus, 0.1, lam=lam, constraint="nonnegative", prior="l2"
+    )
     fast_free = free.fit(y)
     assert (
         estimation_error(paper.probabilities, fast_free.probabilities, GRID, True)
@@ -83,7 +89,7 @@ def test_spectral_recovers_a_2d_field_from_a_corner():
     taus = snapshot_times(0.5, 1.5, 100) - 0.5
     y = exact_data(f, cells, taus, fine=CellGrid(f.domain, 64))
     res = SpectralEstimator(grid, cells, taus, 0.1).fit(y)
-    # Measured 0.10, against 0.57 for the uniform estimate.
+    # Measured 0.058 (H² prior, evidence), against 0.57 for the uniform estimate.
     assert estimation_error(res.probabilities, f, grid, relative=True) < 0.15
 
 
@@ -117,7 +123,7 @@ def test_spectral_solution_is_the_constrained_minimiser():
     rec = simulate_counts(
         f, 500, cell_width=0.1, n_snapshots=8, init="stationary", rng=2
     )
-    est = SpectralEstimator(grid, rec.cells, rec.taus, 0.1, lam=1e-3)
+    est = SpectralEstimator(grid, rec.cells, rec.taus, 0.1, lam=1e-3, prior="h1")
     u = est.fit(rec.fractions).density
     vol = grid.cell_volume
     ref = so.minimize(
@@ -147,12 +153,12 @@ def test_project_simplex():
 def test_lambda_rules_and_the_default_beats_the_papers_fixed_value():
     f = as_field("sin", dim=1)
     rec = simulate_counts(f, 1000, n_trials=4, init="stationary", rng=11)
-    est = SpectralEstimator(GRID, rec.cells, rec.taus, 0.1)
-    assert est.lam == "lcurve"
+    est = SpectralEstimator(GRID, rec.cells, rec.taus, 0.1, prior="l2")
+    assert SpectralEstimator(GRID, rec.cells, rec.taus, 0.1).lam == "evidence"
     errs = {"lcurve": [], 0.1: []}
     for i in range(4):
         y = rec.trial(i).fractions
-        for rule in ("gcv", "discrepancy", "lcurve"):
+        for rule in ("gcv", "discrepancy", "lcurve", "evidence"):
             lam, info = est.choose_lambda(y, 1000, rule)
             assert est.lam_bounds[0] <= lam <= est.lam_bounds[1]
             assert info["rule"] == rule

@@ -9,12 +9,18 @@ inverting the Neumann heat equation.
   (:func:`simulate_counts`, :class:`CountRecord`, :class:`ObservedCells`);
 * :mod:`~swarm_envs.estimation.heat` — the heat semigroup in the cosine basis and by
   images, and the finite-difference solver;
-* :class:`SpectralEstimator` — fast: one small NNLS in closed form, λ by a rule;
-* :class:`AdjointEstimator` — paper-faithful: adjoint gradient, projected gradient;
+* :class:`SpectralEstimator` — fast: one small NNLS with a smoothness prior in the
+  cosine basis, λ by the evidence, and per-cell error bars;
+* :class:`AdjointEstimator` — paper-faithful: adjoint gradient, projected gradient,
+  under a selectable reading of the paper's objective (:data:`SCALINGS`);
 * :func:`observer_policy` — either as a policy for ``swarm_envs/FieldEstimation-v0``.
 """
 
-from swarm_envs.estimation.adjoint import AdjointEstimator, project_simplex
+from swarm_envs.estimation.adjoint import (
+    ADJOINT_DEFAULT_SCALING,
+    AdjointEstimator,
+    project_simplex,
+)
 from swarm_envs.estimation.data import (
     INIT_CONDITIONS,
     CountRecord,
@@ -29,15 +35,28 @@ from swarm_envs.estimation.data import (
     simulate_counts,
     snapshot_times,
 )
-from swarm_envs.estimation.objective import EstimationResult, trapezoid_weights
+from swarm_envs.estimation.objective import (
+    SCALINGS,
+    EstimationResult,
+    scaling_weights,
+    trapezoid_weights,
+)
 from swarm_envs.estimation.policy import METHODS, ObserverPolicy, observer_policy
-from swarm_envs.estimation.spectral import CONSTRAINTS, LAMBDA_RULES, SpectralEstimator
+from swarm_envs.estimation.spectral import (
+    CONSTRAINTS,
+    LAMBDA_RULES,
+    PRIORS,
+    SpectralEstimator,
+)
 
 __all__ = [
+    "ADJOINT_DEFAULT_SCALING",
     "CONSTRAINTS",
     "INIT_CONDITIONS",
     "LAMBDA_RULES",
     "METHODS",
+    "PRIORS",
+    "SCALINGS",
     "AdjointEstimator",
     "CountRecord",
     "EstimationResult",
@@ -53,6 +72,7 @@ __all__ = [
     "phase1_gain",
     "project_simplex",
     "sample_density",
+    "scaling_weights",
     "simulate_counts",
     "snapshot_times",
     "trapezoid_weights",

@@ -58,6 +58,19 @@ class ObserverPolicy:
         span = float(self.times[-1] - self.times[0])
         self._tol = 1e-5 * max(span, abs(float(self.times[-1])), 1e-12)
 
+    @property
+    def std(self) -> NDArray[np.float64] | None:
+        """Per-cell standard deviation of the last estimate emitted (None before it).
+
+        Same cells and normalisation as the action of the last step (cell
+        probabilities over the reconstruction grid); a 90 % band is
+        ``action ± 1.645 std``. None also for estimators without error bars (the
+        adjoint).
+        """
+        if self.result is None or self.result.std is None:
+            return None
+        return np.asarray(self.result.std, dtype=np.float64)
+
     def reset(self) -> None:
         """Forget the episode's observations."""
         self._data[:] = np.nan
@@ -117,8 +130,9 @@ def observer_policy(
 
     Args:
         env: A ``FieldEstimationEnv`` (wrappers are looked through via ``unwrapped``).
-        method: ``"spectral"`` (fast; λ by the L-curve rule unless ``lam`` is given)
-            or ``"adjoint"`` (paper-faithful; 1-D; λ = 0.1 unless given).
+        method: ``"spectral"`` (fast; H² smoothness prior, λ by the evidence, error
+            bars in ``policy.std``) or ``"adjoint"`` (paper-faithful; 1-D; λ = 0.1
+            in the ``"sum"`` reading of the paper's objective unless given).
         **kwargs: Passed to :class:`SpectralEstimator` or :class:`AdjointEstimator`.
 
     Returns:
@@ -132,10 +146,14 @@ def observer_policy(
             )
     taus = np.asarray(base.times) - base.t1
     if method == "spectral":
+        if kwargs.get("scaling") == "counts":
+            kwargs.setdefault("n_agents", base.n_agents)
         est: SpectralEstimator | AdjointEstimator = SpectralEstimator(
             base.grid, base.cells, taus, base.diffusivity, **kwargs
         )
     elif method == "adjoint":
+        if kwargs.get("scaling") == "counts":
+            kwargs.setdefault("n_agents", base.n_agents)
         est = AdjointEstimator(base.grid, base.cells, taus, base.diffusivity, **kwargs)
     else:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")

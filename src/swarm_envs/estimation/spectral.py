@@ -191,12 +191,21 @@ class SpectralEstimator:
         cells: The observed cells of O.
         taus: Snapshot times after T1 (t_k − T1), ascending, ≥ 0.
         diffusivity: d of the dispersion phase.
-        lam: λ rule (``"gcv"``, ``"discrepancy"``, ``"lcurve"``) or a fixed λ > 0.
-        lam_bounds: Search range of the λ rules.
+        lam: λ rule (``"evidence"``, the default; ``"gcv"``, ``"discrepancy"``,
+            ``"lcurve"``) or a fixed λ > 0.
+        lam_bounds: Search range of the λ rules; by default (1e-8, 1e2) divided by
+            the largest and the smallest positive mode weight of the prior.
         noise_factor: τ of the discrepancy principle (target ‖r‖² = τ δ²).
         constraint: ``"simplex"`` (u ≥ 0 and ∫u = 1, the default) or
             ``"nonnegative"`` (u ≥ 0 only, the paper's constraint set; the estimate
             is normalised afterwards, as the adjoint estimator's is).
+        prior: ``"h2"`` (default: Σ μ_n² a_n², i.e. ‖Δu‖²), ``"h1"`` (‖∇u‖²) or
+            ``"l2"`` (the paper's ‖u‖²); see the module docstring.
+        scaling: Reading of the objective (see
+            :func:`~swarm_envs.estimation.objective.scaling_weights`); the λ rules
+            are insensitive to it, a fixed λ is not.
+        n_agents: N, for the ``"counts"`` scaling only.
+        std_inflation: Factor on the posterior standard deviation (1: as computed).
 
     Example:
         >>> from swarm_envs.core import as_field
@@ -216,7 +225,7 @@ class SpectralEstimator:
         taus: ArrayLike,
         diffusivity: float,
         lam: str | float = "evidence",
-        lam_bounds: tuple[float, float] = (1e-8, 1e2),
+        lam_bounds: tuple[float, float] | None = None,
         noise_factor: float = 1.0,
         constraint: str = "simplex",
         prior: str = "h2",
@@ -238,6 +247,10 @@ class SpectralEstimator:
         self.scaling = scaling
         self.std_inflation = float(std_inflation)
         self.lam = check_lambda(lam)
+        if lam_bounds is None:  # (1e-8, 1e2) relative to the prior's mode weights
+            w_all = prior_weights(grid, prior) if prior in PRIORS else np.ones(1)
+            w_pos = w_all[w_all > 0]
+            lam_bounds = (1e-8 / float(w_pos.max()), 1e2 / float(w_pos.min()))
         lo, hi = (float(v) for v in lam_bounds)
         if not (0 < lo < hi < np.inf):
             raise ValueError(
