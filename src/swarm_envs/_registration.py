@@ -15,6 +15,9 @@ def register_envs() -> None:
         "swarm_envs/FieldEstimation-v0": {
             "entry_point": "swarm_envs.envs.field_estimation:FieldEstimationEnv",
         },
+        "swarm_envs/FieldIdentification-v0": {
+            "entry_point": "swarm_envs.envs.field_identification:FieldIdentificationEnv",
+        },
         "swarm_envs/GraphCoverage-v0": {
             "entry_point": "swarm_envs.envs.graph_coverage:GraphCoverageEnv",
         },

@@ -13,6 +13,8 @@ inverting the Neumann heat equation.
   cosine basis, λ by the evidence, and per-cell error bars;
 * :class:`AdjointEstimator` — paper-faithful: adjoint gradient, projected gradient,
   under a selectable reading of the paper's objective (:data:`SCALINGS`);
+* :class:`IdentificationEstimator` — without T1: μ_F from the counts of a swarm
+  that runs the diffusion law throughout (:func:`simulate_law_counts`);
 * :func:`observer_policy` — either as a policy for ``swarm_envs/FieldEstimation-v0``.
 """
 
@@ -34,6 +36,10 @@ from swarm_envs.estimation.data import (
     sample_density,
     simulate_counts,
     snapshot_times,
+)
+from swarm_envs.estimation.identification import (
+    IdentificationEstimator,
+    simulate_law_counts,
 )
 from swarm_envs.estimation.objective import (
     SCALINGS,
@@ -60,6 +66,7 @@ __all__ = [
     "AdjointEstimator",
     "CountRecord",
     "EstimationResult",
+    "IdentificationEstimator",
     "LawTable",
     "ObservedCells",
     "ObserverPolicy",
@@ -74,6 +81,7 @@ __all__ = [
     "sample_density",
     "scaling_weights",
     "simulate_counts",
+    "simulate_law_counts",
     "snapshot_times",
     "trapezoid_weights",
 ]

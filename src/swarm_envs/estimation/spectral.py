@@ -321,9 +321,7 @@ class SpectralEstimator:
             obs_grid = CellGrid(cells.region, cells.shape)
             lag_taus = gaps[0] * np.arange(1, self.taus.size)
             self._lags = np.stack(
-                [
-                    observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)
-                ]
+                [observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)]
             )[0]
         self.setup_seconds = time.perf_counter() - t0
 
