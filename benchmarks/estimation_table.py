@@ -267,12 +267,289 @@ def plot_t1(study: dict, fig_dir: Path) -> Path:
     return path
 
 
+# ============================================================ issue 17 parts
+def claims(seeds: int) -> list[str]:
+    """The paper's three claims under each reading of its objective (λ = 0.1)."""
+    from swarm_envs.estimation import SCALINGS
+
+    ns = (100, 1000, 10000)
+    lines = [
+        "| F | reading | N = 100 coarse / fine | N = 1000 | N = 10⁴ | uniform | "
+        "fine beats coarse | error falls with N | 100 agents usable |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        uni = estimation_error(np.full(50, 0.02), f, grid, True)
+        err: dict = {}
+        for n in ns:
+            fine = simulate_counts(
+                f, n, cell_width=0.01, n_trials=seeds, rng=1000 + n, **SETTINGS
+            )
+            for width in WIDTHS:
+                rec = fine if width == 0.01 else fine.coarsen(width)
+                for sc in SCALINGS:
+                    est = SpectralEstimator(
+                        grid,
+                        rec.cells,
+                        rec.taus,
+                        rec.diffusivity,
+                        lam=0.1,
+                        constraint="nonnegative",
+                        prior="l2",
+                        scaling=sc,
+                        n_agents=n,
+                    )
+                    err[sc, n, width] = np.mean(
+                        [
+                            estimation_error(
+                                est.fit(rec.trial(i).fractions, n).probabilities,
+                                f,
+                                grid,
+                                True,
+                            )
+                            for i in range(seeds)
+                        ]
+                    )
+        for sc in SCALINGS:
+            fine_wins = sum(err[sc, n, 0.01] < err[sc, n, 0.1] for n in ns)
+            falls = sum(
+                err[sc, 100, w] > err[sc, 1000, w] > err[sc, 10000, w] for w in WIDTHS
+            )
+            usable = sum(err[sc, 100, w] < 0.75 * uni for w in WIDTHS)
+            cols = [f"{err[sc, n, 0.1]:.2f} / {err[sc, n, 0.01]:.2f}" for n in ns]
+            lines.append(
+                f"| {name} | {sc} | " + " | ".join(cols) + f" | {uni:.2f} | "
+                f"{fine_wins}/3 N | {falls}/2 widths | {usable}/2 widths |"
+            )
+            print(lines[-1], flush=True)
+    return lines
+
+
+def priors(seeds: int) -> list[str]:
+    """Priors × λ rules, error and 90 % band coverage, at the paper's settings."""
+    ns = (100, 1000, 10000)
+    combos = (("l2", "lcurve"), ("h1", "evidence"), ("h2", "gcv"), ("h2", "evidence"))
+    lines = [
+        "| F | cells | N | "
+        + " | ".join(f"{p}, {r}" for p, r in combos)
+        + " | coverage of the 90 % band (h2, evidence) | time per estimate "
+        "(with std) | all-Ω histogram at T1 |",
+        "|---|---|---|" + "---|" * (len(combos) + 3),
+    ]
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        p_true = f.cell_masses(grid)
+        for n in ns:
+            fine, x1 = simulate_counts(
+                f,
+                n,
+                cell_width=0.01,
+                n_trials=seeds,
+                rng=3000 + n,
+                return_swarm=True,
+                **SETTINGS,
+            )
+            hist = [
+                estimation_error(grid.fractions(x1[i][None])[0], f, grid, True)
+                for i in range(seeds)
+            ]
+            for width in WIDTHS:
+                rec = fine if width == 0.01 else fine.coarsen(width)
+                cols, inside, secs = [], [], []
+                for prior, rule in combos:
+                    est = SpectralEstimator(
+                        grid,
+                        rec.cells,
+                        rec.taus,
+                        rec.diffusivity,
+                        prior=prior,
+                        lam=rule,
+                    )
+                    e = []
+                    for i in range(seeds):
+                        t0 = time.perf_counter()
+                        r = est.fit(rec.trial(i).fractions, n)
+                        dt = time.perf_counter() - t0
+                        e.append(estimation_error(r.probabilities, f, grid, True))
+                        if (prior, rule) == ("h2", "evidence"):
+                            secs.append(dt)
+                            inside.append(
+                                np.abs(r.probabilities - p_true) <= 1.645 * r.std
+                            )
+                    cols.append(ms(e))
+                lines.append(
+                    f"| {name} | 1/{round(1 / width)} | {n} | "
+                    + " | ".join(cols)
+                    + f" | {np.mean(inside):.2f} | {1e3 * np.mean(secs):.0f} ms | "
+                    f"{ms(hist)} |"
+                )
+                print(lines[-1], flush=True)
+    return lines
+
+
+def identification(seeds: int, n: int) -> list[str]:
+    """Without T1 (law throughout, observe [0, T]) vs two-phase (T1 = T/2, observe
+    (T/2, T]) at equal total time T, and vs two-phase observing as long (T1 = 0.5)."""
+    from swarm_envs.estimation import IdentificationEstimator, simulate_law_counts
+
+    lines = [
+        "| F | T | without T1: observe [0, T] | two-phase: T1 = T/2, observe (T/2, T] "
+        "| two-phase: T1 = 0.5, observe (0.5, 0.5 + T] |",
+        "|---|---|---|---|---|",
+    ]
+    for name in FIELDS:
+        f = as_field(name, dim=1)
+        grid = CellGrid(f.domain, 50)
+        for t_end in (0.5, 1.0):
+            k = round(100 * t_end)
+            rec = simulate_law_counts(
+                f, n, t_end=t_end, dt=1e-4, n_snapshots=k, n_trials=seeds, rng=5
+            )
+            est = IdentificationEstimator(grid, rec.cells, rec.times)
+            e_id = [
+                estimation_error(
+                    est.fit(rec.trial(i).fractions).probabilities, f, grid, True
+                )
+                for i in range(seeds)
+            ]
+            cols = []
+            for t1 in (t_end / 2, 0.5):
+                kw = dict(
+                    SETTINGS, t1=t1, t2=t1 + (t_end - t_end / 2 if t1 != 0.5 else t_end)
+                )
+                kw["n_snapshots"] = max(1, round(100 * (kw["t2"] - t1)))
+                two = simulate_counts(
+                    f, n, cell_width=0.01, n_trials=seeds, rng=6, **kw
+                )
+                sp = SpectralEstimator(grid, two.cells, two.taus, two.diffusivity)
+                cols.append(
+                    ms(
+                        [
+                            estimation_error(
+                                sp.fit(two.trial(i).fractions, n).probabilities,
+                                f,
+                                grid,
+                                True,
+                            )
+                            for i in range(seeds)
+                        ]
+                    )
+                )
+            lines.append(f"| {name} | {t_end:g} | {ms(e_id)} | {cols[0]} | {cols[1]} |")
+            print(lines[-1], flush=True)
+    return lines
+
+
+def two_d(seeds: int) -> list[str]:
+    """2-D: error vs N, the sin field on the unit square, O the corner (0.7, 1)²."""
+    from swarm_envs.core import Box
+
+    f = as_field("sin", dim=2)
+    grid = CellGrid(f.domain, 16)
+    p_true = f.cell_masses(grid)
+    uni = estimation_error(np.full(grid.n_cells, 1 / grid.n_cells), f, grid, True)
+    lines = [
+        "| N | l2, L-curve | h2, evidence | coverage (h2) | all-Ω histogram at T1 | "
+        "uniform |",
+        "|---|---|---|---|---|---|",
+    ]
+    for n in (1000, 10000, 100000):
+        rec, x1 = simulate_counts(
+            f,
+            n,
+            observed=Box([0.7, 0.7], [1.0, 1.0]),
+            cell_width=0.05,
+            n_trials=seeds,
+            rng=9,
+            init="stationary",
+            return_swarm=True,
+            **dict(SETTINGS, dt=1e-3),
+        )
+        old = SpectralEstimator(
+            grid, rec.cells, rec.taus, 0.1, prior="l2", lam="lcurve"
+        )
+        new = SpectralEstimator(grid, rec.cells, rec.taus, 0.1)
+        e_old, e_new, inside = [], [], []
+        for i in range(seeds):
+            y = rec.trial(i).fractions
+            e_old.append(estimation_error(old.fit(y, n).probabilities, f, grid, True))
+            r = new.fit(y, n)
+            e_new.append(estimation_error(r.probabilities, f, grid, True))
+            inside.append(np.abs(r.probabilities - p_true) <= 1.645 * r.std)
+        hist = [
+            estimation_error(grid.fractions(x1[i][None])[0], f, grid, True)
+            for i in range(seeds)
+        ]
+        lines.append(
+            f"| {n} | {ms(e_old)} | {ms(e_new)} | {np.mean(inside):.2f} | "
+            f"{ms(hist)} | {uni:.2f} |"
+        )
+        print(lines[-1], flush=True)
+    return lines
+
+
+def run_parts(parts: list[str], seeds: int, out: Path) -> None:
+    """Run the issue-17 sections and write them to docs/estimation_findings.md."""
+    t0 = time.perf_counter()
+    md = ["# Field estimation: scalings, priors, error bars, no T1, 2-D", ""]
+    if "claims" in parts:
+        md += [
+            "## The paper's claims under each reading of its objective "
+            f"(exact minimiser, λ = 0.1, {seeds} seeds)",
+            "",
+            *claims(seeds),
+            "",
+        ]
+    if "priors" in parts:
+        md += [
+            f"## Priors and λ rules (relative L², {seeds} seeds)",
+            "",
+            *priors(seeds),
+            "",
+        ]
+    if "identification" in parts:
+        md += [
+            f"## Without T1 vs two-phase (N = 10⁴, cells 1/100, {seeds} seeds)",
+            "",
+            *identification(seeds, 10000),
+            "",
+        ]
+    if "2d" in parts:
+        md += [
+            f"## 2-D: error against N (sin, 16² cells, {seeds} seeds)",
+            "",
+            *two_d(seeds),
+            "",
+        ]
+    cmd = " ".join(["--part", *parts, "--seeds", str(seeds)])
+    md.append(
+        f"Produced by `python benchmarks/estimation_table.py {cmd}` in "
+        f"{time.perf_counter() - t0:.0f} s (a loaded 2-core machine)."
+    )
+    text = "\n".join(md) + "\n"
+    print(text)
+    name = "estimation_findings.md" if len(parts) == 4 else f"estimation_{parts[0]}.md"
+    (out / name).write_text(text, encoding="utf-8")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=10)
     parser.add_argument("--quick", action="store_true", help="3 seeds, N ≤ 1000")
     parser.add_argument("--out", type=Path, default=ROOT / "docs")
+    parser.add_argument(
+        "--part",
+        nargs="+",
+        choices=("claims", "priors", "identification", "2d"),
+        help="run only these issue-17 sections (written to docs/estimation_*.md)",
+    )
     args = parser.parse_args()
+    if args.part:
+        run_parts(args.part, args.seeds, args.out)
+        return
     seeds = 3 if args.quick else args.seeds
     ns = (100, 1000) if args.quick else (100, 1000, 10000)
     fig_dir = args.out / "figures"

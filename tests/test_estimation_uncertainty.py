@@ -67,7 +67,7 @@ def test_policy_std_after_the_last_step():
     assert policy.std is None  # nothing estimated yet
     done = False
     while not done:
-        obs, _, done, _, info = env.step(action)
+        obs, _, done, _, _ = env.step(action)
         action = policy(obs)
     assert policy.std is not None and policy.std.shape == action.shape
     assert np.all(policy.std > 0) and np.all(np.isfinite(policy.std))

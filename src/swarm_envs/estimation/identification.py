@@ -12,19 +12,22 @@ so the counts carry q — and hence F up to a constant, i.e. μ_F — through th
 transient, long before the swarm has converged. With the default gain c² = mean(F)
 q = 1 / (|Ω| μ_F); the estimator does not need c: it fits μ_F and a free scale.
 
-:class:`IdentificationEstimator` parameterises log μ_F by a few cosine modes
-(positivity and mass one are then automatic), solves the mean-field equation with
-zero-flux finite volumes exactly in time (the generator diag(q)^{1/2}-symmetrised
-and diagonalised once per evaluation), and fits the modes and the scale to the
-fractions by nonlinear least squares (``scipy.optimize.least_squares``) with a
-small H¹-type penalty on the modes. :func:`simulate_law_counts` produces the data.
+:class:`IdentificationEstimator` parameterises log μ_F — by its values on the
+reconstruction cells with a second-difference penalty (``basis="cells"``, the
+default), or by a few cosine modes with an H¹-type penalty (``basis="cosine"``:
+fewer parameters and faster, but log μ_F is steep where F is small and the modes
+resolve it poorly) — so that positivity and mass one are automatic. It solves the
+mean-field equation with zero-flux finite volumes exactly in time (the generator,
+diag(q)^{1/2}-symmetrised, is diagonalised once per evaluation) and fits the
+parameters and the scale to the fractions by nonlinear least squares
+(``scipy.optimize.least_squares``, finite-difference Jacobian). The penalty weight
+is fixed (``smoothing``), not chosen from the data. :func:`simulate_law_counts` produces the data.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from typing import Any
 
 import numpy as np
 import scipy.optimize as so
@@ -44,6 +47,7 @@ from swarm_envs.estimation.heat import neumann_laplacian
 from swarm_envs.estimation.objective import EstimationResult, check_fractions
 
 __all__ = [
+    "BASES",
     "IDENTIFICATION_INITS",
     "IdentificationEstimator",
     "initial_masses",
@@ -52,6 +56,8 @@ __all__ = [
 ]
 
 IDENTIFICATION_INITS = ("gaussian", "uniform")
+BASES = ("cells", "cosine")
+_DEFAULT_SMOOTHING = {"cells": 1e-3, "cosine": 1e-6}
 
 
 def initial_masses(
@@ -173,9 +179,11 @@ class IdentificationEstimator:
         times: Snapshot times t_0 = 0 < … < t_K (from the start of the law).
         init: The known start, ``"gaussian"`` or ``"uniform"``.
         init_std: Std of the Gaussian start (fraction of the side).
-        n_modes: Cosine modes of log μ_F (besides the constant).
-        smoothing: Weight of the penalty Σ_n (n π)² θ_n² on the modes, relative
-            to the misfit in fractions summed over snapshots and cells.
+        basis: ``"cells"`` (log μ_F on the reconstruction cells) or ``"cosine"``.
+        n_modes: Cosine modes of log μ_F (besides the constant), ``"cosine"`` only.
+        smoothing: Weight of the penalty — Σ_j (θ_{j−1} − 2θ_j + θ_{j+1})² for
+            ``"cells"``, Σ_n (n π)² θ_n² for ``"cosine"`` — relative to the misfit in
+            fractions summed over snapshots and cells (by default 1e-3 and 1e-6).
         min_cells: Smallest finite-volume grid of the mean-field model.
 
     Raises:
@@ -191,10 +199,15 @@ class IdentificationEstimator:
         times: ArrayLike,
         init: str = "gaussian",
         init_std: float = 0.1,
+        basis: str = "cells",
         n_modes: int = 20,
-        smoothing: float = 1e-6,
+        smoothing: float | None = None,
         min_cells: int = 100,
     ) -> None:
+        if basis not in BASES:
+            raise ValueError(f"basis must be one of {BASES}, got {basis!r}")
+        if smoothing is None:
+            smoothing = _DEFAULT_SMOOTHING[basis]
         if not isinstance(grid, CellGrid) or grid.dim != 1:
             raise ValueError("the identification estimator needs a 1-D CellGrid")
         if not isinstance(cells, ObservedCells) or cells.domain != grid.box:
@@ -207,7 +220,8 @@ class IdentificationEstimator:
         if not (np.isfinite(smoothing) and smoothing >= 0):
             raise ValueError(f"smoothing must be ≥ 0, got {smoothing!r}")
         self.grid, self.cells, self.times = grid, cells, ts
-        self.n_modes = int(n_modes)
+        self.basis = basis
+        self.n_modes = int(n_modes) if basis == "cosine" else grid.shape[0]
         self.smoothing = float(smoothing)
         r = _refine(grid, cells, min_cells)
         self._r = r
@@ -219,9 +233,15 @@ class IdentificationEstimator:
         fv = CellGrid(box, n)
         self._u0 = initial_masses(fv, init, init_std) / self._h  # density
         x = (fv.centers()[:, 0] - box.low[0]) / box.lengths[0]
-        k = np.arange(1, self.n_modes + 1)
-        self._basis = np.cos(np.pi * k[None, :] * x[:, None])  # (n, modes)
-        self._pen = np.sqrt(self.smoothing) * np.pi * k
+        if basis == "cosine":
+            k = np.arange(1, self.n_modes + 1)
+            self._basis = np.cos(np.pi * k[None, :] * x[:, None])  # (n, modes)
+            self._pen = np.sqrt(self.smoothing) * np.pi * np.diag(k.astype(float))
+        else:  # piecewise constant on the reconstruction cells
+            self._basis = np.repeat(np.eye(grid.shape[0]), r, axis=0)
+            self._pen = np.sqrt(self.smoothing) * np.diff(
+                np.eye(grid.shape[0]), 2, axis=0
+            )
         # Observation: the mass of each observed cell (sum of its FV cells).
         centers = fv.centers()[:, 0]
         lo = cells.region.low[0]
@@ -232,7 +252,7 @@ class IdentificationEstimator:
         self._omega = float(box.lengths[0])
 
     def density(self, theta: NDArray[np.float64]) -> NDArray[np.float64]:
-        """μ on the finite volumes for the mode coefficients θ (mass one)."""
+        """μ on the finite volumes for the parameters θ (mass one)."""
         g = self._basis @ theta
         mu = np.exp(g - g.max())
         return mu / (mu.sum() * self._h)
@@ -271,7 +291,7 @@ class IdentificationEstimator:
 
         def residual(p: NDArray) -> NDArray:
             r = (self.predict(p) - y).ravel()
-            return np.concatenate([r, self._pen * p[:-1]])
+            return np.concatenate([r, self._pen @ p[:-1]])
 
         p0 = np.zeros(self.n_modes + 1)
         sol = so.least_squares(residual, p0, method="trf", x_scale=1.0)
@@ -285,7 +305,7 @@ class IdentificationEstimator:
             density=probs / self.grid.cell_volume,
             lam=self.smoothing,
             misfit=float(r @ r),
-            penalty=float(((self._pen * sol.x[:-1]) ** 2).sum()),
+            penalty=float(((self._pen @ sol.x[:-1]) ** 2).sum()),
             method=self.method,
             info={
                 "scale": float(np.exp(sol.x[-1])),

@@ -21,8 +21,12 @@ mass constraint but without the sign constraint:
 * ``"discrepancy"`` — Morozov's principle: ‖r_λ‖² = τ δ², with the multinomial noise
   level δ² = Σ_k w_k Σ_ω y_ω(1 − y_ω) / (N |ω|) (needs N);
 * ``"lcurve"`` — the corner (maximum curvature) of (log ‖r_λ‖, log ‖u_λ − ū‖);
-* ``"evidence"`` — the marginal likelihood of the Gaussian model (prior and white
-  noise of unknown level), maximised in closed form over the noise level and λ;
+* ``"evidence"`` — the marginal likelihood of the Gaussian model: the prior and
+  white noise of unknown level (closed form in the SVD); given N (and equally spaced
+  snapshots), then refitted with the count noise of N independent agents along each
+  singular direction (see ``_correlated_evidence``): consecutive snapshots see the
+  same agents, so the noise along the smooth directions that carry the estimate is
+  larger than white noise of the same total, and the white evidence undersmooths;
 * a number — a fixed λ (the paper used 0.1).
 
 **Priors.** ``prior="l2"`` is the paper's ‖u‖²_{L²}. ``"h1"`` and ``"h2"`` weigh the
@@ -33,12 +37,13 @@ exp(−d μ_n τ) in the data. On the grid the coefficients are those of the dis
 cosine transform of the cell values. The constant mode is not penalised; the mass
 constraint fixes it.
 
-**Error bars.** With the prior read as a Gaussian (z ~ N(0, σ²/λ I) in the whitened
-coefficients) and the data noise as white with the level σ² that maximises the
-evidence, the posterior of the linear problem (mass constraint, no sign constraint)
-is Gaussian; :meth:`SpectralEstimator.fit` returns its per-cell standard deviation
-of the cell probabilities in ``EstimationResult.std``, widened by ``std_inflation``
-(see docs/estimation.md for its calibration).
+**Error bars.** With the prior read as a Gaussian (z ~ N(0, τ² I) in the whitened
+coefficients), the error of the linear estimate (mass constraint, no sign
+constraint) has a smoothing-bias part, from τ², and a noise part; with N given the
+noise part is the exact covariance of the estimate under the count noise of N
+independent agents (plugged in at the estimate), otherwise that of white noise.
+:meth:`SpectralEstimator.fit` returns the per-cell standard deviation of the cell
+probabilities in ``EstimationResult.std`` (times ``std_inflation``, 1 by default).
 """
 
 from __future__ import annotations
@@ -437,6 +442,8 @@ class SpectralEstimator:
                 if opt.fun <= score[i]:
                     lam = float(10.0**opt.x)
             info["score"] = score
+            if n_agents is not None and self._lags is not None:
+                return self._correlated_evidence(b, lam, int(n_agents), info)
             return lam, info
         # L-curve: maximum signed curvature of (log ‖r‖, log ‖v‖) in t = log λ.
         x = 0.5 * np.log(np.maximum(cur["res2"], 1e-300))
@@ -449,6 +456,52 @@ class SpectralEstimator:
         info["score"] = kappa
         return float(grid[int(np.argmax(kappa))]), info
 
+    def _correlated_evidence(
+        self, b: NDArray[np.float64], lam_white: float, n_agents: int, info: dict
+    ) -> tuple[float, dict[str, Any]]:
+        """The evidence with the count noise of N agents instead of white noise.
+
+        Along the i-th singular direction d_i of the problem the data component
+        β_i has variance τ² s_i² + v_i, v_i = d_iᵀ Σ_b d_i the count-noise variance
+        there (computed as in :meth:`posterior_std`, with the white-evidence fit as
+        the plug-in density). Agents seen at consecutive snapshots make v_i far
+        larger than the white σ² along the smooth directions that carry the
+        estimate, so the white evidence undersmooths. τ² maximises
+        Σ_i −log(τ² s_i² + v_i) − β_i²/(τ² s_i² + v_i); the single λ of the solver
+        is then the mean v_i over the resolved directions (s_i² τ² ≥ v_i) over τ².
+        """
+        lam_w = lam_white * self._lam_factor
+        pilot = self.solve_from_vector(b, lam_white)
+        dirs = (self._q @ self._u).T  # (r, m): the singular directions in b
+        v = self._count_noise(dirs, pilot, n_agents)
+        v = np.maximum(v, 1e-300)
+        beta = self._u.T @ (self._q.T @ b - self._rs0)
+        s2 = self._sv**2
+
+        def nll(log_tau2: float) -> float:
+            var = np.exp(log_tau2) * s2 + v
+            return float((np.log(var) + beta**2 / var).sum())
+
+        t0 = np.log(float(np.median(v)) / lam_w)
+        opt = so.minimize_scalar(nll, bounds=(t0 - 25, t0 + 25), method="bounded")
+        tau2 = float(np.exp(opt.x))
+        resolved = s2 * tau2 >= v
+        v_bar = float(v[resolved].mean() if resolved.any() else v.mean())
+        lo, hi = self.lam_bounds
+        lam = float(np.clip(v_bar / tau2 / self._lam_factor, lo, hi))
+        info.update(
+            rule="evidence",
+            noise="agents",
+            white_lam=lam_white,
+            prior_var=tau2,
+            noise_inflation=float(
+                np.median(v)
+                / (float(self._curves(b, np.array([lam_white]))["q"][0]) / self.n_rows)
+            ),
+        )
+        del lam_w
+        return lam, info
+
     # --------------------------------------------------------------- solve
     def solve(
         self, fractions: ArrayLike, lam: float, normalise: bool = True
@@ -458,7 +511,12 @@ class SpectralEstimator:
         With ``constraint="nonnegative"`` the minimiser's mass is free;
         ``normalise`` (default) rescales it to 1, otherwise it is returned as is.
         """
-        b = self.data_vector(fractions)
+        return self.solve_from_vector(self.data_vector(fractions), lam, normalise)
+
+    def solve_from_vector(
+        self, b: NDArray[np.float64], lam: float, normalise: bool = True
+    ) -> NDArray[np.float64]:
+        """:meth:`solve` for a weighted data vector b (:meth:`data_vector`)."""
         n = self.grid.n_cells
         qb = self._q.T @ b
         pen = np.sqrt(lam * self._lam_factor) * self._penalty_root
@@ -501,7 +559,7 @@ class SpectralEstimator:
         u = u_min / mass if mass > 0 else np.full(u_min.size, 1.0 / self._omega)
         b = self.data_vector(fractions)
         r = self.matrix @ u_min - b
-        std, sigma2 = self.posterior_std(b, lam_v, u, n_agents)
+        std, sigma2 = self.posterior_std(b, lam_v, u, n_agents, info.get("prior_var"))
         info["seconds"] = time.perf_counter() - t0
         info["mass_before_normalising"] = mass
         info["noise_variance"] = sigma2
@@ -522,6 +580,7 @@ class SpectralEstimator:
         lam: float,
         density: NDArray[np.float64] | None = None,
         n_agents: int | None = None,
+        prior_var: float | None = None,
     ) -> tuple[NDArray[np.float64], float]:
         """Per-cell posterior std of the cell probabilities, and the noise level σ².
 
@@ -541,12 +600,15 @@ class SpectralEstimator:
             lam: λ in the estimator's reading.
             density: The estimated density at T1 (plugged into the noise model).
             n_agents: N.
+            prior_var: τ², the prior variance of the whitened coefficients (by
+                default σ²/λ; the correlated evidence rule fits it directly).
         """
         cur = self._curves(b, np.array([lam]))
         sigma2 = float(cur["q"][0]) / self.n_rows
         lam_eff = lam * self._lam_factor
         s2 = self._sv**2
-        bias = (self._zv**2 * (lam_eff / (s2 + lam_eff) ** 2)).sum(1) * sigma2
+        tau2 = sigma2 / lam_eff if prior_var is None else float(prior_var)
+        bias = (self._zv**2 * (lam_eff**2 / (s2 + lam_eff) ** 2)).sum(1) * tau2
         if density is None or n_agents is None or self._lags is None:
             noise = (self._zv**2 * (s2 / (s2 + lam_eff) ** 2)).sum(1) * sigma2
         else:
@@ -565,13 +627,19 @@ class SpectralEstimator:
         agent taken uniform in its cell). So the fractions have covariance
         (P − m mᵀ)/N with P[(k, j), (k + ℓ, i)] = m_k(j) T_ℓ[i, j].
         """
+        # G = Z V diag(s/(s² + λ)) Uᵀ Qᵀ, acting on b = sqrt(α_k) y / |ω|.
+        filt = self._sv / (self._sv**2 + lam_eff)
+        g = (self._zv * filt) @ self._u.T @ self._q.T  # (n, m)
+        return self._count_noise(g, density, n_agents)
+
+    def _count_noise(
+        self, g: NDArray[np.float64], density: NDArray[np.float64], n_agents: int
+    ) -> NDArray[np.float64]:
+        """diag(g Σ_b gᵀ) for rows g (a, m) acting on b, Σ_b the count noise of b."""
         k, n_obs = self.taus.size, self.cells.n_cells
         m = np.clip(
             np.einsum("kin,n->ki", self.forward, density) * self._vol_o, 0.0, 1.0
         )
-        # G = Z V diag(s/(s² + λ)) Uᵀ Qᵀ, acting on b = sqrt(α_k) y / |ω|.
-        filt = self._sv / (self._sv**2 + lam_eff)
-        g = (self._zv * filt) @ self._u.T @ self._q.T  # (n, m)
         h = g.reshape(-1, k, n_obs) * (self._row_scale / self._vol_o)[None]
         out = np.einsum("akj,kj,akj->a", h, m, h)  # lag 0: diag(m_k)
         for lag in range(1, k):  # snapshot lags, not agents
