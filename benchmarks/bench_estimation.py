@@ -1,14 +1,17 @@
 """Fast (spectral) vs paper-faithful (adjoint) field estimation on the fine 1-D case.
 
 The paper's setting: F = c(sin πx + 0.01) on (0, 1), O = (0.7, 1) in cells of 1/100,
-N = 1000 agents, phase 1 from the paper's Gaussian under D = 1/sqrt(F) for T1 = 0.5
+N = 10⁴ agents (``--n``), phase 1 from the paper's Gaussian under D = 1/sqrt(F) for T1 = 0.5
 (Euler–Maruyama, dt = 1e-4), then d = 0.1 for one time unit, 101 snapshots, a
 50-cell reconstruction grid. For each seed both estimators get the same counts.
 
-Rows: the fast estimator's default (λ by the L-curve, u ≥ 0 and ∫u = 1) and the
-adjoint solver on that same problem (equal error); the fast solver on the paper's
+Rows: the fast estimator's default (H² prior, λ by the evidence with the agents'
+count noise, u ≥ 0 and ∫u = 1, with per-cell error bars), the same without N (white
+-noise evidence, no count-noise error bars), the old default (L² prior, L-curve) and
+the adjoint solver on that problem (equal error); the fast solver on the paper's
 problem (λ = 0.1, u ≥ 0 only) and the paper's method itself (adjoint, projected
-gradient onto u ≥ 0, λ = 0.1).
+gradient onto u ≥ 0, λ = 0.1), both in the adjoint's default reading ("sum") of the
+paper's objective.
 
 Times are per estimate (the setup — heat matrices, QR/SVD for the fast one; the
 implicit-Euler matrices and the power iteration for the adjoint — is reported apart;
@@ -17,7 +20,7 @@ it is paid once per setting). BLAS runs single-threaded for stable timings.
 Then the λ rules of the fast estimator (GCV, discrepancy, L-curve, the paper's 0.1
 and the per-trial best λ on a grid, an oracle) on the same data for N = 100 … 10⁴.
 
-    .venv/bin/python benchmarks/bench_estimation.py [--seeds 5]
+    .venv/bin/python benchmarks/bench_estimation.py [--seeds 5] [--n 10000] [--skip-rules]
 """
 
 from __future__ import annotations
@@ -47,22 +50,32 @@ def timed(fn, *args, **kwargs):
     return out, time.perf_counter() - t0
 
 
-def speed(seeds: int) -> None:
+def speed(seeds: int, n: int = 10000) -> None:
     f = as_field("sin", dim=1)
     grid = CellGrid(f.domain, 50)
-    n = 1000
     rec, sim_s = timed(simulate_counts, f, n, cell_width=0.01, n_trials=seeds, rng=2016)
     print(f"simulated {seeds} trials of N = {n} in {sim_s:.1f} s\n")
-    fast, fast_setup = timed(SpectralEstimator, grid, rec.cells, rec.taus, 0.1)
-    free = SpectralEstimator(grid, rec.cells, rec.taus, 0.1, constraint="nonnegative")
+    best, fast_setup = timed(SpectralEstimator, grid, rec.cells, rec.taus, 0.1)
+    fast = SpectralEstimator(grid, rec.cells, rec.taus, 0.1, prior="l2", lam="lcurve")
+    free = SpectralEstimator(
+        grid,
+        rec.cells,
+        rec.taus,
+        0.1,
+        constraint="nonnegative",
+        prior="l2",
+        scaling="sum",
+    )
     paper, paper_setup = timed(
         AdjointEstimator, grid, rec.cells, rec.taus, 0.1, lam=0.1
     )
     names = (
-        "fast: default (L-curve λ, u ≥ 0, ∫u = 1)",
+        "fast: old default (L² prior, L-curve λ, u ≥ 0, ∫u = 1)",
         "adjoint: the same problem (same λ, simplex projection)",
-        "fast: the paper's problem (λ = 0.1, u ≥ 0)",
-        "adjoint: the paper's method (λ = 0.1, u ≥ 0)",
+        "fast: the paper's problem (λ = 0.1, 'sum' reading, u ≥ 0)",
+        "adjoint: the paper's method (λ = 0.1, 'sum' reading, u ≥ 0)",
+        "fast: default (H² prior, evidence λ with N, error bars)",
+        "fast: default without N (white-noise evidence and error bars)",
     )
     rows: dict[str, list[tuple[float, float, int]]] = {k: [] for k in names}
     lams = []
@@ -90,6 +103,8 @@ def speed(seeds: int) -> None:
         add(names[1], *timed(same.fit, y))
         add(names[2], *timed(free.fit, y, n, lam=0.1))
         add(names[3], *timed(paper.fit, y))
+        add(names[4], *timed(best.fit, y, n))
+        add(names[5], *timed(best.fit, y))
     t_of = {k: np.mean([v[1] for v in vals]) for k, vals in rows.items()}
     print(
         f"Fine 1-D case (sin, N = {n}, cells 1/100, {seeds} seeds). Setup once per "
@@ -108,9 +123,10 @@ def speed(seeds: int) -> None:
     print(
         f"\nSpeed-ups per estimate: same problem {t_of[names[1]] / t_of[names[0]]:.0f}×, "
         f"the paper's problem {t_of[names[3]] / t_of[names[2]]:.0f}×, the paper's method "
-        f"against the fast default (lower error) {t_of[names[3]] / t_of[names[0]]:.0f}×."
+        f"against the fast default {t_of[names[3]] / t_of[names[4]]:.0f}× (with N and "
+        f"error bars) and {t_of[names[3]] / t_of[names[5]]:.0f}× (without)."
     )
-    total_fast = fast_setup + t_of[names[0]]
+    total_fast = fast_setup + t_of[names[4]]
     total_paper = paper_setup + t_of[names[3]]
     print(
         f"One estimate including the one-off setup: fast {1e3 * total_fast:.0f} ms, "
@@ -157,8 +173,12 @@ def rules(seeds: int) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5)
+    parser.add_argument("--n", type=int, default=10000, help="N of the speed table")
+    parser.add_argument("--skip-rules", action="store_true")
     args = parser.parse_args()
-    speed(args.seeds)
+    speed(args.seeds, args.n)
+    if args.skip_rules:
+        return
     rules(args.seeds)
 
 

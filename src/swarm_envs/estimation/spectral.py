@@ -57,7 +57,11 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.estimation.data import ObservedCells
-from swarm_envs.estimation.heat import heat_forward_matrix, heat_transfer
+from swarm_envs.estimation.heat import (
+    cosine_cell_integrals,
+    heat_forward_matrix,
+    heat_transfer,
+)
 from swarm_envs.estimation.objective import (
     EstimationResult,
     check_fractions,
@@ -328,6 +332,21 @@ class SpectralEstimator:
             self._lags = np.stack(
                 [observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)]
             )[0]
+        # In 1-D the same sums run over the cosine modes of T_ℓ = Σ_n ρ_n^ℓ c_n c_nᵀ
+        # / |ω| (ρ_n = exp(−d μ_n Δτ)), which turns the K² lag sum into K
+        # recursions per mode.
+        self._modal: tuple[NDArray, NDArray] | None = None
+        if (
+            self._lags is not None
+            and grid.dim == 1
+            and 4 * self._lags.shape[0] < self.taus.size * cells.n_cells
+        ):
+            length, low = float(grid.box.lengths[0]), float(grid.box.low[0])
+            rate = diffusivity * (np.pi / length) ** 2 * float(gaps[0])
+            n_modes = int(np.ceil(np.sqrt(39.2 / rate))) + 2  # ρ_n < 1e-17 beyond
+            c = cosine_cell_integrals(cells.edges(0), low, length, n_modes)
+            rho = np.exp(-rate * np.arange(n_modes) ** 2)
+            self._modal = (c, rho)
         self.setup_seconds = time.perf_counter() - t0
 
     # ----------------------------------------------------------------- data
@@ -642,6 +661,18 @@ class SpectralEstimator:
         )
         h = g.reshape(-1, k, n_obs) * (self._row_scale / self._vol_o)[None]
         out = np.einsum("akj,kj,akj->a", h, m, h)  # lag 0: diag(m_k)
+        if self._modal is not None:
+            c, rho = self._modal
+            x = ((h * m[None]) @ c.T) / self._vol_o
+            z = h @ c.T
+            acc = np.zeros((h.shape[0], rho.size))
+            tail = np.zeros_like(acc)  # S_k = Σ_{ℓ≥1} ρ^ℓ z_{k+ℓ}
+            for kk in range(k - 2, -1, -1):  # snapshots, not agents
+                tail = rho * (z[:, kk + 1] + tail)
+                acc += x[:, kk] * tail
+            out += 2.0 * acc.sum(1)
+            hm_all = np.einsum("akj,kj->a", h, m)
+            return (out - hm_all**2) / n_agents
         for lag in range(1, k):  # snapshot lags, not agents
             hm = h[:, : k - lag] * m[None, : k - lag]
             ht = h[:, lag:] @ self._lags[lag - 1]  # Σ_i h[i] T[i, j]
