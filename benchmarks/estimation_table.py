@@ -492,7 +492,7 @@ def two_d(seeds: int) -> list[str]:
 
 
 def run_parts(parts: list[str], seeds: int, out: Path) -> None:
-    """Run the issue-17 sections and write them to docs/estimation_findings.md."""
+    """Run the issue-17 sections and print them (docs/estimation.md quotes them)."""
     t0 = time.perf_counter()
     md = ["# Field estimation: scalings, priors, error bars, no T1, 2-D", ""]
     if "claims" in parts:
@@ -529,10 +529,7 @@ def run_parts(parts: list[str], seeds: int, out: Path) -> None:
         f"Produced by `python benchmarks/estimation_table.py {cmd}` in "
         f"{time.perf_counter() - t0:.0f} s (a loaded 2-core machine)."
     )
-    text = "\n".join(md) + "\n"
-    print(text)
-    name = "estimation_findings.md" if len(parts) == 4 else f"estimation_{parts[0]}.md"
-    (out / name).write_text(text, encoding="utf-8")
+    print("\n".join(md))
 
 
 def main() -> None:
@@ -544,7 +541,7 @@ def main() -> None:
         "--part",
         nargs="+",
         choices=("claims", "priors", "identification", "2d"),
-        help="run only these issue-17 sections (written to docs/estimation_*.md)",
+        help="run only these issue-17 sections and print them (see docs/estimation.md)",
     )
     args = parser.parse_args()
     if args.part:
