@@ -14,10 +14,12 @@ For each N and seed one swarm is simulated and observed in fine cells; the coars
 observer sees the same agents (counts summed over ten fine cells), so coarse and
 fine are compared on identical experiments.
 
-Estimators: the fast one (spectral, λ by the L-curve, u ≥ 0 and ∫u = 1), the
-paper-faithful one (adjoint + projected gradient onto u ≥ 0, λ = 0.1), and the fast
-solver on the paper's problem (λ = 0.1, u ≥ 0 only: the same minimiser as the
-adjoint's, up to its finite-difference error). "all-Ω
+Estimators: the fast one (spectral, H² prior, λ by the evidence with the agents'
+count noise, u ≥ 0 and ∫u = 1), the paper-faithful one (adjoint + projected gradient
+onto u ≥ 0, λ = 0.1) in the integral reading of the paper's objective (its "sum"
+reading, the adjoint's default, takes ~20 s per fine-cell fit), and the exact
+minimiser of the paper's problem in the "sum" reading (λ = 0.1, u ≥ 0 only: what
+``AdjointEstimator()`` converges to, see docs/estimation.md). "all-Ω
 histogram" is what an observer of the whole domain would get at T1 (the swarm's
 histogram on the 50 cells); "uniform" is the flat guess.
 
@@ -65,8 +67,9 @@ def ms(values) -> str:
 
 def reproduce(seeds: int, ns: tuple[int, ...]) -> tuple[list[str], dict]:
     lines = [
-        "| F | cells | N | fast, L-curve λ | time | adjoint, λ = 0.1 (paper) | time | "
-        "iterations | fast, paper's problem | time | all-Ω histogram at T1 | uniform |",
+        "| F | cells | N | fast (H² prior, evidence λ) | time | adjoint, λ = 0.1, "
+        "integral reading | time | iterations | λ = 0.1, 'sum' reading (exact "
+        "minimiser) | time | all-Ω histogram at T1 | uniform |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     curves: dict = {}
@@ -100,9 +103,16 @@ def reproduce(seeds: int, ns: tuple[int, ...]) -> tuple[list[str], dict]:
                     rec.diffusivity,
                     lam=0.1,
                     constraint="nonnegative",
+                    prior="l2",
+                    scaling="sum",
                 )
                 paper = AdjointEstimator(
-                    grid, rec.cells, rec.taus, rec.diffusivity, lam=0.1
+                    grid,
+                    rec.cells,
+                    rec.taus,
+                    rec.diffusivity,
+                    lam=0.1,
+                    scaling="integral",
                 )
                 e_fast, t_fast, e_free, t_free, e_adj, t_adj, it_adj = (
                     [] for _ in range(7)
@@ -140,7 +150,7 @@ def reproduce(seeds: int, ns: tuple[int, ...]) -> tuple[list[str], dict]:
 def t1_study(seeds: int, n: int) -> tuple[list[str], dict]:
     t1s = (0.005, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5)
     lines = [
-        "| F | T1 | fast, L-curve λ | histogram of the swarm at T1 |",
+        "| F | T1 | fast (H² prior, evidence λ) | histogram of the swarm at T1 |",
         "|---|---|---|---|",
     ]
     out: dict = {}
@@ -197,7 +207,7 @@ def plot_fields(curves: dict, ns: tuple[int, ...], fig_dir: Path) -> list[Path]:
         fig, axes = plt.subplots(2, 2, figsize=(7.0, 4.6), sharex=True, sharey=True)
         for col, width in enumerate(WIDTHS):
             for row, method in enumerate(
-                ("fast (L-curve λ)", "adjoint (λ = 0.1, paper)")
+                ("fast (H² prior, evidence λ)", "adjoint (λ = 0.1, integral)")
             ):
                 ax = axes[row, col]
                 ax.plot(x, f.density(x[:, None]), "k", lw=2, label="μ_F")
@@ -573,7 +583,23 @@ def main() -> None:
         "",
         *t1_lines,
         "",
-        f"Produced by `python benchmarks/estimation_table.py` in {wall:.0f} s.",
+        f"Produced by `python benchmarks/estimation_table.py` in {wall:.0f} s (a "
+        "loaded 2-core machine), with the figures docs/figures/estimation_sin.png, "
+        "estimation_quadratic.png (one seed's estimates per N, field and partition) "
+        "and estimation_t1.png (the T1 table).",
+        "",
+        "## Further studies (docs/estimation.md)",
+        "",
+        "* the paper's three claims under each reading of its objective: "
+        "`python benchmarks/estimation_table.py --part claims --seeds 6`;",
+        "* priors × λ rules, coverage of the 90 % band and time per estimate: "
+        "`python benchmarks/estimation_table.py --part priors --seeds 6`;",
+        "* estimation without T1 against the two-phase method: "
+        "`python benchmarks/estimation_table.py --part identification --seeds 3`;",
+        "* 2-D error against N: "
+        "`python benchmarks/estimation_table.py --part 2d --seeds 4`;",
+        "* speed against the adjoint (N = 10⁴, fine cells): "
+        "`python benchmarks/bench_estimation.py --seeds 3 --skip-rules`.",
         "",
     ]
     text = "\n".join(md)

@@ -144,9 +144,11 @@ class EstimationResult:
         probabilities: Cell probabilities p̂_j = |c_j| û_j (n_cells,), ≥ 0, sum 1.
         density: The density û on each cell (n_cells,).
         lam: The regularisation weight λ used (integral scaling).
-        misfit: ‖Cu − ŷ‖² of the minimiser (the discretised time–space integral).
-        penalty: ‖u‖²_{L²(Ω)} of the minimiser (which, with the constraint u ≥ 0
-            alone, may have mass below 1 before ``density`` is normalised).
+        misfit: The misfit term of the minimiser in the estimator's reading (for
+            ``"integral"``, the discretised time–space integral ‖Cu − ŷ‖²).
+        penalty: The penalty term (without λ) of the minimiser — ‖u‖²_{L²(Ω)} for
+            the L² prior in the integral reading; with the constraint u ≥ 0 alone
+            the minimiser may have mass below 1 before ``density`` is normalised.
         method: ``"spectral"``, ``"adjoint"`` or ``"identification"``.
         info: Method-specific details (λ-rule curve, iterations, …).
         std: Per-cell standard deviation of ``probabilities`` (n_cells,), where the

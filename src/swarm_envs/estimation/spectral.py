@@ -508,17 +508,14 @@ class SpectralEstimator:
         v_bar = float(v[resolved].mean() if resolved.any() else v.mean())
         lo, hi = self.lam_bounds
         lam = float(np.clip(v_bar / tau2 / self._lam_factor, lo, hi))
+        white_sigma2 = float(self._curves(b, np.array([lam_white]))["q"][0])
         info.update(
             rule="evidence",
             noise="agents",
             white_lam=lam_white,
             prior_var=tau2,
-            noise_inflation=float(
-                np.median(v)
-                / (float(self._curves(b, np.array([lam_white]))["q"][0]) / self.n_rows)
-            ),
+            noise_inflation=float(np.median(v)) / (white_sigma2 / self.n_rows),
         )
-        del lam_w
         return lam, info
 
     # --------------------------------------------------------------- solve
