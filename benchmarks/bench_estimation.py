@@ -71,7 +71,7 @@ def speed(seeds: int, n: int = 10000) -> None:
     )
     names = (
         "fast: old default (L² prior, L-curve λ, u ≥ 0, ∫u = 1)",
-        "adjoint: the same problem (same λ, simplex projection)",
+        "adjoint (FISTA): the same problem (same λ, simplex projection)",
         "fast: the paper's problem (λ = 0.1, 'sum' reading, u ≥ 0)",
         "adjoint: the paper's method (λ = 0.1, 'sum' reading, u ≥ 0)",
         "fast: default (H² prior, evidence λ with N, error bars)",
@@ -98,6 +98,8 @@ def speed(seeds: int, n: int = 10000) -> None:
             0.1,
             lam=r.lam,
             projection="simplex",
+            scaling="integral",
+            solver="fista",
             max_iter=20000,
         )
         add(names[1], *timed(same.fit, y))
