@@ -31,18 +31,26 @@ def mean_field_data(field, cells, times):
     return np.clip(ref.predict(np.zeros(ref.n_modes + 1)), 0.0, 1.0)
 
 
-@pytest.mark.parametrize(("name", "bound"), [("quadratic", 0.06), ("sin", 0.2)])
-def test_recovers_a_known_field_in_the_mean_field(name, bound):
+@pytest.mark.parametrize(
+    ("name", "basis", "bound"),
+    [
+        ("quadratic", "cells", 0.03),
+        ("sin", "cells", 0.12),
+        ("quadratic", "cosine", 0.06),
+        ("sin", "cosine", 0.2),
+    ],
+)
+def test_recovers_a_known_field_in_the_mean_field(name, basis, bound):
     f = as_field(name, dim=1)
     grid = CellGrid(f.domain, 50)
     cells = ObservedCells(f.domain, (0.7, 1.0), 0.01)
     times = np.linspace(0.0, 1.0, 51)
-    res = IdentificationEstimator(grid, cells, times).fit(
-        mean_field_data(f, cells, times)
-    )
+    est = IdentificationEstimator(grid, cells, times, basis=basis)
+    res = est.fit(mean_field_data(f, cells, times))
     err = estimation_error(res.probabilities, f, grid, relative=True)
-    # Measured 0.04 (quadratic) and 0.15 (sin: log μ_F is steep at the walls, where
-    # 20 cosine modes resolve it poorly); the uniform guess scores 0.66 and 0.43.
+    # Measured 0.009 and 0.080 on cells, 0.040 and 0.157 with 20 cosine modes (log μ_F
+    # of the sin field is steep at the walls, which the modes resolve poorly); the
+    # uniform guess scores 0.66 and 0.43.
     assert err < bound
     assert res.info["scale"] == pytest.approx(1.0, abs=0.1)  # c² = mean F
     assert res.probabilities.min() > 0 and res.probabilities.sum() == pytest.approx(1)
@@ -53,7 +61,7 @@ def test_estimates_from_simulated_counts():
     grid = CellGrid(f.domain, 50)
     rec = simulate_law_counts(f, 3000, t_end=0.6, dt=5e-4, n_snapshots=30, rng=1)
     res = IdentificationEstimator(grid, rec.cells, rec.times).fit(rec.fractions)
-    # Measured 0.08 against 0.66 for the uniform guess.
+    # Measured 0.063 against 0.66 for the uniform guess.
     assert estimation_error(res.probabilities, f, grid, relative=True) < 0.2
 
 
@@ -114,6 +122,8 @@ def test_bad_estimator_input():
         est.fit(np.zeros((4, 3)))
     with pytest.raises(ValueError, match="times"):
         IdentificationEstimator(grid, cells, [0.5])
+    with pytest.raises(ValueError, match="basis"):
+        IdentificationEstimator(grid, cells, np.linspace(0, 1, 5), basis="splines")
     with pytest.raises(ValueError, match="1-D"):
         g2 = CellGrid(as_field("sin", dim=2).domain, 8)
         IdentificationEstimator(g2, cells, np.linspace(0, 1, 5))
