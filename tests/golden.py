@@ -83,7 +83,7 @@ def coverage_parallel(kw: dict[str, Any]) -> dict[str, np.ndarray]:
         acts = {
             a: rng.uniform(space.low, space.high).astype(np.float32) for a in agents
         }
-        obs, r, _, _, infos = env.step(acts)
+        obs, r, _, _, _infos = env.step(acts)
         pos.append(env.positions)
         rew.append([r[a] for a in agents])
         obss.append(np.stack([obs[a] for a in agents]))
@@ -101,7 +101,7 @@ def coverage_aec(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(10)
     rews = []
     for agent in env.agent_iter(STEPS * len(env.possible_agents)):
-        obs, r, term, trunc, _ = env.last()
+        _obs, r, term, trunc, _ = env.last()
         rews.append(r)
         space = env.action_space(agent)
         env.step(None if term or trunc else rng.uniform(space.low, space.high))
@@ -163,7 +163,7 @@ def graph_parallel(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     pos, rew = [env.positions.copy()], []
     for _ in range(STEPS):
         acts = {a: rng.uniform(0, 1, (1,)).astype(np.float32) for a in agents}
-        obs, r, _, _, _ = env.step(acts)
+        _obs, r, _, _, _ = env.step(acts)
         pos.append(env.positions.copy())
         rew.append([r[a] for a in agents])
     return {
@@ -181,7 +181,7 @@ def field_estimation(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     done = False
     while not done:
         a = rng.uniform(0, 1, env.action_space.shape).astype(np.float32)
-        obs, r, term, trunc, info = env.step(a)
+        obs, r, term, trunc, _info = env.step(a)
         obss.append(obs)
         rew.append(r)
         done = term or trunc

@@ -6,6 +6,7 @@ and task must give bit-identical positions, observations, rewards and infos.
 
 import numpy as np
 import pytest
+
 from golden import CASES, PATH, record_all
 
 
