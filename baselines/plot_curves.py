@@ -15,7 +15,7 @@ import csv
 import json
 from pathlib import Path
 
-from swarm_envs.plots import require_matplotlib
+from swarm_envs.render.plots import require_matplotlib
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -381,7 +381,7 @@ def test_render_frames():
 
 def test_convergence_figure():
     from swarm_envs.core.graph import lattice_graph
-    from swarm_envs.render_graph import convergence_figure
+    from swarm_envs.render.graph import convergence_figure
 
     g = lattice_graph((4, 4))
     fig = convergence_figure(

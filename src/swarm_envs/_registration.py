@@ -17,6 +17,9 @@ def register_envs() -> None:
         },
         "swarm_envs/GraphCoverage-v0": {
             "entry_point": "swarm_envs.envs.graph_coverage:GraphCoverageEnv",
+            "vector_entry_point": (
+                "swarm_envs.envs.graph_coverage:GraphCoverageVectorEnv"
+            ),
         },
     }
     for env_id, kw in specs.items():
@@ -32,10 +35,11 @@ def _register_pettingzoo() -> None:
         from pettingzoo import register as pz_register
     except ImportError:  # PettingZoo without a registry: nothing to register
         return
-    env_id = "swarm_envs/coverage-v0"
-    if env_id not in aec_registry:
-        pz_register("aec", env_id, entry_point="swarm_envs.coverage_v0:env")
-    if env_id not in parallel_registry:
-        pz_register(
-            "parallel", env_id, entry_point="swarm_envs.coverage_v0:parallel_env"
-        )
+    for env_id, module in (
+        ("swarm_envs/coverage-v0", "swarm_envs.coverage_v0"),
+        ("swarm_envs/graph_coverage-v0", "swarm_envs.graph_coverage_v0"),
+    ):
+        if env_id not in aec_registry:
+            pz_register("aec", env_id, entry_point=f"{module}:env")
+        if env_id not in parallel_registry:
+            pz_register("parallel", env_id, entry_point=f"{module}:parallel_env")

@@ -286,7 +286,7 @@ def _write(
     if not figure or times is None:
         return
     try:
-        from swarm_envs.plots import distance_curves, require_matplotlib
+        from swarm_envs.render.plots import distance_curves, require_matplotlib
     except ImportError:  # pragma: no cover
         return
     metric = env_kwargs.get("metric", "tv")

@@ -121,7 +121,7 @@ def run_coverage(
     out = Path(out)
     fig_path = out / f"fig1_{f.name}.png"
     try:
-        from swarm_envs.plots import density_snapshots
+        from swarm_envs.render.plots import density_snapshots
 
         density_snapshots(
             f,

@@ -15,11 +15,15 @@ from __future__ import annotations
 
 from typing import Any
 
-from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_envs.envs.graph_coverage import GraphCoverageParallelEnv
+from swarm_envs.envs.parallel_env import aec_of
 
-__all__ = ["GraphCoverageParallelEnv", "env", "parallel_env"]
+__all__ = ["GraphCoverageParallelEnv", "env", "metadata", "parallel_env", "raw_env"]
+
+raw_env = GraphCoverageParallelEnv
+metadata = GraphCoverageParallelEnv.metadata
 
 
 def parallel_env(**kwargs: Any) -> GraphCoverageParallelEnv:
@@ -27,6 +31,6 @@ def parallel_env(**kwargs: Any) -> GraphCoverageParallelEnv:
     return GraphCoverageParallelEnv(**kwargs)
 
 
-def env(**kwargs: Any) -> Any:
+def env(**kwargs: Any) -> OrderEnforcingWrapper:
     """The graph coverage env, AEC API (``parallel_to_aec(parallel_env(...))``)."""
-    return parallel_to_aec(parallel_env(**kwargs))
+    return aec_of(GraphCoverageParallelEnv(**kwargs))

@@ -23,19 +23,16 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from swarm_envs.core.fields import ScalarField
-from swarm_envs.envs.coverage import (
-    DEFAULT_MAX_STEPS,
-    CoverageTask,
-    _check_render_mode,
-    _TaskFace,
-)
+from swarm_envs.envs.face import TaskFace, check_render_mode
+from swarm_envs.tasks import make_task
+from swarm_envs.tasks.base import ResetNeeded
+from swarm_envs.tasks.config import TaskConfig
 
 __all__ = ["AgentVecEnv"]
 
 
-class AgentVecEnv(_TaskFace, VecEnv):
-    r"""B coverage swarms as an SB3 VecEnv with B·N slots, one per agent.
+class AgentVecEnv(TaskFace, VecEnv):
+    r"""B swarms of a task as an SB3 VecEnv with B·R slots, one per agent (or node).
 
     | | |
     |---|---|
@@ -45,13 +42,15 @@ class AgentVecEnv(_TaskFace, VecEnv):
     | Reward | `"difference"` per agent by default |
 
     ## Description
-    The coverage task of `swarm_envs.coverage_v0` for parameter-shared training:
-    every agent of every swarm is one SB3 env slot sharing one policy. The
-    swarms are stepped as one (B, N, d) batch of the core simulator.
+    A task (box coverage by default, graph coverage with `task="graph_coverage"`
+    or a `GraphCoverageConfig`) for parameter-shared training: every agent of
+    every swarm is one SB3 env slot sharing one policy (every node, in the
+    graph task's `action_mode="node"`). The swarms are stepped as one batch.
 
     ## Dynamics
-    As the coverage env (DESIGN.md §2): Euler–Maruyama with exact reflection,
-    active/passive switching, passive agents still.
+    As the task's Gymnasium env (see `docs/science.md`): for coverage,
+    Euler–Maruyama with exact reflection, active/passive switching, passive
+    agents still; for graphs, exact continuous-time jumps.
 
     ## Action Space
     `Box(-1, 1, (m,))` per slot, components in the order of `controls`. A value
@@ -68,8 +67,8 @@ class AgentVecEnv(_TaskFace, VecEnv):
     `reward="difference"` (default): slot i gets r_i = −(c_j/P_j − 1) (c_j its
     swarm's fraction in the agent's metric cell j, P_j = μ_F(cell j)), the
     agent's marginal effect on the χ² distance; with a shared reward each agent
-    would get 1/N of the credit and PPO learns the wrong trend (DESIGN.md §2,
-    Learning). `"distance"` and `"improvement"` give every slot its swarm's
+    would get 1/N of the credit and PPO learns the wrong trend (see
+    `docs/science.md`, "Learning"). `"distance"` and `"improvement"` give every slot its swarm's
     shared reward.
 
     ## Starting State
@@ -86,16 +85,13 @@ class AgentVecEnv(_TaskFace, VecEnv):
 
     ## Arguments
     ```python
-    AgentVecEnv(
-        n_swarms=1, n_agents=3000, field="case1", dim=None,
-        controls=("diffusion", "drift", "switching"), observations=("field",),
-        d_max=1.0, v_max=30.0, h_max=100.0, k=10.0, dt=0.002, max_steps=600,
-        metric="tv", metric_grid=None, reward="difference",
-        init="gaussian", init_std=0.1, render_mode=None,
-    )
+    AgentVecEnv(n_swarms=1, config=None, task=None, render_mode=None, **kwargs)
     ```
-    See :class:`~swarm_envs.envs.coverage.CoverageTask`. `render_mode`
-    `"rgb_array"` renders swarm 0.
+    The keywords are the fields of the task's config
+    (:class:`~swarm_envs.tasks.CoverageConfig` by default); when neither
+    `config` nor `reward` is given the reward is `"difference"`. `task` is
+    `"coverage"` or `"graph_coverage"` (default: from the config's type, else
+    coverage). `render_mode` `"rgb_array"` renders swarm 0.
 
     ## Version History
     * v0: Initial version.
@@ -107,44 +103,15 @@ class AgentVecEnv(_TaskFace, VecEnv):
         self,
         n_swarms: int = 1,
         *,
-        n_agents: int = 3000,
-        field: str | ScalarField | ArrayLike = "case1",
-        dim: int | None = None,
-        controls: Sequence[str] = ("diffusion", "drift", "switching"),
-        observations: Sequence[str] = ("field",),
-        d_max: float = 1.0,
-        v_max: float = 30.0,
-        h_max: float = 100.0,
-        k: float = 10.0,
-        dt: float = 0.002,
-        max_steps: int = DEFAULT_MAX_STEPS,
-        metric: str = "tv",
-        metric_grid: int | Sequence[int] | None = None,
-        reward: str = "difference",
-        init: str = "gaussian",
-        init_std: float = 0.1,
+        config: TaskConfig | dict[str, Any] | None = None,
+        task: str | None = None,
         render_mode: str | None = None,
+        **kw: Any,
     ) -> None:
-        self.render_mode = _check_render_mode(render_mode)
-        self.task = CoverageTask(
-            n_swarms,
-            n_agents=n_agents,
-            field=field,
-            dim=dim,
-            controls=controls,
-            observations=observations,
-            d_max=d_max,
-            v_max=v_max,
-            h_max=h_max,
-            k=k,
-            dt=dt,
-            max_steps=max_steps,
-            metric=metric,
-            metric_grid=metric_grid,
-            reward=reward,
-            init=init,
-            init_std=init_std,
-        )
+        self.render_mode = check_render_mode(render_mode, ("human", "rgb_array"))
+        if config is None and "reward" not in kw:
+            kw["reward"] = "difference"
+        self.task = make_task(task, n_swarms, config=config, **kw)
         t = self.task
         self.n_swarms = t.n_swarms
         obs_space = spaces.Box(t.obs_low, t.obs_high, dtype=np.float32)
@@ -152,39 +119,25 @@ class AgentVecEnv(_TaskFace, VecEnv):
         self._seed: int | None = None
         self.np_random, self.np_random_seed = seeding.np_random()
         self._renderer: Any = None
+        self._needs_reset = True
         # Frames show the distance so far: record it from the start when rendering.
         self.task.record_history = self.render_mode is not None
         self._closed = False
-        super().__init__(t.n_swarms * t.n_agents, obs_space, act_space)
+        super().__init__(t.n_swarms * t.n_rows, obs_space, act_space)
         self._actions: NDArray | None = None
 
     # ------------------------------------------------------------ accessors
-    @property
-    def positions(self) -> NDArray[np.float32]:
-        """Agent positions (B, N, d), a copy."""
-        return self.task.positions
-
-    @property
-    def active(self) -> NDArray[np.bool_]:
-        """Active flags (B, N), a copy."""
-        return self.task.active
-
     def normalize_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
         """Physical actions (…, m) → this env's [−1, 1] actions (clipped).
 
         For running an analytic law here:
         ``env.step(env.normalize_actions(DiffusionLaw.for_env(env)(obs)))``.
         """
-        a = np.asarray(actions, dtype=np.float32)
-        lo, hi = self.task.act_low, self.task.act_high
-        u = (2.0 * (a - lo) / (hi - lo) - 1.0).astype(np.float32)
-        return np.clip(u, -1.0, 1.0)
+        return np.clip(self.task.act_layout.normalize(actions), -1.0, 1.0)
 
     def physical_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
         """This env's [−1, 1] actions (…, m) → physical actions (clipped)."""
-        u = np.clip(np.asarray(actions, dtype=np.float32), -1.0, 1.0)
-        lo, hi = self.task.act_low, self.task.act_high
-        return (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
+        return self.task.act_layout.denormalize(actions)
 
     # ------------------------------------------------------------- episodes
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
@@ -196,7 +149,7 @@ class AgentVecEnv(_TaskFace, VecEnv):
         t = self.task
         out: list[dict[str, Any]] = []
         for b in range(self.n_swarms):  # loop over swarms, not agents
-            out += [{"distance": float(t.distance[b]), "floor": t.floor}] * t.n_agents
+            out += [{"distance": float(t.distance[b]), "floor": t.floor}] * t.n_rows
         return out
 
     def reset(self) -> NDArray[np.float32]:
@@ -205,6 +158,7 @@ class AgentVecEnv(_TaskFace, VecEnv):
             self.np_random, self.np_random_seed = seeding.np_random(self._seed)
             self._seed = None
         self.task.reset(self.np_random)
+        self._needs_reset = False
         self.reset_infos = self._slot_infos()
         self._reset_options()
         if self.render_mode == "human":
@@ -217,27 +171,30 @@ class AgentVecEnv(_TaskFace, VecEnv):
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step all swarms; auto-resets them at the end of an episode."""
+        if self._needs_reset:
+            raise ResetNeeded("AgentVecEnv.step() called before reset(); call reset()")
         if self._actions is None:
             raise RuntimeError("step_wait() called before step_async()")
         t = self.task
         actions, self._actions = self._actions, None
         a = np.asarray(actions)
-        shape = (t.n_swarms, t.n_agents, t.action_size)
+        shape = (t.n_swarms, t.n_rows, t.action_size)
         flat = (self.num_envs, t.action_size)
         if a.shape == flat or (t.action_size == 1 and a.shape == flat[:1]):
             a = a.reshape(shape)
         else:
             raise ValueError(f"actions must have shape {flat}, got {a.shape}")
-        n = t.n_agents
+        n = t.n_rows
+        row = "agent" if n == t.n_agents else "node"
 
         def describe(b: int, i: int) -> str:
-            return f"slot {b * n + i} (agent {i} of swarm {b})"
+            return f"slot {b * n + i} ({row} {i} of swarm {b})"
 
         phys = t.check_actions(a, normalized=True, describe=describe)
         t.step(self.np_random, phys)
         obs = t.observe().reshape(self.num_envs, -1)
         if t.agent_reward_mode:
-            rewards = t.agent_rewards().reshape(-1)
+            rewards = t.agent_rewards().reshape(-1).astype(np.float32, copy=False)
         else:
             rewards = np.repeat(t.team_rewards().astype(np.float32), n)
         done = bool(t.truncated.all())
@@ -339,3 +296,6 @@ class AgentVecEnv(_TaskFace, VecEnv):
 
     def __repr__(self) -> str:
         return f"AgentVecEnv(n_swarms={self.n_swarms}, {self.task.describe()})"
+
+    def __getattr__(self, name: str) -> Any:
+        return TaskFace.__getattr__(self, name)

@@ -1,0 +1,207 @@
+"""The natively batched Gymnasium VectorEnv face of any task: B swarms, one batch.
+
+Autoreset follows Gymnasium 1.x and is chosen with ``autoreset_mode`` (also
+``gymnasium.make_vec(id, num_envs=B, autoreset_mode="same_step")``):
+
+* ``NEXT_STEP`` (default): the ``step()`` after a truncation resets those swarms,
+  ignores their actions and returns reward 0;
+* ``SAME_STEP``: truncated swarms are reset within the step that ended them; their
+  last observation and info are in ``infos["final_obs"]`` / ``infos["final_info"]``;
+* ``DISABLED``: nothing resets by itself; ``reset(options={"reset_mask": mask})``
+  resets the swarms of ``mask``.
+
+``flatten=True`` flattens each swarm's spaces to (R·k,) and (R·m,) for clients that
+reject 2-D Boxes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.validate import check_int
+from swarm_envs.envs.face import TaskFace, check_render_mode
+from swarm_envs.envs.gym_env import row_spaces
+from swarm_envs.tasks.base import ResetNeeded, check_options
+from swarm_envs.tasks.config import TaskConfig
+
+__all__ = ["TaskVectorEnv", "as_autoreset_mode"]
+
+
+def as_autoreset_mode(mode: Any) -> AutoresetMode:
+    """An :class:`AutoresetMode` from the enum or its name/value (any case)."""
+    if isinstance(mode, AutoresetMode):
+        return mode
+    if isinstance(mode, str):
+        for m in AutoresetMode:
+            if mode.lower() in (m.value.lower(), m.name.lower()):
+                return m
+    raise ValueError(
+        f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {mode!r}"
+    )
+
+
+class TaskVectorEnv(TaskFace, VectorEnv):
+    """B independent swarms of a task stepped as one (B, R, ·) batch.
+
+    Args:
+        num_envs: B.
+        config: The task's config; keywords override it.
+        autoreset_mode: ``"next_step"`` (default), ``"same_step"`` or ``"disabled"``.
+        flatten: Flat per-swarm spaces (R·k,) and (R·m,).
+        render_mode: ``"rgb_array"``, ``"human"`` or None.
+        **kw: Fields of the task's config.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 30,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+    _batched: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        *,
+        config: TaskConfig | Mapping[str, Any] | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        flatten: bool = False,
+        render_mode: str | None = None,
+        **kw: Any,
+    ) -> None:
+        self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.autoreset_mode = as_autoreset_mode(autoreset_mode)
+        self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
+        if not isinstance(flatten, bool):
+            raise TypeError(f"flatten must be True or False, got {flatten!r}")
+        self.flatten = flatten
+        self.task = self.task_class(
+            check_int("num_envs", num_envs), config=config, **kw
+        )
+        t = self.task
+        self.num_envs = t.n_swarms
+        obs, act = row_spaces(t)
+        if flatten:
+            obs = spaces.Box(obs.low.ravel(), obs.high.ravel(), dtype=np.float32)
+            act = spaces.Box(act.low.ravel(), act.high.ravel(), dtype=np.float32)
+        self.single_observation_space, self.single_action_space = obs, act
+        self.observation_space = batch_space(obs, self.num_envs)
+        self.action_space = batch_space(act, self.num_envs)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._renderer = None
+        self._needs_reset = True
+        # Frames show the distance so far: record it from the start when rendering.
+        self.task.record_history = self.render_mode is not None
+
+    def _obs(self) -> NDArray[np.float32]:
+        o = self.task.observe()
+        return o.reshape(self.num_envs, -1) if self.flatten else o
+
+    def reset(
+        self,
+        *,
+        seed: int | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        """Reset every swarm (or those of ``options["reset_mask"]``); one seed for all."""
+        if seed is not None and (
+            isinstance(seed, bool) or not isinstance(seed, int | np.integer)
+        ):
+            raise ValueError(
+                f"seed must be one integer for the whole batch (or None), got {seed!r}"
+            )
+        opts = check_options(options, (*self.task.reset_options, "reset_mask"))
+        mask = opts.pop("reset_mask", None)
+        super().reset(seed=seed)
+        if mask is None:
+            self.task.reset(self.np_random, options=opts)
+            self._autoreset[:] = False
+        else:
+            m = np.asarray(mask)
+            if m.dtype != bool or m.shape != (self.num_envs,):
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array ({self.num_envs},), "
+                    f"got {m.dtype} {m.shape}"
+                )
+            if self._needs_reset and not m.all():
+                raise ResetNeeded("the first reset() must reset every swarm")
+            self.task.reset(self.np_random, np.flatnonzero(m), options=opts)
+            self._autoreset[m] = False
+        self._needs_reset = False
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), self.task.infos()
+
+    def step(
+        self, actions: ArrayLike
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """Step every swarm; actions (B, R, m) (or (B, R·m) when flattened)."""
+        self._check_can_step()
+        t = self.task
+        b = self.num_envs
+        mode = self.autoreset_mode
+        if self.flatten:
+            a = np.asarray(actions)
+            if a.shape == (b, t.n_rows * t.action_size):
+                actions = a.reshape(b, t.n_rows, t.action_size)
+            else:
+                raise ValueError(
+                    f"actions must have shape {(b, t.n_rows * t.action_size)} "
+                    f"(flattened), got {a.shape}"
+                )
+        if mode == AutoresetMode.NEXT_STEP and self._autoreset.all():
+            t.reset(self.np_random)
+            self._autoreset[:] = False
+            rewards = np.zeros(b)
+            done = np.zeros(b, dtype=bool)
+            infos = t.infos()
+        else:
+            phys = t.check_actions(actions)
+            t.step(self.np_random, phys)
+            rewards = t.team_rewards().copy()
+            infos: dict[str, Any] = {}
+            if mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
+                idx = np.flatnonzero(self._autoreset)
+                t.reset(self.np_random, idx)
+                rewards[idx] = 0.0
+            done = t.truncated | t.terminated
+            if mode == AutoresetMode.SAME_STEP and done.any():
+                final_obs = self._obs()
+                final_info = t.infos()
+                t.reset(self.np_random, np.flatnonzero(done))
+                infos["final_obs"] = np.array(
+                    [final_obs[i] if done[i] else None for i in range(b)], dtype=object
+                )
+                infos["_final_obs"] = done.copy()
+                infos["final_info"] = final_info
+                infos["_final_info"] = done.copy()
+            infos.update(t.infos())
+            if mode == AutoresetMode.NEXT_STEP:
+                self._autoreset = done.copy()
+        if self.render_mode == "human":
+            self.render()
+        return self._obs(), rewards, t.terminated.copy(), done, infos
+
+    def render(self) -> tuple[NDArray[np.uint8], ...] | None:
+        """One rgb frame per swarm (``"rgb_array"``), or draws swarm 0 (``"human"``)."""
+        if self.render_mode != "rgb_array":
+            self._frame(0)
+            return None
+        return tuple(self._frame(b) for b in range(self.num_envs))  # type: ignore[misc]
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the render window if any (``close()`` may be called twice)."""
+        self._close_renderer()

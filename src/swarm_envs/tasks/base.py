@@ -1,0 +1,315 @@
+"""The task protocol: B swarms of one task, stepped as one batch.
+
+A *task* is the simulator behind every face (VMAS's scenario/simulator split is the
+model). It knows nothing of Gymnasium, PettingZoo or SB3: it holds B independent
+swarms, takes a ``(B, R, m)`` array of actions and produces ``(B, R, k)``
+observations, per-swarm and per-row rewards, distances, truncation flags and info.
+R is the number of observation/action rows per swarm: the agents (``n_rows ==
+n_agents``), or the graph's nodes in the graph task's ``action_mode="node"``.
+
+The faces in :mod:`swarm_envs.envs` (Gymnasium ``Env`` and ``VectorEnv``,
+PettingZoo parallel/AEC) and :class:`swarm_envs.wrappers.AgentVecEnv` (SB3) are
+each written once over this protocol; client integrations (TorchRL, RLlib) build
+on it the same way. A face owns the random generator and passes it to
+:meth:`Task.reset` and :meth:`Task.step`, so seeding works as in Gymnasium.
+
+The protocol, in the order a face uses it:
+
+===========================  ==================================================
+``config``                   the frozen :class:`~swarm_envs.tasks.TaskConfig`
+``n_swarms``, ``n_agents``   B and N
+``n_rows``                   R, rows of one swarm's observation and action
+``obs_layout``               :class:`~swarm_envs.core.Layout` of an observation row
+``act_layout``               :class:`~swarm_envs.core.Layout` of an action row
+``reset(rng, swarms, options)``  start swarms (all by default)
+``check_actions(a, ...)``    validate and clip (B, R, m) actions
+``step(rng, actions)``       advance every swarm by one step
+``observe()``                observations (B, R, k), float32
+``team_rewards()``           shared reward per swarm (B,)
+``agent_rewards()``          per-row reward (B, R), float32
+``distance``, ``floor``      distance to the target (B,), sampling floor
+``steps``, ``truncated``     steps taken (B,), whether each swarm is done (B,)
+``fractions``, ``clock``     the swarm's histogram on the metric cells, t/T
+``positions``, ``active``    copies of the swarms' state
+``info(b)``, ``infos()``     the info dict of swarm b, and as (B,) arrays
+===========================  ==================================================
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Mapping
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.layout import Layout
+from swarm_envs.core.validate import ArgumentTypeError, check_keys
+from swarm_envs.tasks.config import TaskConfig
+
+__all__ = ["Describe", "EpisodeOver", "ResetNeeded", "Task", "check_options"]
+
+#: Describes a row in error messages: (swarm index, row index) -> text.
+Describe = Callable[[int, int], str]
+
+
+class ResetNeeded(RuntimeError):
+    """Raised by every face when ``step()`` comes before the first ``reset()``."""
+
+
+class EpisodeOver(RuntimeError):
+    """Raised by the single-swarm faces when ``step()`` follows the episode's end."""
+
+
+def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict with only known keys.
+
+    Raises:
+        TypeError: If ``options`` is not a dict (or None), or has a key that is not
+            in ``known`` (a misspelt key would otherwise be silently ignored).
+    """
+    if options is None:
+        return {}
+    if not isinstance(options, Mapping):
+        raise ArgumentTypeError(
+            f"reset options must be a dict, got {type(options).__name__}; known "
+            f"keys: {list(known)}"
+        )
+    check_keys("reset option(s)", options, known)
+    return dict(options)
+
+
+class Task(abc.ABC):
+    """Abstract base of the tasks (see the module docstring for the protocol).
+
+    Subclasses set ``name``, ``reset_options``, the layouts and the batched state,
+    and implement the abstract methods.
+    """
+
+    #: The task's name, as in ``swarm_envs.torchrl.make_env(task=...)``.
+    name: ClassVar[str] = ""
+    #: Keys accepted by ``reset(options=...)``.
+    reset_options: ClassVar[tuple[str, ...]] = ()
+    #: Attributes every face forwards to the task (``env.n_agents`` …).
+    face_attributes: ClassVar[frozenset[str]] = frozenset({"n_agents"})
+
+    config: TaskConfig
+    n_swarms: int
+    n_agents: int
+    obs_layout: Layout
+    act_layout: Layout
+    steps: NDArray[np.int64]
+    distance: NDArray[np.float64]
+    floor: float
+    max_steps: int
+    dt: float
+
+    # ------------------------------------------------------------- shape
+    @property
+    def n_rows(self) -> int:
+        """R, rows of one swarm's observation and action (agents by default)."""
+        return self.n_agents
+
+    @property
+    def obs_size(self) -> int:
+        """k, columns of an observation row."""
+        return self.obs_layout.size
+
+    @property
+    def action_size(self) -> int:
+        """m, columns of an action row."""
+        return self.act_layout.size
+
+    @property
+    def obs_low(self) -> NDArray[np.float32]:
+        """Lower bound of an observation row (k,)."""
+        return self.obs_layout.low
+
+    @property
+    def obs_high(self) -> NDArray[np.float32]:
+        """Upper bound of an observation row (k,)."""
+        return self.obs_layout.high
+
+    @property
+    def act_low(self) -> NDArray[np.float32]:
+        """Lower bound of an action row (m,)."""
+        return self.act_layout.low
+
+    @property
+    def act_high(self) -> NDArray[np.float32]:
+        """Upper bound of an action row (m,)."""
+        return self.act_layout.high
+
+    # ------------------------------------------------------------ clock
+    @property
+    def truncated(self) -> NDArray[np.bool_]:
+        """Whether each swarm has reached ``max_steps`` (B,)."""
+        return self.steps >= self.max_steps
+
+    @property
+    def terminated(self) -> NDArray[np.bool_]:
+        """No coverage swarm terminates (B,), all False."""
+        return np.zeros(self.n_swarms, dtype=bool)
+
+    @property
+    def time(self) -> NDArray[np.float64]:
+        """Elapsed time of each swarm, steps · dt (B,)."""
+        return self.steps * self.dt
+
+    @property
+    def clock(self) -> NDArray[np.float64]:
+        """t/T of each swarm (B,), at most 1."""
+        return np.minimum(self.steps / self.max_steps, 1.0)
+
+    @property
+    def agent_reward_mode(self) -> bool:
+        """Whether rewards are per row (``reward="difference"``) or shared."""
+        return getattr(self.config, "reward", None) == "difference"
+
+    # --------------------------------------------------------- protocol
+    @abc.abstractmethod
+    def reset(
+        self,
+        rng: np.random.Generator,
+        swarms: ArrayLike | None = None,
+        options: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Start the given swarms (all of them by default)."""
+
+    @abc.abstractmethod
+    def check_actions(
+        self,
+        actions: ArrayLike,
+        *,
+        batched: bool = True,
+        normalized: bool = False,
+        describe: Describe | None = None,
+    ) -> Any:
+        """Validate (B, R, m) actions (or (R, m) unbatched) and clip them.
+
+        ``normalized`` actions lie in [−1, 1] per column and are mapped affinely to
+        the physical bounds. NaN/inf, a wrong shape or dtype raise ``ValueError``
+        naming the row (``describe``) and the control. The result is what
+        :meth:`step` takes.
+        """
+
+    @abc.abstractmethod
+    def step(self, rng: np.random.Generator, actions: Any) -> None:
+        """Advance every swarm by one step under :meth:`check_actions`'s result."""
+
+    @abc.abstractmethod
+    def observe(self) -> NDArray[np.float32]:
+        """Observations (B, R, k), float32, a new array."""
+
+    @abc.abstractmethod
+    def team_rewards(self) -> NDArray[np.float64]:
+        """The shared reward of each swarm (B,)."""
+
+    @abc.abstractmethod
+    def agent_rewards(self) -> NDArray[np.float32]:
+        """The per-row reward (B, R), float32."""
+
+    @property
+    @abc.abstractmethod
+    def fractions(self) -> NDArray[np.float64]:
+        """Each swarm's fraction of agents per metric cell (or node), (B, cells)."""
+
+    @property
+    @abc.abstractmethod
+    def positions(self) -> NDArray[Any]:
+        """A copy of the swarms' positions: (B, N, d) points, or (B, N) nodes."""
+
+    @property
+    @abc.abstractmethod
+    def active(self) -> NDArray[np.bool_]:
+        """A copy of the active flags (B, N)."""
+
+    @abc.abstractmethod
+    def info(self, swarm: int = 0) -> dict[str, Any]:
+        """The info dict of one swarm (``distance``, ``floor``, ``step``, ``time``)."""
+
+    def infos(self) -> dict[str, Any]:
+        """The info of every swarm as (B,) arrays, with Gymnasium's ``_key`` masks."""
+        b = self.n_swarms
+        mask = np.ones(b, dtype=bool)
+        out: dict[str, Any] = {
+            "distance": self.distance.copy(),
+            "_distance": mask,
+            "floor": np.full(b, self.floor),
+            "_floor": mask.copy(),
+        }
+        if self.agent_reward_mode:
+            out["agent_rewards"] = self.agent_rewards()
+            out["_agent_rewards"] = mask.copy()
+        return out
+
+    def global_state(self) -> NDArray[np.float32]:
+        """A compact global state per swarm (B, cells + 1): histogram, then t/T.
+
+        For centralised critics: the swarm's fraction per metric cell (or node) and
+        the clock; bounds [0, 1].
+        """
+        return np.concatenate(
+            [self.fractions, self.clock[:, None]], axis=1, dtype=np.float32
+        )
+
+    @abc.abstractmethod
+    def state(self, swarm: int = 0) -> NDArray[np.float32]:
+        """The PettingZoo ``state()`` of one swarm, flat float32."""
+
+    @abc.abstractmethod
+    def state_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Low and high of :meth:`state`."""
+
+    @abc.abstractmethod
+    def make_renderer(self, render_mode: str, fps: float) -> Any:
+        """A renderer for this task (imports matplotlib lazily)."""
+
+    @abc.abstractmethod
+    def render_frame(self, renderer: Any, swarm: int = 0) -> NDArray[np.uint8] | None:
+        """Draw one swarm."""
+
+    def describe(self) -> str:
+        """A short summary for reprs."""
+        return repr(self.config)
+
+    def default_describe(self) -> Describe:
+        """Names rows in error messages (``agent i`` or ``agent i of swarm b``)."""
+        row = "node" if self.n_rows != self.n_agents else "agent"
+        if self.n_swarms == 1:
+            return lambda b, i: f"{row} {i}"
+        return lambda b, i: f"{row} {i} of swarm {b}"
+
+    def check_actions_array(
+        self,
+        actions: ArrayLike,
+        *,
+        batched: bool,
+        describe: Describe | None,
+    ) -> NDArray:
+        """Shape, dtype and finiteness checks shared by the tasks: (B, R, m) out."""
+        b, n, m = self.n_swarms, self.n_rows, self.action_size
+        arr = np.asarray(actions)
+        expected = (b, n, m) if batched else (n, m)
+        if arr.shape != expected:
+            if m == 1 and arr.shape == expected[:-1]:
+                arr = arr[..., None]
+            else:
+                raise ValueError(
+                    f"actions must have shape {expected} (layout "
+                    f"{self.act_layout.describe()}), got {arr.shape}"
+                )
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"actions must be numeric, got dtype {arr.dtype}")
+        if not batched:
+            arr = arr[None]
+        if not np.isfinite(arr).all():
+            bad = ~np.isfinite(arr)
+            sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
+            who = (describe or self.default_describe())(int(sb), int(si))
+            raise ValueError(
+                f"action of {who} contains {arr[sb, si, sc]} in "
+                f"{self.act_layout.labels[sc]} (actions must be finite)"
+            )
+        return arr

@@ -1,0 +1,471 @@
+"""Task configs: frozen, typed dataclasses, the single source of keywords and defaults.
+
+Every face of a task (Gymnasium ``Env`` and ``VectorEnv``, PettingZoo parallel and
+AEC, SB3 ``AgentVecEnv``, the CLI, the benchmark, the training scripts) takes the
+same keywords, or one ``config=`` object, and they all go through these classes::
+
+    cfg = CoverageConfig(n_agents=500, controls=("diffusion",))
+    env = gymnasium.make("swarm_envs/Coverage-v0", config=cfg)
+    env = gymnasium.make("swarm_envs/Coverage-v0", n_agents=500)  # same thing
+    cfg2 = cfg.replace(dt=0.001)                                   # a new config
+
+A config is validated once, in ``__post_init__``: a misspelt field raises
+``TypeError`` with the closest name, a bad value ``ValueError``/``TypeError`` naming
+the field and its allowed range. What needs the built field (its box, its range) is
+checked when the task is built, before any state exists. ``to_dict()`` /
+``from_dict()`` round-trip through plain Python values (the training YAML and the
+``.npz`` policy records use them); a field given as a ``ScalarField``, an array or
+a callable is kept as that object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+
+from swarm_envs.core.fields import ScalarField, preset_names
+from swarm_envs.core.layout import (
+    CONTROL_NAMES,
+    GRAPH_OBSERVATION_NAMES,
+    OBSERVATION_NAMES,
+)
+from swarm_envs.core.metrics import METRICS
+from swarm_envs.core.validate import (
+    ArgumentTypeError,
+    check_choice,
+    check_float,
+    check_int,
+    check_int_tuple,
+    check_keys,
+    check_names,
+)
+
+__all__ = [
+    "COVERAGE_REWARDS",
+    "CoverageConfig",
+    "FieldEstimationConfig",
+    "GraphCoverageConfig",
+    "TaskConfig",
+    "field_doc",
+]
+
+C = TypeVar("C", bound="TaskConfig")
+
+#: Reward names of the coverage tasks (box and graph).
+COVERAGE_REWARDS = ("distance", "improvement", "difference")
+#: Largest swarm a config accepts (memory: 10⁸ agents × 3-D float32 = 1.2 GB).
+MAX_AGENTS = 10**8
+
+
+def _doc(text: str, **kw: Any) -> Any:
+    """A dataclass field with help text (the CLI's option help)."""
+    return dataclasses.field(metadata={"doc": text}, **kw)
+
+
+def field_doc(cls: type[TaskConfig], name: str) -> str:
+    """The help text of one config field."""
+    for f in dataclasses.fields(cls):
+        if f.name == name:
+            return str(f.metadata.get("doc", ""))
+    raise KeyError(name)
+
+
+def _check_dim(value: Any) -> int | None:
+    if value is None:
+        return None
+    return check_int("dim", value, 1, 3)
+
+
+def _check_field_spec(value: Any, name: str = "field") -> Any:
+    """A preset name, a ScalarField, a callable or a finite numeric array."""
+    if isinstance(value, str):
+        check_choice(f"{name} preset", value, preset_names())
+        return value
+    if isinstance(value, ScalarField) or callable(value):
+        return value
+    if isinstance(value, bool) or np.isscalar(value):
+        raise ArgumentTypeError(
+            f"{name} must be a preset name {preset_names()}, a ScalarField, a "
+            f"callable F(x) or an array of grid values, got the scalar {value!r} "
+            "(for a constant field use field='constant')"
+        )
+    try:
+        arr = np.asarray(value)
+    except Exception:  # ragged nested sequences and the like
+        arr = np.asarray(value, dtype=object)
+    if arr.dtype.kind not in "fiu":
+        raise ArgumentTypeError(
+            f"{name} must be a preset name, a ScalarField, a callable or a numeric "
+            f"array of grid values, got {type(value).__name__} of dtype {arr.dtype}"
+        )
+    if arr.ndim not in (1, 2, 3) or min(arr.shape) < 2:
+        raise ValueError(
+            f"{name} array must be 1-, 2- or 3-D with ≥ 2 values per axis, got shape "
+            f"{arr.shape}"
+        )
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} array contains NaN or inf")
+    return value
+
+
+@dataclass(frozen=True, eq=False)
+class TaskConfig:
+    """Base of the task configs: replace, to_dict/from_dict, keyword checks."""
+
+    #: Task name (``"coverage"``, ``"graph_coverage"``, ``"field_estimation"``).
+    task: ClassVar[str] = ""
+
+    def __post_init__(self) -> None:
+        self._validate()
+
+    def _validate(self) -> None:  # pragma: no cover - every subclass overrides
+        raise NotImplementedError
+
+    def _set(self, name: str, value: Any) -> None:
+        """Store a normalised value (configs are frozen)."""
+        object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------- building
+    @classmethod
+    def names(cls) -> tuple[str, ...]:
+        """The field names, in order."""
+        return tuple(f.name for f in dataclasses.fields(cls))
+
+    @classmethod
+    def make(cls: type[C], config: C | Mapping[str, Any] | None = None, **kw: Any) -> C:
+        """A config from ``config=`` and/or keywords (keywords override it).
+
+        Raises:
+            TypeError: On a misspelt keyword (with the closest name) or a
+                ``config`` of another task.
+        """
+        check_keys(f"{cls.__name__} keyword(s)", kw, cls.names())
+        if config is None:
+            return cls(**kw)
+        if isinstance(config, Mapping):
+            return cls.from_dict({**config, **kw})
+        if not isinstance(config, cls):
+            raise ArgumentTypeError(
+                f"config must be a {cls.__name__} (or a dict), got "
+                f"{type(config).__name__}"
+            )
+        return config.replace(**kw) if kw else config
+
+    def replace(self: C, **kw: Any) -> C:
+        """A copy with some fields changed (validated again)."""
+        check_keys(f"{type(self).__name__} field(s)", kw, self.names())
+        return dataclasses.replace(self, **kw)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as a dict of plain values (tuples become lists)."""
+        out: dict[str, Any] = {}
+        for name in self.names():
+            v = getattr(self, name)
+            out[name] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    @classmethod
+    def from_dict(cls: type[C], d: Mapping[str, Any]) -> C:
+        """Inverse of :meth:`to_dict`; unknown keys raise ``TypeError``."""
+        if not isinstance(d, Mapping):
+            raise ArgumentTypeError(
+                f"from_dict needs a mapping, got {type(d).__name__}"
+            )
+        check_keys(f"{cls.__name__} key(s)", d, cls.names())
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(**kw)
+
+    def __eq__(self, other: object) -> bool:
+        if type(other) is not type(self):
+            return NotImplemented
+        for name in self.names():
+            a, b = getattr(self, name), getattr(other, name)
+            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+                if not np.array_equal(np.asarray(a), np.asarray(b)):
+                    return False
+            elif a != b:
+                return False
+        return True
+
+    __hash__ = None  # type: ignore[assignment]  # fields may hold arrays
+
+    def __repr__(self) -> str:
+        parts = []
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if v != f.default:
+                r = repr(v) if not isinstance(v, np.ndarray) else f"array{v.shape}"
+                parts.append(f"{f.name}={r}")
+        return f"{type(self).__name__}({', '.join(parts)})"
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class CoverageConfig(TaskConfig):
+    """Settings of the box coverage task (every coverage face takes these keywords).
+
+    How the defaults were chosen (2-D, case-1 field) is in ``docs/science.md``
+    ("Time step and sampling floor").
+    """
+
+    task: ClassVar[str] = "coverage"
+
+    n_agents: int = _doc("N, agents per swarm", default=3000)
+    field: Any = _doc(
+        "target field: a preset name (case1, case2, sin, quadratic, "
+        "gaussian_mixture, constant), a ScalarField, an array of grid values or a "
+        "callable F(x)",
+        default="case1",
+    )
+    dim: int | None = _doc(
+        "dimension of a preset or callable field (default 2); must agree with a "
+        "given field",
+        default=None,
+    )
+    controls: tuple[str, ...] = _doc(
+        "action layout: an ordered subset of diffusion, drift (d numbers), switching",
+        default=CONTROL_NAMES,
+    )
+    observations: tuple[str, ...] = _doc(
+        "observation layout: an ordered subset of field, gradient (d numbers), "
+        "state, time",
+        default=("field",),
+    )
+    d_max: float = _doc(
+        "bound of the diffusion coefficient D ∈ [0, d_max]", default=1.0
+    )
+    v_max: float = _doc(
+        "bound of each drift component a ∈ [−v_max, v_max]", default=30.0
+    )
+    h_max: float = _doc("bound of the switching rate H ∈ [0, h_max]", default=100.0)
+    k: float = _doc("passive→active rate (≥ 0)", default=10.0)
+    dt: float = _doc("time step", default=0.002)
+    max_steps: int = _doc(
+        "steps per episode (then every agent is truncated)", default=600
+    )
+    metric: str = _doc(f"distance to μ_F, one of {list(METRICS)}", default="tv")
+    metric_grid: int | tuple[int, ...] | None = _doc(
+        "cells per axis of the metric grid (default 64 cells: 64, 8×8 or 4×4×4)",
+        default=None,
+    )
+    reward: str = _doc(
+        "distance (−distance), improvement (its decrease) or difference (per agent "
+        "−(c_j/P_j − 1))",
+        default="distance",
+    )
+    init: str = _doc("start: gaussian (the paper's) or uniform", default="gaussian")
+    init_std: float = _doc(
+        "std of the Gaussian start as a fraction of the box side", default=0.1
+    )
+
+    def _validate(self) -> None:
+        self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
+        self._set("field", _check_field_spec(self.field))
+        self._set("dim", _check_dim(self.dim))
+        self._set("controls", check_names("controls", self.controls, CONTROL_NAMES))
+        self._set(
+            "observations",
+            check_names("observations", self.observations, OBSERVATION_NAMES),
+        )
+        for name in ("d_max", "v_max", "h_max", "dt"):
+            self._set(name, check_float(name, getattr(self, name)))
+        self._set("k", check_float("k", self.k, allow_low=True))
+        self._set("max_steps", check_int("max_steps", self.max_steps))
+        check_choice("metric", self.metric, list(METRICS))
+        check_choice("reward", self.reward, COVERAGE_REWARDS)
+        check_choice("init", self.init, ("gaussian", "uniform"))
+        self._set("init_std", check_float("init_std", self.init_std, high=1e6))
+        if self.metric_grid is not None:
+            g = self.metric_grid
+            if isinstance(g, list | tuple | np.ndarray):
+                g = tuple(g)
+                self._set("metric_grid", check_int_tuple("metric_grid", g, len(g)))
+            else:
+                self._set("metric_grid", check_int("metric_grid", g))
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class GraphCoverageConfig(TaskConfig):
+    """Settings of the graph coverage task (the paper's Remark 1)."""
+
+    task: ClassVar[str] = "graph_coverage"
+
+    graph: Any = _doc(
+        "graph: a preset name (grid, lattice, geometric), a networkx graph, an "
+        "adjacency matrix or a Graph",
+        default="grid",
+    )
+    field: Any = _doc(
+        "node values, a callable on node positions, or a box field / preset "
+        "evaluated at the node positions",
+        default="case1",
+    )
+    n_agents: int = _doc("N, agents per swarm", default=1000)
+    observations: tuple[str, ...] = _doc(
+        "observation layout: an ordered subset of field, degree, time",
+        default=("field",),
+    )
+    r_max: float = _doc("largest hop rate per neighbour", default=1.0)
+    dt: float | None = _doc(
+        "time step (default 1 / (r_max · max weighted degree))", default=None
+    )
+    max_steps: int = _doc("steps per episode", default=1000)
+    metric: str = _doc("distance over nodes: tv, l2, hellinger, kl, chi2", default="tv")
+    init: Any = _doc(
+        "start: single (one random node), uniform, target, or node probabilities",
+        default="single",
+    )
+    action_mode: str = _doc(
+        "agent (each agent holds its rate for the step) or node (one rate per node, "
+        "re-read after every jump: exact)",
+        default="agent",
+    )
+    reward: str = _doc(
+        "distance (shared −distance; 'shared' is its old name), improvement or "
+        "difference (per agent −(q_j/p_j − 1))",
+        default="distance",
+    )
+    graph_options: Mapping[str, Any] | None = _doc(
+        "options of a graph preset, e.g. {'shape': 16}", default=None
+    )
+
+    def _validate(self) -> None:
+        if self.reward == "shared":  # the v0 name of the shared reward
+            self._set("reward", "distance")
+        self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
+        self._set(
+            "observations",
+            check_names("observations", self.observations, GRAPH_OBSERVATION_NAMES),
+        )
+        self._set("r_max", check_float("r_max", self.r_max))
+        if self.dt is not None:
+            self._set("dt", check_float("dt", self.dt))
+        self._set("max_steps", check_int("max_steps", self.max_steps))
+        from swarm_envs.core.graph import GRAPH_METRICS
+
+        check_choice("metric", self.metric, list(GRAPH_METRICS))
+        check_choice("action_mode", self.action_mode, ("agent", "node"))
+        check_choice("reward", self.reward, COVERAGE_REWARDS)
+        if isinstance(self.init, str):
+            check_choice("init", self.init, ("single", "uniform", "target"))
+        if self.graph_options is not None and not isinstance(
+            self.graph_options, Mapping
+        ):
+            raise ArgumentTypeError(
+                f"graph_options must be a dict, got {type(self.graph_options).__name__}"
+            )
+        if isinstance(self.field, bool) or (
+            np.isscalar(self.field) and not isinstance(self.field, str)
+        ):
+            raise ArgumentTypeError(
+                "field must be node values, a callable or a box field / preset name, "
+                f"got the scalar {self.field!r}"
+            )
+        if isinstance(self.field, str):
+            check_choice("field preset", self.field, preset_names())
+
+
+@dataclass(frozen=True, eq=False, repr=False)
+class FieldEstimationConfig(TaskConfig):
+    """Settings of the field-estimation task (the paper's Problem 2)."""
+
+    task: ClassVar[str] = "field_estimation"
+
+    field: Any = _doc(
+        "the unknown field (preset name, ScalarField, ...)", default="sin"
+    )
+    n_agents: int = _doc("N, agents", default=1000)
+    observed: Any = _doc(
+        "the observed sub-region O: (low, high) numbers in 1-D, ((x0, y0), (x1, y1)) "
+        "or a Box in 2-D (default: the last 30 % of each axis)",
+        default=None,
+    )
+    cell_width: Any = _doc(
+        "width of the observed cells (a number or one per axis; default: 30 cells "
+        "per axis of O in 1-D, 6 in 2-D)",
+        default=None,
+    )
+    t1: float = _doc("end of the coverage phase (diffusion law)", default=0.5)
+    t2: float = _doc("end of the dispersion phase (constant diffusivity)", default=1.5)
+    diffusivity: float = _doc("diffusivity d of the dispersion phase", default=0.1)
+    dt: float = _doc("integration step", default=1e-4)
+    grid: int | tuple[int, ...] | None = _doc(
+        "cells per axis of the reconstruction (default 50 in 1-D, 16×16 in 2-D)",
+        default=None,
+    )
+    dim: int | None = _doc(
+        "dimension of a preset field (default from observed or 1)", default=None
+    )
+    n_snapshots: int = _doc("observer snapshots in (t1, t2]", default=100)
+    init: str = _doc(
+        "start: gaussian, uniform or stationary (i.i.d. from μ_F, no phase 1)",
+        default="gaussian",
+    )
+    init_std: float = _doc(
+        "std of the Gaussian start (fraction of the side)", default=0.1
+    )
+    law_gain: float | None = _doc(
+        "c of the phase-1 law D = c/√F (default: the paper's scale from the field)",
+        default=None,
+    )
+
+    def _validate(self) -> None:
+        self._set("field", _check_field_spec(self.field))
+        self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
+        self._set("t1", check_float("t1", self.t1, allow_low=True))
+        self._set("t2", check_float("t2", self.t2))
+        if self.t2 <= self.t1:
+            raise ValueError(f"t2 must be > t1, got t1={self.t1}, t2={self.t2}")
+        self._set("diffusivity", check_float("diffusivity", self.diffusivity))
+        self._set("dt", check_float("dt", self.dt))
+        if self.t2 / self.dt > 1e8:
+            raise ValueError(
+                f"t2 / dt = {self.t2 / self.dt:.3g} steps is too many (at most 1e8)"
+            )
+        self._set("dim", _check_dim(self.dim))
+        self._set("n_snapshots", check_int("n_snapshots", self.n_snapshots, 1, 10**6))
+        check_choice("init", self.init, ("gaussian", "uniform", "stationary"))
+        self._set("init_std", check_float("init_std", self.init_std, high=1e6))
+        if self.law_gain is not None:
+            self._set("law_gain", check_float("law_gain", self.law_gain))
+        if self.grid is not None:
+            g = self.grid
+            if isinstance(g, list | tuple | np.ndarray):
+                g = tuple(g)
+                self._set("grid", check_int_tuple("grid", g, len(g), low=2))
+            else:
+                self._set("grid", check_int("grid", g, 2, 10**6))
+        obs = self.observed
+        if isinstance(obs, str):
+            raise ArgumentTypeError(
+                f"observed must be (low, high) or a Box, got the string {obs!r}"
+            )
+        if obs is not None and not hasattr(obs, "dim"):
+            try:
+                pair = tuple(obs)
+            except TypeError:
+                raise ArgumentTypeError(
+                    f"observed must be (low, high) or a Box, got {obs!r}"
+                ) from None
+            if len(pair) != 2:
+                raise ValueError(
+                    "observed must be a pair (low, high) — numbers in 1-D, points in "
+                    f"2-D — got {len(pair)} entries: {obs!r}"
+                )
+
+
+#: Config class of each task name.
+CONFIGS: dict[str, type[TaskConfig]] = {
+    c.task: c for c in (CoverageConfig, GraphCoverageConfig, FieldEstimationConfig)
+}
+
+
+def config_class(task: str) -> type[TaskConfig]:
+    """The config class of a task name."""
+    return CONFIGS[check_choice("task", task, list(CONFIGS))]
+
+
+ConfigFactory = Callable[..., TaskConfig]

@@ -1,0 +1,642 @@
+"""The coverage task: B swarms drive their distribution toward μ_F = F / ∫F.
+
+:class:`CoverageTask` is the one simulator behind every coverage face (see
+:mod:`swarm_envs.tasks.base` for the protocol). It holds B independent swarms of N
+agents in a core :class:`~swarm_envs.core.Swarm`, the field, the actuation bounds,
+the observation/action :class:`~swarm_envs.core.Layout` and a
+:class:`~swarm_envs.core.CoverageMetric`. Observations of all agents of all swarms
+are one (B, N, k) float32 array and actions come in as one (B, N, m) array.
+
+How the default settings were chosen (measured by
+``python benchmarks/bench_envs.py --defaults``; see ``docs/science.md``):
+
+* ``d_max = 1``: the diffusion law D = c/√F with c = d_max·√min F has a mean-field
+  spectral gap of 1.152·d_max².
+* ``dt = 0.002``: the RMS step per axis at the fastest point is √(2 dt)·d_max =
+  0.063 of the box side; 16 swarms × 3000 agents put the stationary TV on 8×8 cells
+  at 1.055× the floor (+ 0.0027, the Euler–Maruyama wall bias).
+* ``max_steps = 600`` (T = 1.2): from the Gaussian start the diffusion law reaches
+  1.2× the floor after 436 steps and ends the episode at 1.09× the floor.
+* ``metric = "tv"`` on 64 cells (64 in 1-D, 8×8 in 2-D, 4×4×4 in 3-D): at N = 3000
+  the floor is 0.049, a tenth of the starting distance.
+* ``n_agents = 3000`` (the paper's swarm), ``v_max = 30``, ``h_max = 100``,
+  ``k = 10``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from functools import lru_cache
+from typing import Any, ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.domain import CellGrid
+from swarm_envs.core.fields import ScalarField, as_field
+from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
+from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric
+from swarm_envs.core.swarm import Swarm
+from swarm_envs.core.validate import ArgumentTypeError, check_int
+from swarm_envs.tasks.base import Describe, Task, check_options
+from swarm_envs.tasks.config import CoverageConfig
+
+__all__ = [
+    "DEFAULT_METRIC_CELLS",
+    "TABLE_RESOLUTION",
+    "CoverageTask",
+    "build_field",
+]
+
+#: Default metric grid: about 64 cells in every dimension.
+DEFAULT_METRIC_CELLS = {1: 64, 2: 8, 3: 4}
+#: Cells per axis of the nearest-cell field table used for observations.
+TABLE_RESOLUTION = {1: 1 << 16, 2: 1024, 3: 96}
+#: float32 must resolve a step's largest excursion to this fraction of the box side.
+_F32_RESOLUTION = 1e-3
+
+
+@lru_cache(maxsize=32)
+def _preset_field(name: str, dim: int) -> ScalarField:
+    """A preset field, shared between envs (its lookup table is built only once)."""
+    return as_field(name, dim=dim)
+
+
+def build_field(spec: Any, dim: int | None) -> tuple[ScalarField, str | None]:
+    """The field of a config and, for a preset, its name (so that tasks pickle by name).
+
+    Raises:
+        ValueError: If ``dim`` disagrees with the field, or the field is not
+            strictly positive (naming the minimum and where it is).
+        TypeError: If a callable field does not return an array of values.
+    """
+    if isinstance(spec, str):
+        return _preset_field(spec, 2 if dim is None else int(dim)), spec
+    if isinstance(spec, ScalarField):
+        if dim is not None and dim != spec.dim:
+            raise ValueError(
+                f"dim={dim} disagrees with the field's dimension {spec.dim}"
+            )
+        return spec, None
+    if callable(spec):
+        d = 2 if dim is None else dim
+        probe = np.full((3, d), 0.5)
+        try:
+            out = spec(probe)
+        except Exception as e:
+            raise ArgumentTypeError(
+                f"the field callable failed on points of shape (3, {d}): {e!r}"
+            ) from None
+        if not isinstance(out, np.ndarray) or out.shape != (3,):
+            raise ArgumentTypeError(
+                "a field callable must map points (..., d) to a numpy array of values "
+                f"(...), got {type(out).__name__} "
+                f"{getattr(out, 'shape', '')} for points of shape (3, {d})"
+            )
+        return as_field(spec, dim=d), None
+    arr = np.asarray(spec)
+    if dim is not None and arr.ndim != dim:
+        raise ValueError(
+            f"dim={dim} disagrees with the field array's shape {arr.shape}"
+        )
+    return as_field(arr), None
+
+
+def _power_of_two(v: float) -> bool:
+    return v > 0 and math.frexp(v)[0] == 0.5
+
+
+def _check_float32_range(field: ScalarField, table: Any, grad_used: bool) -> None:
+    """Field values (and gradients) must be normal float32 numbers."""
+    f32 = np.finfo(np.float32)
+    lo, hi = float(table.values.min()), float(table.values.max())
+    if hi > f32.max or lo < f32.tiny:
+        raise ValueError(
+            f"field values span [{lo:.3g}, {hi:.3g}], outside the normal float32 range "
+            f"[{f32.tiny:.3g}, {f32.max:.3g}] of observations: rescale the field"
+        )
+    if grad_used:
+        g = float(np.abs(table.gradients).max())
+        if not np.isfinite(g) or g > f32.max:
+            raise ValueError(
+                f"field gradients reach {g:.3g}, beyond float32: rescale the field"
+            )
+
+
+def _check_resolution(domain: Any, cfg: CoverageConfig) -> None:
+    """float32 positions must resolve the walls and the steps (raise before any state)."""
+    side = float(np.min(domain.lengths))
+    far = float(np.max(np.abs(np.concatenate([domain.low, domain.high]))))
+    # A step's largest excursion: 6 sigma of the noise plus the drift.
+    step = 6.0 * math.sqrt(2.0 * cfg.dt) * cfg.d_max + (
+        cfg.v_max * cfg.dt if "drift" in cfg.controls else 0.0
+    )
+    step_frac = step / side
+    if step_frac > 1e3:
+        raise ValueError(
+            f"the step is too large for the box: d_max={cfg.d_max:g}, dt={cfg.dt:g}"
+            + (f", v_max={cfg.v_max:g}" if "drift" in cfg.controls else "")
+            + f" move an agent up to {step_frac:.3g} box sides per step; float32 "
+            "positions lose the walls beyond 1e3 (lower d_max, v_max or dt)"
+        )
+    spacing = float(np.spacing(np.float32(far + step)))
+    if (
+        spacing > _F32_RESOLUTION * min(side, max(step, 1e-30))
+        and spacing > 1e-6 * side
+    ):
+        raise ValueError(
+            f"the box {domain} is too far from the origin for its size: float32 "
+            f"positions there are {spacing:.3g} apart, against a side of {side:.3g} "
+            f"and a step of {step:.3g}; shift the box towards the origin"
+        )
+
+
+class CoverageTask(Task):
+    """B coverage swarms stepped as one batch: the simulator behind every face.
+
+    Args:
+        n_swarms: B, the number of independent swarms.
+        config: A :class:`~swarm_envs.tasks.CoverageConfig`; keywords override it
+            (``CoverageTask(4, n_agents=500)`` works too).
+        **kw: Fields of :class:`~swarm_envs.tasks.CoverageConfig`.
+
+    Raises:
+        ValueError: On any bad parameter, naming it.
+        TypeError: On a misspelt keyword or a value of the wrong kind.
+    """
+
+    name: ClassVar[str] = "coverage"
+    config_class: ClassVar[type] = CoverageConfig
+    reset_options: ClassVar[tuple[str, ...]] = ("positions",)
+    #: Attributes every face forwards (``env.field``, ``env.d_max`` …).
+    face_attributes: ClassVar[frozenset[str]] = frozenset(
+        {
+            "n_agents",
+            "field",
+            "domain",
+            "dim",
+            "controls",
+            "observations",
+            "d_max",
+            "v_max",
+            "h_max",
+            "k",
+            "dt",
+            "max_steps",
+            "metric",
+            "metric_grid",
+            "reward",
+            "floor",
+            "target",
+            "obs_layout",
+            "act_layout",
+            "coverage_metric",
+        }
+    )
+
+    def __init__(
+        self,
+        n_swarms: int = 1,
+        *,
+        config: CoverageConfig | Mapping[str, Any] | None = None,
+        **kw: Any,
+    ) -> None:
+        cfg = CoverageConfig.make(config, **kw)
+        self.config = cfg
+        self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
+        self.n_agents = cfg.n_agents
+        self.field, self._field_spec = build_field(cfg.field, cfg.dim)
+        self.domain = self.field.domain
+        self.dim = self.field.dim
+        self.controls = cfg.controls
+        self.observations = cfg.observations
+        self.d_max = cfg.d_max
+        self.v_max = cfg.v_max
+        self.h_max = cfg.h_max
+        self.k = cfg.k
+        self.dt = cfg.dt
+        self.max_steps = cfg.max_steps
+        self.metric = cfg.metric
+        self.reward = cfg.reward
+        self.init = cfg.init
+        self.init_std = cfg.init_std
+        _check_resolution(self.domain, cfg)
+        metric_grid = cfg.metric_grid
+        if metric_grid is None:
+            metric_grid = DEFAULT_METRIC_CELLS[self.dim]
+        if isinstance(metric_grid, tuple) and len(metric_grid) != self.dim:
+            raise ValueError(
+                f"metric_grid {metric_grid} must have {self.dim} entries (one per "
+                "axis) or be one integer"
+            )
+        grid = CellGrid(self.domain, metric_grid)
+        if grid.n_cells > 10**7:
+            raise ValueError(f"metric_grid {grid.shape} has too many cells (≤ 1e7)")
+        self.metric_grid = grid.shape
+        _check_float32_range(self.field, self.table, "gradient" in self.observations)
+        self.record_history = False
+        self._build_metric()
+        self._build_layout()
+        self._build_state()
+
+    # ----------------------------------------------------------- construction
+    def _build_metric(self) -> None:
+        self.coverage_metric = CoverageMetric(self.field, self.metric_grid, self.metric)
+        self.target = self.coverage_metric.target
+        self.floor = float(self.coverage_metric.floor(self.n_agents))
+        self._cell_metric = self.metric in CELL_METRICS or self.dim > 1
+        self._inv_target = (1.0 / self.target).astype(np.float32)
+        # Fast path of _locate: a cube at the origin whose table and metric grids
+        # scale positions by powers of two (exact in floating point), metric cells
+        # being unions of table cells: then one integer coordinate per axis gives
+        # both cell indices, exactly as CellGrid.cell_index would.
+        res = self.table.grid.shape
+        length = float(self.domain.lengths[0])
+        self._fast_locate = (
+            len(set(res)) == 1
+            and len(set(self.metric_grid)) == 1
+            and bool(np.all(self.domain.lengths == length))
+            and bool(np.all(self.domain.low == 0))
+            and res[0] % self.metric_grid[0] == 0
+            and _power_of_two(res[0] / length)
+            and _power_of_two(self.metric_grid[0] / length)
+        )
+
+    def _build_layout(self) -> None:
+        d = self.dim
+        table = self.table
+        # Observation bounds hold every value the table can return, so observations
+        # lie in their Box by construction (float32 rounding is monotone).
+        f_lo = min(self.field.min, float(table.values.min()))
+        f_hi = max(self.field.max, float(table.values.max()))
+        if f_hi <= f_lo:  # a constant field: keep low < high for the checkers
+            f_hi = f_lo + max(1e-3 * abs(f_lo), 1e-6)
+        g = float(np.abs(table.gradients).max())
+        g = g if g > 0 else 1.0
+        self.obs_layout = Layout(
+            self.observations,
+            d,
+            OBSERVATION_NAMES,
+            {
+                "field": (f_lo, f_hi),
+                "gradient": (-g, g),
+                "state": (0.0, 1.0),
+                "time": (0.0, 1.0),
+            },
+        )
+        self.act_layout = Layout(
+            self.controls,
+            d,
+            CONTROL_NAMES,
+            {
+                "diffusion": (0.0, self.d_max),
+                "drift": (-self.v_max, self.v_max),
+                "switching": (0.0, self.h_max),
+            },
+        )
+        self.action_names = list(self.act_layout.labels)
+        self._obs_cols = self.obs_layout.columns
+        self._act_cols = self.act_layout.columns
+
+    def _build_state(self) -> None:
+        b, n, m = self.n_swarms, self.n_agents, self.action_size
+        start = np.broadcast_to(self.domain.center, (b, n, self.dim))
+        self.swarm = Swarm(self.domain, start, dtype=np.float32)
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.distance = np.zeros(b)
+        self._prev_distance = np.zeros(b)
+        self._cells = np.zeros((b, n), dtype=np.intp)
+        self._flat_cells = self._cells
+        self._tidx = np.zeros((b, n), dtype=np.intp)
+        self._fractions = np.zeros((b, self.target.size))
+        self._act = np.zeros((m, b, n), dtype=np.float32)
+        self._act_low = self.act_low[:, None, None]
+        self._act_high = self.act_high[:, None, None]
+        self._act_scale = (0.5 * (self.act_high - self.act_low))[:, None, None]
+        self._act_offset = (0.5 * (self.act_high + self.act_low))[:, None, None]
+        self._cell_offsets = (np.arange(b) * self.target.size)[:, None]
+        self.history: list[list[float]] = [[] for _ in range(b)]
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        if self._field_spec is not None:
+            # Preset fields hold closures that do not pickle: rebuild them by name.
+            state["field"] = None
+            state["coverage_metric"] = None
+            state["domain"] = None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self.field is None:
+            self.field = _preset_field(self._field_spec, self.dim)
+            self.domain = self.field.domain
+            self.coverage_metric = CoverageMetric(
+                self.field, self.metric_grid, self.metric
+            )
+
+    # ------------------------------------------------------------- accessors
+    @property
+    def table(self) -> Any:
+        """The field's nearest-cell lookup table used for observations."""
+        return self.field.table(TABLE_RESOLUTION[self.dim])
+
+    @property
+    def positions(self) -> NDArray[np.float32]:
+        """Positions (B, N, d), a copy."""
+        return self.swarm.positions.copy()
+
+    @property
+    def active(self) -> NDArray[np.bool_]:
+        """Active flags (B, N), a copy."""
+        return self.swarm.active.copy()
+
+    @property
+    def fractions(self) -> NDArray[np.float64]:
+        """Each swarm's fraction of agents per metric cell (B, cells), a copy."""
+        return self._fractions.copy()
+
+    # ------------------------------------------------------------------ reset
+    def reset(
+        self,
+        rng: np.random.Generator,
+        swarms: ArrayLike | None = None,
+        options: Mapping[str, Any] | None = None,
+        *,
+        positions: ArrayLike | None = None,
+    ) -> None:
+        """Put swarms back at the start (all of them by default).
+
+        Args:
+            rng: The face's generator.
+            swarms: Indices of the swarms to reset; all if None.
+            options: ``reset(options=...)`` of the faces: ``{"positions": X}``.
+            positions: Initial positions instead of ``init``: (n, N, d) for the n
+                swarms reset, or (N, d) for all of them alike.
+
+        Raises:
+            ValueError: If ``positions`` has the wrong shape, is not finite or lies
+                outside the domain.
+            TypeError: If ``options`` is not a dict or has an unknown key.
+        """
+        opts = check_options(options, self.reset_options)
+        if positions is None:
+            positions = opts.get("positions")
+        idx = np.arange(self.n_swarms) if swarms is None else np.asarray(swarms)
+        n, d = self.n_agents, self.dim
+        if positions is not None:
+            x = np.asarray(positions, dtype=np.float64)
+            if x.shape == (n, d):
+                x = np.broadcast_to(x, (idx.size, n, d))
+            if x.shape != (idx.size, n, d):
+                raise ValueError(
+                    f"positions must have shape ({n}, {d}) or ({idx.size}, {n}, {d}), "
+                    f"got {x.shape}"
+                )
+            if not np.isfinite(x).all():
+                raise ValueError("positions contain NaN or inf")
+            if not self.domain.contains(x).all():
+                raise ValueError(f"positions must lie in {self.domain}")
+        elif self.init == "gaussian":
+            std = self.init_std * self.domain.lengths
+            x = self.domain.sample_gaussian(rng, (idx.size, n), std=std)
+        else:
+            x = self.domain.sample_uniform(rng, (idx.size, n))
+        self.swarm.positions[idx] = x
+        self.swarm.active[idx] = True
+        self.steps[idx] = 0
+        self._locate()
+        self._measure()
+        self._prev_distance[idx] = self.distance[idx]
+        if self.record_history:
+            for b in idx.tolist():
+                self.history[b] = [float(self.distance[b])]
+
+    # ------------------------------------------------------------------- step
+    def check_actions(
+        self,
+        actions: ArrayLike,
+        *,
+        batched: bool = True,
+        normalized: bool = False,
+        describe: Describe | None = None,
+    ) -> NDArray[np.float32]:
+        """Validate actions and return them clipped to the physical bounds.
+
+        Finite out-of-range actions are clipped to the action space; NaN or inf
+        anywhere raises. The result is an internal buffer, valid until the next
+        call.
+
+        Args:
+            actions: (B, N, m) if ``batched`` else (N, m) (then B must be 1); a
+                trailing axis of 1 may be left out when m = 1.
+            batched: Whether actions carry the swarm axis.
+            normalized: Actions in [−1, 1] per component, mapped affinely to
+                [low, high] (the RL adapters' convention).
+            describe: Names an agent in error messages, (swarm, agent) -> text.
+
+        Returns:
+            Physical actions, float32, axis-major (m, B, N): an internal buffer
+            for :meth:`step`; ``np.moveaxis(result, 0, -1)`` is the (B, N, m) view.
+
+        Raises:
+            ValueError: On a wrong shape, a non-numeric dtype or NaN/inf, naming
+                the agent and the control.
+        """
+        arr = self.check_actions_array(actions, batched=batched, describe=describe)
+        # Axis-major buffer (m, B, N): each control is one contiguous (B, N) block,
+        # which the core step reads several times faster than strided columns.
+        out = self._act
+        src = arr.transpose(2, 0, 1)
+        if normalized:
+            np.clip(src, np.float32(-1.0), np.float32(1.0), out=out)
+            out *= self._act_scale
+            out += self._act_offset
+        else:
+            np.clip(src, self._act_low, self._act_high, out=out)
+        return out
+
+    def step(self, rng: np.random.Generator, actions: NDArray[np.float32]) -> None:
+        """Advance every swarm by one step of ``dt`` under physical actions.
+
+        Args:
+            rng: The face's generator.
+            actions: Physical actions from :meth:`check_actions`, axis-major
+                (m, B, N).
+        """
+        cols = self._act_cols
+        diffusion: Any = 0.0
+        drift = switching = None
+        if "diffusion" in cols:
+            diffusion = actions[cols["diffusion"].start]
+        if "drift" in cols:
+            drift = actions[cols["drift"]].transpose(1, 2, 0)
+        if "switching" in cols:
+            switching = actions[cols["switching"].start]
+        self._prev_distance[:] = self.distance
+        self.swarm.step(rng, self.dt, diffusion, drift, switching, self.k, check=False)
+        self.steps += 1
+        self._locate()
+        self._measure()
+        if self.record_history:
+            for b, dist in enumerate(self.distance.tolist()):
+                self.history[b].append(dist)
+
+    def _locate(self) -> None:
+        """Table cell and metric cell of every agent (after any move)."""
+        x = self.swarm.positions
+        if not self._fast_locate:
+            self._tidx = self.table.grid.cell_index(x)
+            self._cells = self.coverage_metric.grid.cell_index(x)
+            return
+        # CellGrid.cell_index's arithmetic on the whole (B, N, d) array at once;
+        # positions are inside the box, so only the upper wall needs clipping.
+        res = self.table.grid.shape[0]
+        t = np.multiply(x, np.float32(res / self.domain.lengths[0]))
+        np.minimum(t, np.float32(res - 1), out=t)
+        ij = t.astype(np.int32)
+        c = ij // np.int32(res // self.metric_grid[0])
+        if self.dim == 1:
+            self._tidx, self._cells = ij[..., 0], c[..., 0]
+            return
+        m = np.int32(self.metric_grid[0])
+        tidx, cells = ij[..., 0], c[..., 0]
+        for a in range(1, self.dim):  # axes (≤ 3), not agents
+            tidx = tidx * np.int32(res) + ij[..., a]
+            cells = cells * m + c[..., a]
+        self._tidx, self._cells = tidx, cells
+
+    def _measure(self) -> None:
+        """Cell fractions and distances of the current positions."""
+        x = self.swarm.positions
+        cells = self._cells
+        nc = self.target.size
+        # Cell index into the flattened (B, n_cells) fractions.
+        flat = cells if self.n_swarms == 1 else cells + self._cell_offsets
+        counts = np.bincount(flat.ravel(), minlength=self.n_swarms * nc).reshape(-1, nc)
+        self._flat_cells = flat
+        self._fractions = counts / float(self.n_agents)
+        if self._cell_metric:
+            self.distance = np.asarray(
+                self.coverage_metric.from_fractions(self._fractions), dtype=np.float64
+            )
+        else:
+            self.distance = np.asarray(self.coverage_metric(x), dtype=np.float64)
+
+    # ---------------------------------------------------------- observations
+    def observe(self) -> NDArray[np.float32]:
+        """Observations of every agent (B, N, k), float32, a new array."""
+        table = self.table
+        tidx = self._tidx
+        obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
+        cols = self._obs_cols
+        for name, sl in cols.items():
+            if name == "field":
+                if self.obs_size == 1:
+                    np.take(table.values32, tidx, out=obs.reshape(tidx.shape))
+                else:
+                    obs[..., sl.start] = table.values32[tidx]
+            elif name == "gradient":
+                obs[..., sl] = table.gradients[tidx]
+            elif name == "state":
+                obs[..., sl.start] = self.swarm.active
+            else:
+                obs[..., sl.start] = self.clock[:, None]
+        return obs
+
+    # ---------------------------------------------------------------- rewards
+    def agent_rewards(self) -> NDArray[np.float32]:
+        """The difference reward of every agent (B, N), float32.
+
+        r_i = −(c_j / P_j − 1) with c_j the swarm's fraction in agent i's metric
+        cell j and P_j = μ_F(cell j): −½ ∂χ²/∂c_j, the marginal effect of agent i
+        on the χ² distance between the cell fractions and μ_F. Its mean over the
+        agents is −χ².
+        """
+        per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
+        return np.take(per_cell.ravel(), self._flat_cells)
+
+    def team_rewards(self) -> NDArray[np.float64]:
+        """The shared reward of each swarm (B,).
+
+        ``"distance"``: −distance; ``"improvement"``: distance before the last step
+        − distance after it (0 right after a reset); ``"difference"``: the mean of
+        the agents' difference rewards, −χ² on the metric grid.
+        """
+        if self.reward == "distance":
+            return -self.distance
+        if self.reward == "improvement":
+            return self._prev_distance - self.distance
+        p = self.target
+        return -(((self._fractions - p) ** 2) / p).sum(-1)
+
+    # ------------------------------------------------------------------ misc
+    def info(self, swarm: int = 0) -> dict[str, Any]:
+        """The info of one swarm: distance, floor, step, time (and agent rewards)."""
+        info: dict[str, Any] = {
+            "distance": float(self.distance[swarm]),
+            "floor": self.floor,
+            "step": int(self.steps[swarm]),
+            "time": float(self.time[swarm]),
+        }
+        if self.agent_reward_mode:
+            info["agent_rewards"] = self.agent_rewards()[swarm]
+        return info
+
+    def state(self, swarm: int = 0) -> NDArray[np.float32]:
+        """Global state of one swarm: positions, active flags and t/T, flat."""
+        return np.concatenate(
+            [
+                self.swarm.positions[swarm].ravel(),
+                self.swarm.active[swarm].astype(np.float32),
+                self.clock[swarm : swarm + 1].astype(np.float32),
+            ]
+        ).astype(np.float32, copy=False)
+
+    def state_bounds(self) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """Low and high of :meth:`state`."""
+        n = self.n_agents
+        lo = np.concatenate([np.tile(self.domain.low, n), np.zeros(n + 1)])
+        hi = np.concatenate([np.tile(self.domain.high, n), np.ones(n + 1)])
+        return lo.astype(np.float32), hi.astype(np.float32)
+
+    def caption(self, swarm: int = 0) -> str:
+        """A one-line status for rendered frames."""
+        passive = int(self.n_agents - self.swarm.active[swarm].sum())
+        return (
+            f"step {int(self.steps[swarm])}/{self.max_steps}  "
+            f"{self.metric} {self.distance[swarm]:.3f} (floor {self.floor:.3f})  "
+            f"passive {passive}"
+        )
+
+    def render_frame(self, renderer: Any, swarm: int = 0) -> NDArray[np.uint8] | None:
+        """Draw one swarm with a :class:`~swarm_envs.render.SwarmRenderer`."""
+        return renderer.draw(
+            self.swarm.positions[swarm],
+            self.swarm.active[swarm],
+            distances=self.history[swarm],
+            floor=self.floor,
+            caption=self.caption(swarm),
+            max_steps=self.max_steps,
+        )
+
+    def make_renderer(self, render_mode: str, fps: float) -> Any:
+        """A renderer for this task's field (imports matplotlib lazily)."""
+        from swarm_envs.render import SwarmRenderer
+
+        self.record_history = True
+        if not any(self.history):
+            self.history = [[float(d)] for d in self.distance]
+        return SwarmRenderer(
+            self.field,
+            render_mode,
+            title=f"coverage: {self.field.name}, N = {self.n_agents}",
+            fps=fps,
+        )
+
+    def describe(self) -> str:  # noqa: D102 - documented on the base class
+        return (
+            f"field={self.field.name!r}, dim={self.dim}, n_agents={self.n_agents}, "
+            f"controls={list(self.controls)}, observations={list(self.observations)}"
+        )
