@@ -29,22 +29,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
 import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
-from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env import VecNormalize
 
 from swarm_envs.benchmark import rollout
-from swarm_envs.policies.learned import log_features, log_features_column
 from swarm_envs.wrappers import AgentVecEnv
+from swarm_envs.wrappers.sb3 import LogFeatures, build_policy, export_policy
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-from export import build_policy, export_policy  # noqa: E402  (script-local module)
 
 
 @dataclass
@@ -95,54 +91,6 @@ def parse_args(argv: list[str] | None = None) -> Args:
         )
         ap.add_argument(f"--{f.name.replace('_', '-')}", type=typ, default=default)
     return Args(**vars(ap.parse_args(argv)))
-
-
-class LogFeatures(VecEnvWrapper):
-    """Feed the network log F and ∇F/F instead of F and ∇F (``features: log``).
-
-    The same transform is stored in the exported policy (``MLPPolicy.features``), so
-    the shipped numpy policy sees exactly what the trained network saw.
-    """
-
-    def __init__(self, venv: Any) -> None:
-        lo, hi = (
-            venv.observation_space.low.astype(np.float64),
-            venv.observation_space.high.astype(np.float64),
-        )
-        obs_names, dim = venv.observations, venv.dim
-        f_col = log_features_column(obs_names, dim)
-        new_lo, new_hi = (
-            log_features(lo, obs_names, dim),
-            log_features(hi, obs_names, dim),
-        )
-        j = 0
-        for name in obs_names:  # |∇F / F| ≤ max|∇F| / min F
-            if name == "gradient":
-                g = (
-                    max(np.abs(lo[j : j + dim]).max(), np.abs(hi[j : j + dim]).max())
-                    / lo[f_col]
-                )
-                new_lo[j : j + dim], new_hi[j : j + dim] = -g, g
-            j += dim if name == "gradient" else 1
-        space = gym.spaces.Box(
-            new_lo.astype(np.float32), new_hi.astype(np.float32), dtype=np.float32
-        )
-        super().__init__(venv, observation_space=space)
-
-    def _tf(self, obs: np.ndarray) -> np.ndarray:
-        return log_features(obs, self.venv.observations, self.venv.dim).astype(
-            np.float32
-        )
-
-    def reset(self) -> np.ndarray:
-        return self._tf(self.venv.reset())
-
-    def step_wait(self):
-        obs, rew, done, infos = self.venv.step_wait()
-        for info in infos:
-            if "terminal_observation" in info:
-                info["terminal_observation"] = self._tf(info["terminal_observation"])
-        return self._tf(obs), rew, done, infos
 
 
 class ProgressCallback(BaseCallback):

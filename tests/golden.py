@@ -74,7 +74,7 @@ def coverage_vector(kw: dict[str, Any]) -> dict[str, np.ndarray]:
 
 def coverage_parallel(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     env = coverage_v0.parallel_env(**kw)
-    obs, infos = env.reset(seed=11)
+    obs, _ = env.reset(seed=11)
     agents = list(env.possible_agents)
     space = env.action_space(agents[0])
     rng = np.random.default_rng(9)
@@ -157,7 +157,7 @@ def graph_gym(kw: dict[str, Any]) -> dict[str, np.ndarray]:
 
 def graph_parallel(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     env = graph_coverage_v0.parallel_env(**kw)
-    obs, _ = env.reset(seed=23)
+    env.reset(seed=23)
     agents = list(env.possible_agents)
     rng = np.random.default_rng(15)
     pos, rew = [env.positions.copy()], []
@@ -175,7 +175,7 @@ def graph_parallel(kw: dict[str, Any]) -> dict[str, np.ndarray]:
 
 def field_estimation(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     env = gym.make("swarm_envs/FieldEstimation-v0", **kw).unwrapped
-    obs, info = env.reset(seed=29)
+    obs, _ = env.reset(seed=29)
     rng = np.random.default_rng(16)
     obss, rew = [obs], []
     done = False

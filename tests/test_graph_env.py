@@ -319,14 +319,14 @@ def test_bad_actions_and_agents():
     b.step(np.full((50, 1), a.r_max))
     np.testing.assert_array_equal(a.positions, b.positions)
     a.step(np.full((50, 1), -3.0))
-    assert a.sim.swarm.last_jumps == 0
+    assert a.task.swarm.last_jumps == 0
 
     par = graph_coverage_v0.parallel_env(n_agents=3, max_steps=2)
     par.reset(seed=0)
     ok = {f"agent_{i}": np.array([0.5], np.float32) for i in range(3)}
-    with pytest.raises(ValueError, match="unknown agents"):
+    with pytest.raises(ValueError, match="unknown agent id"):
         par.step({**ok, "agent_9": np.array([0.5])})
-    with pytest.raises(ValueError, match="missing for 1 live agents"):
+    with pytest.raises(ValueError, match="missing agent"):
         par.step({k: v for k, v in ok.items() if k != "agent_1"})
     with pytest.raises(ValueError, match=r"shape \(1,\)"):
         par.step({**ok, "agent_0": np.array([0.5, 0.5])})
@@ -351,7 +351,7 @@ def test_law_bad_input():
         GraphDiffusionLaw(1.0, observations=("degree",))
     with pytest.raises(ValueError, match="c must be > 0"):
         GraphDiffusionLaw(0.0)
-    with pytest.raises(ValueError, match="not a graph coverage env"):
+    with pytest.raises(ValueError, match="not a swarm_envs env"):
         GraphDiffusionLaw.for_env(object())
     np.testing.assert_allclose(law(np.array([4.0, 0.5])), [2.0])
 

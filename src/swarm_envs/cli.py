@@ -15,14 +15,17 @@ Subcommands:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from swarm_envs.core import CoverageMetric, Swarm, as_field
 from swarm_envs.policies import DiffusionLaw
+from swarm_envs.tasks.config import CoverageConfig, TaskConfig
 
 
 def run_coverage(
@@ -149,42 +152,73 @@ def run_coverage(
     }
 
 
+def _scalar(text: str) -> int | float | str:
+    """An option value: an integer, else a number, else the text."""
+    for conv in (int, float):
+        try:
+            return conv(text)
+        except ValueError:
+            pass
+    return text
+
+
+def add_config_options(
+    p: argparse.ArgumentParser,
+    config_class: type[TaskConfig] = CoverageConfig,
+    skip: Sequence[str] = (),
+) -> None:
+    """One ``--option`` per config field, with the field's help text.
+
+    Tuple fields take several values (``--controls diffusion drift``); options not
+    given stay None, meaning the config's default. Generated from the dataclass, so
+    a new field is a new option and the help never drifts from the defaults.
+    """
+    for f in dataclasses.fields(config_class):
+        if f.name in skip or f.name == "graph_options":
+            continue
+        opt = "--" + f.name.replace("_", "-")
+        help_text = f"{f.metadata.get('doc', '')} (default: {f.default!r})"
+        help_text = help_text.replace("%", "%%")
+        if isinstance(f.default, tuple) or f.name in ("metric_grid", "grid"):
+            p.add_argument(opt, nargs="+", type=_scalar, default=None, help=help_text)
+        else:
+            p.add_argument(opt, type=_scalar, default=None, help=help_text)
+
+
+def config_kwargs_from_args(
+    args: argparse.Namespace, config_class: type[TaskConfig] = CoverageConfig
+) -> dict[str, Any]:
+    """The config keywords the user set on the command line (validated).
+
+    Raises:
+        ValueError: On a bad value, naming the option.
+    """
+    kw: dict[str, Any] = {}
+    for name in config_class.names():
+        v = getattr(args, name, None)
+        if v is None:
+            continue
+        if isinstance(v, list):
+            v = tuple(v)
+            if name in ("metric_grid", "grid") and len(v) == 1:
+                v = v[0]
+        kw[name] = v
+    config_class(**kw)  # validate now, with the field names in the message
+    return kw
+
+
 def add_env_options(p: argparse.ArgumentParser) -> None:
     """Coverage-env options shared by ``benchmark`` and ``baselines/evaluate.py``."""
-    p.add_argument("--field", default="case1", help="field preset (default case1)")
-    p.add_argument("--dim", type=int, default=None, help="dimension of a preset field")
-    p.add_argument("--n-agents", type=int, default=None, help="agents per swarm")
-    p.add_argument("--d-max", type=float, default=None, help="bound on D")
-    p.add_argument("--v-max", type=float, default=None, help="bound on |a|")
-    p.add_argument("--h-max", type=float, default=None, help="bound on H")
-    p.add_argument("--k", type=float, default=None, help="passive→active rate")
-    p.add_argument("--dt", type=float, default=None, help="time step")
-    p.add_argument("--max-steps", type=int, default=None, help="episode length")
-    p.add_argument("--metric", default=None, help="distance to μ_F (default tv)")
-    p.add_argument(
-        "--metric-grid", type=int, default=None, help="metric cells per axis"
+    add_config_options(
+        p,
+        CoverageConfig,
+        skip=("controls", "observations", "reward", "init", "init_std"),
     )
 
 
-def env_kwargs_from_args(args: argparse.Namespace) -> dict[str, object]:
-    """The coverage-env keywords the user set (None means: the env default)."""
-    keys = (
-        "field",
-        "dim",
-        "n_agents",
-        "d_max",
-        "v_max",
-        "h_max",
-        "k",
-        "dt",
-        "max_steps",
-        "metric",
-        "metric_grid",
-    )
-    kw = {k: getattr(args, k) for k in keys if getattr(args, k) is not None}
-    if kw.get("field") == "case1":
-        kw.pop("field")
-    return kw
+def env_kwargs_from_args(args: argparse.Namespace) -> dict[str, Any]:
+    """The coverage-env keywords the user set (absent means: the env default)."""
+    return config_kwargs_from_args(args, CoverageConfig)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

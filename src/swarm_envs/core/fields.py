@@ -138,11 +138,12 @@ class ScalarField:
 
     def max_log_gradient(self) -> float:
         """Max over Ω of |∇ log F| (on the check grid), for drift bounds."""
-        pts = self._check_points()
+        pts = self.check_points()
         g = self.log_gradient(pts)
         return float(np.sqrt((g**2).sum(-1)).max())
 
-    def _check_points(self) -> NDArray:
+    def check_points(self) -> NDArray:
+        """The fine grid (walls included) on which F is checked and bounded, (n, d)."""
         n = _QUAD_POINTS[self.dim] // (4 if self.dim > 1 else 1) + 1
         axes = [
             np.linspace(lo, hi, n) for lo, hi in zip(self.domain.low, self.domain.high)
@@ -151,7 +152,7 @@ class ScalarField:
         return np.stack([m.ravel() for m in mesh], axis=-1)
 
     def _check_positive(self) -> None:
-        pts = self._check_points()
+        pts = self.check_points()
         vals = self.value(pts)
         if vals.shape != pts.shape[:-1]:
             raise ValueError(

@@ -1,4 +1,4 @@
-"""Diffusive swarms on graphs: the paper's Remark 1 (DESIGN.md §2).
+"""Diffusive swarms on graphs: the paper's Remark 1 (see ``docs/science.md``).
 
 Agents random-walk on the nodes of a connected undirected graph with edge weights
 w_ij > 0 (1 for an unweighted graph). An agent at node i with *hop rate* r jumps to

@@ -49,6 +49,7 @@ class Layout:
         known: The allowed names (checked; order and duplicates too).
         bounds: Optional ``{name: (low, high)}`` per name (scalars, broadcast to the
             name's columns).
+        kind: What the names are (``"observations"``, ``"controls"``), for errors.
 
     Attributes:
         size: Number of columns.
@@ -61,13 +62,14 @@ class Layout:
     dim: int
     known: tuple[str, ...] = OBSERVATION_NAMES + CONTROL_NAMES
     bounds: Mapping[str, tuple[float, float]] | None = None
+    kind: str = "layout"
     columns: dict[str, slice] = field(init=False, repr=False, compare=False)
     labels: tuple[str, ...] = field(init=False, repr=False, compare=False)
     low: NDArray[np.float32] = field(init=False, repr=False, compare=False)
     high: NDArray[np.float32] = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        names = check_names("layout", self.names, self.known)
+        names = check_names(self.kind, self.names, self.known)
         object.__setattr__(self, "names", names)
         cols: dict[str, slice] = {}
         labels: list[str] = []
@@ -102,7 +104,7 @@ class Layout:
 
     def with_bounds(self, bounds: Mapping[str, tuple[float, float]]) -> Layout:
         """The same layout with these bounds."""
-        return Layout(self.names, self.dim, self.known, dict(bounds))
+        return Layout(self.names, self.dim, self.known, dict(bounds), self.kind)
 
     # ---------------------------------------------------------- split/join
     def split(self, x: ArrayLike) -> dict[str, NDArray]:

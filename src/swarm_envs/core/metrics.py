@@ -27,6 +27,8 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 
+from typing import Any
+
 import numpy as np
 from numpy.typing import NDArray
 from scipy.special import gammaln
@@ -240,10 +242,38 @@ class CoverageMetric:
         raise ValueError("the 1-D Wasserstein metric needs positions, not fractions")
 
     def __call__(self, positions: NDArray) -> NDArray:
-        """Distances for positions (..., N, d); returns shape (...)."""
+        """Distances for positions (..., N, d); returns shape (...).
+
+        Raises:
+            ValueError: If the positions are not (..., N, d) with N ≥ 1 and d the
+                field's dimension, are not finite, or lie outside the box.
+        """
+        positions = self._check_positions(positions)
         if self._quantile is not None:
             return w1_exact_1d(np.asarray(positions, dtype=np.float64), self._quantile)
         return self.from_fractions(self.fractions(positions))
+
+    def _check_positions(self, positions: Any) -> NDArray:
+        x = np.asarray(positions)
+        d = self.field.dim
+        if x.dtype.kind not in "fiu" or x.ndim < 2 or x.shape[-1] != d:
+            raise ValueError(
+                f"positions must be a numeric array (..., N, {d}), got "
+                f"{x.dtype} {x.shape}"
+            )
+        if x.shape[-2] < 1:
+            raise ValueError(
+                "positions hold no agent (N = 0): the distance is undefined"
+            )
+        if not np.isfinite(x).all():
+            raise ValueError("positions contain NaN or inf")
+        inside = self.field.domain.contains(x)
+        if not inside.all():
+            i = np.unravel_index(int(np.argmin(inside)), inside.shape)
+            raise ValueError(
+                f"positions must lie in {self.field.domain}; {x[i].tolist()} does not"
+            )
+        return x
 
     def floor(
         self, n_agents: int, n_draws: int | None = None, seed: int = 12345

@@ -79,7 +79,9 @@ def check_choice(name: str, value: Any, choices: Sequence[str]) -> str:
     """One of ``choices``; the error suggests the closest one."""
     if not isinstance(value, str) or value not in choices:
         hint = _suggest(value, choices)
-        raise ValueError(f"unknown {name} {value!r}{hint}; known: {list(choices)}")
+        raise ValueError(
+            f"unknown {name} {value!r}{hint}; {name} must be one of {list(choices)}"
+        )
     return value
 
 
@@ -95,10 +97,12 @@ def check_names(name: str, values: Any, known: Sequence[str]) -> tuple[str, ...]
         ) from None
     if not out:
         raise ValueError(f"{name} must name at least one of {list(known)}")
+    what = name[:-1] if name.endswith("s") else name
     for n in out:
         if not isinstance(n, str) or n not in known:
             raise ValueError(
-                f"unknown name {n!r} in {name}{_suggest(n, known)}; known: {list(known)}"
+                f"unknown {what} {n!r} in {name}{_suggest(n, known)}; known: "
+                f"{list(known)}"
             )
     if len(set(out)) != len(out):
         raise ValueError(f"{name} has duplicates: {list(out)}")

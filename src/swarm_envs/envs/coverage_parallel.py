@@ -78,7 +78,7 @@ class CoverageParallelEnv(TaskParallelEnv):
     No agent terminates. All agents are truncated together after `max_steps`
     steps (alias `max_cycles`); `agents` is then empty. `infos[agent]` holds
     `distance`, `floor` (the sampling floor: the expected distance of N
-    i.i.d. samples of μ_F), `step` and `time`: one dict shared by all agents.
+    i.i.d. samples of μ_F), `step` and `time` (a copy per agent).
 
     ## Arguments
     ```python

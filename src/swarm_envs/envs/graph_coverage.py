@@ -240,8 +240,7 @@ class GraphCoverageParallelEnv(TaskParallelEnv):
     ## Episode End
 
     No termination; truncation of all agents after ``max_steps`` steps. Infos carry
-    ``distance``, ``floor``, ``step``, ``time`` and ``jumps`` (one dict shared by
-    all agents); ``state()`` is the node occupancy (n_nodes,).
+    ``distance``, ``floor``, ``step``, ``time`` and ``jumps`` (a copy per agent); ``state()`` is the node occupancy (n_nodes,).
     ## Arguments
 
     ```python

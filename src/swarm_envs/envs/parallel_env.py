@@ -2,7 +2,7 @@
 
 A thin shell over a task with B = 1: ``step`` packs the action dict into one
 (1, N, m) array and unpacks the (1, N, k) observations into a dict; no per-agent
-simulation. Every agent's info is the same dict object (the swarm's info).
+simulation. Each agent gets its own copy of the swarm's info dict.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from swarm_envs.core.validate import check_int
 from swarm_envs.envs.face import TaskFace, check_render_mode
-from swarm_envs.tasks.base import EpisodeOver, ResetNeeded
+from swarm_envs.tasks.base import EpisodeOver, ResetNeeded, check_options
 from swarm_envs.tasks.config import TaskConfig
 
 __all__ = ["TaskAECEnv", "TaskParallelEnv", "aec_of"]
@@ -127,7 +127,8 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     def _infos(self) -> dict[str, dict[str, Any]]:
         info = self.task.info(0)
         info.pop("agent_rewards", None)
-        return dict.fromkeys(self.agents, info)
+        # One dict per agent: SuperSuit writes each agent's final observation into it.
+        return {a: dict(info) for a in self.agents}
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -135,13 +136,18 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         """Start an episode (``options``: see the task's reset options)."""
         if seed is not None:
             self.np_random, self.np_random_seed = seeding.np_random(seed)
-        self.task.reset(self.np_random, options=options)
+        self.task.reset(self.np_random, options=self._options(options))
         self._needs_reset = False
         self.agents = self.possible_agents[:]
         if self.render_mode == "human":
             self.render()
         obs = self.task.observe()[0]
         return dict(zip(self.agents, obs)), self._infos()
+
+    def _options(self, options: Any) -> dict[str, Any]:
+        # PettingZoo's own API tests call reset(options={"options": 1}) to check that
+        # reset takes options; that probe key is dropped, any other unknown key raises.
+        return check_options(options, self.task.reset_options, ignore=("options",))
 
     def _pack(self, actions: Mapping[str, Any]) -> Any:
         """The action dict as one (1, N, m) array, validated and clipped."""

@@ -14,35 +14,44 @@ __all__ = ["BatchPolicy"]
 class BatchPolicy:
     """Mixin: ``predict`` (SB3) and ``act`` (PettingZoo) on top of ``__call__``.
 
-    Subclasses implement ``__call__(obs (n, k)) -> actions (n, m)`` (a single (k,)
-    row gives a single (m,) row), validating input with :meth:`_batch`; they have
-    ``obs_size`` and ``observations`` attributes.
+    Subclasses implement ``__call__(obs (..., k)) -> actions (..., m)`` (a single
+    (k,) row gives a single (m,) row, a VectorEnv's (B, N, k) gives (B, N, m)),
+    validating input with :meth:`_batch` and reshaping with :meth:`_unbatch`; they
+    have ``obs_size`` and ``observations`` attributes.
     """
 
     def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:  # pragma: no cover
         """Actions (n, m) for observations (n, k)."""
         raise NotImplementedError
 
-    def _batch(self, obs: ArrayLike) -> tuple[NDArray[np.float64], bool]:
-        """Observations as a float (n, k) batch, and whether a single row was given.
+    def _batch(self, obs: ArrayLike) -> tuple[NDArray[np.float64], tuple[int, ...]]:
+        """Observations as a float (n, k) batch, and the leading shape to restore.
+
+        Any leading shape is accepted: (k,) (one row), (n, k), or (B, N, k) from a
+        VectorEnv; :meth:`_unbatch` gives the actions the same leading shape.
 
         Raises:
-            ValueError: On a shape other than (n, k) or (k,) with k = ``obs_size``,
-                or NaN/inf entries.
+            ValueError: On a last axis other than k = ``obs_size``, or NaN/inf.
         """
         o = np.asarray(obs, dtype=np.float64)
-        single = o.ndim == 1
-        if single:
-            o = o[None]
         size = self.obs_size  # type: ignore[attr-defined]
-        if o.ndim != 2 or o.shape[1] != size:
+        if o.ndim < 1 or o.shape[-1] != size:
             raise ValueError(
-                f"observations must have shape (n, {size}) for layout "
+                f"observations must have shape (n, {size}) (or any (..., {size})) for "
+                "layout "
                 f"{list(self.observations)}, got {np.shape(obs)}"  # type: ignore[attr-defined]
             )
         if not np.isfinite(o).all():
             raise ValueError("observations contain NaN or inf")
-        return o, single
+        lead = o.shape[:-1]
+        return o.reshape(-1, size), lead
+
+    @staticmethod
+    def _unbatch(
+        act: NDArray[np.float32], lead: tuple[int, ...]
+    ) -> NDArray[np.float32]:
+        """Actions (n, m) back to the observations' leading shape (..., m)."""
+        return act.reshape(*lead, act.shape[-1])
 
     def predict(
         self,

@@ -18,31 +18,19 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.graph import Graph, GraphMeanField, node_values
+from swarm_envs.core.layout import GRAPH_OBSERVATION_NAMES
+from swarm_envs.core.validate import ArgumentTypeError, check_names
 from swarm_envs.policies.base import BatchPolicy
+from swarm_envs.tasks.base import task_of
 
 __all__ = ["GRAPH_OBSERVATION_NAMES", "GraphDiffusionLaw"]
 
 #: Per-agent features of the graph env, in the order a layout may list them.
-GRAPH_OBSERVATION_NAMES = ("field", "degree", "time")
 
 
 def check_graph_observations(observations: Sequence[str]) -> tuple[str, ...]:
     """Validate a graph observation layout (non-empty, known names, no duplicates)."""
-    if isinstance(observations, str):
-        observations = (observations,)
-    names = tuple(observations)
-    if not names:
-        raise ValueError(
-            f"observations must name at least one of {list(GRAPH_OBSERVATION_NAMES)}"
-        )
-    for n in names:
-        if n not in GRAPH_OBSERVATION_NAMES:
-            raise ValueError(
-                f"unknown observation {n!r}; known: {list(GRAPH_OBSERVATION_NAMES)}"
-            )
-    if len(set(names)) != len(names):
-        raise ValueError(f"observations has duplicates: {list(names)}")
-    return names
+    return check_names("observations", observations, GRAPH_OBSERVATION_NAMES)
 
 
 class GraphDiffusionLaw(BatchPolicy):
@@ -87,14 +75,14 @@ class GraphDiffusionLaw(BatchPolicy):
 
     def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Hop rates (n, 1) for observations (n, k) (a single (k,) row is allowed)."""
-        o, single = self._batch(obs)
+        o, lead = self._batch(obs)
         f = o[:, self._field_col]
         if f.size and f.min() <= 0:
             raise ValueError(
                 f"field observations must be > 0, got minimum {f.min():.4g}"
             )
         act = (self.c / f)[:, None].astype(np.float32)
-        return act[0] if single else act
+        return self._unbatch(act, lead)
 
     # ------------------------------------------------------------ analysis
     def node_rates(self, graph: Graph, field: Any) -> NDArray[np.float64]:
@@ -131,17 +119,18 @@ class GraphDiffusionLaw(BatchPolicy):
     def for_env(cls, env: Any, **params: Any) -> GraphDiffusionLaw:
         """The law for a graph env: its observation layout, field and bound r_max.
 
-        Reads ``env.unwrapped`` (then ``.swarm_env`` if present) for
-        ``observations``, ``field_values`` and ``r_max``; ``params`` (``c``) override.
+        Finds the task behind any face or wrapper; ``params`` (``c``) override.
+
+        Raises:
+            TypeError: If ``env`` is not a graph coverage env.
         """
-        base = env
-        for attr in ("unwrapped", "swarm_env"):
-            base = getattr(base, attr, base)
-        for attr in ("observations", "field_values", "r_max"):
-            if not hasattr(base, attr):
-                raise ValueError(
-                    f"{type(base).__name__} is not a graph coverage env (no {attr!r})"
-                )
+        task, _ = task_of(env)
+        if task.name != "graph_coverage":
+            raise ArgumentTypeError(
+                f"GraphDiffusionLaw is a law of the graph coverage task, not of "
+                f"{task.name!r}; use DiffusionLaw.for_env for box envs"
+            )
+        base: Any = task
         params.setdefault("observations", base.observations)
         return cls.from_bounds(base.field_values, base.r_max, **params)
 

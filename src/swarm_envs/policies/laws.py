@@ -5,7 +5,7 @@ Every law needs only local measurements. It maps a batch of per-agent observatio
 ``observations`` (``"field"`` F, ``"gradient"`` ∇F with d numbers, ``"state"`` the
 active flag, ``"time"`` t/T) and the action concatenates the controls named in
 ``controls`` (``"diffusion"`` D, ``"drift"`` a with d numbers, ``"switching"`` H), in
-the order given — the layout of the coverage envs (DESIGN.md §4). Controls a law does
+the order given — the layout of the coverage envs (see ``docs/science.md``). Controls a law does
 not use are zero.
 
 ==========================  ====================  ==============  =======
@@ -27,8 +27,11 @@ from numpy.typing import NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
+from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout, layout_size
 from swarm_envs.core.mean_field import MeanField
+from swarm_envs.core.validate import ArgumentTypeError
 from swarm_envs.policies.base import BatchPolicy
+from swarm_envs.tasks.base import task_of
 
 __all__ = [
     "CONTROL_NAMES",
@@ -41,45 +44,15 @@ __all__ = [
     "observation_size",
 ]
 
-OBSERVATION_NAMES = ("field", "gradient", "state", "time")
-CONTROL_NAMES = ("diffusion", "drift", "switching")
-
 
 def observation_size(observations: Sequence[str], dim: int) -> int:
     """Length of a per-agent observation vector for this layout."""
-    return sum(dim if o == "gradient" else 1 for o in observations)
+    return layout_size(observations, dim)
 
 
 def action_size(controls: Sequence[str], dim: int) -> int:
     """Length of a per-agent action vector for this layout."""
-    return sum(dim if c == "drift" else 1 for c in controls)
-
-
-def _check_layout(
-    names: Sequence[str], known: Sequence[str], what: str
-) -> tuple[str, ...]:
-    names = tuple(names)
-    if not names:
-        raise ValueError(f"{what} must name at least one of {list(known)}")
-    for n in names:
-        if n not in known:
-            raise ValueError(f"unknown {what[:-1]} {n!r}; known: {list(known)}")
-    if len(set(names)) != len(names):
-        raise ValueError(f"{what} has duplicates: {list(names)}")
-    return names
-
-
-def split_observation(
-    obs: NDArray, observations: Sequence[str], dim: int
-) -> dict[str, NDArray]:
-    """Split (n, k) observations into named features (gradient: (n, d), others (n,))."""
-    out: dict[str, NDArray] = {}
-    j = 0
-    for name in observations:
-        w = dim if name == "gradient" else 1
-        out[name] = obs[:, j : j + w] if name == "gradient" else obs[:, j]
-        j += w
-    return out
+    return layout_size(controls, dim)
 
 
 class AnalyticLaw(BatchPolicy):
@@ -106,17 +79,23 @@ class AnalyticLaw(BatchPolicy):
         observations: Sequence[str] | None = None,
         controls: Sequence[str] | None = None,
     ) -> None:
-        if dim not in (1, 2, 3):
+        if isinstance(dim, bool) or dim not in (1, 2, 3):
             raise ValueError(f"dim must be 1, 2 or 3, got {dim!r}")
         self.dim = dim
-        self.observations = _check_layout(
-            observations or self.required_observations,
+        self.obs_layout = Layout(
+            tuple(observations or self.required_observations),
+            dim,
             OBSERVATION_NAMES,
-            "observations",
+            kind="observations",
         )
-        self.controls = _check_layout(
-            controls or self.default_controls, CONTROL_NAMES, "controls"
+        self.act_layout = Layout(
+            tuple(controls or self.default_controls),
+            dim,
+            CONTROL_NAMES,
+            kind="controls",
         )
+        self.observations = self.obs_layout.names
+        self.controls = self.act_layout.names
         missing = [o for o in self.required_observations if o not in self.observations]
         if missing:
             raise ValueError(
@@ -129,8 +108,8 @@ class AnalyticLaw(BatchPolicy):
                 f"{type(self).__name__} needs controls {missing}, which the layout "
                 f"{list(self.controls)} lacks"
             )
-        self.obs_size = observation_size(self.observations, dim)
-        self.action_size = action_size(self.controls, dim)
+        self.obs_size = self.obs_layout.size
+        self.action_size = self.act_layout.size
         #: Maps the law's physical actions to what the env expects (set by
         #: :meth:`for_env` for envs with normalised actions, e.g. AgentVecEnv).
         self.action_transform: Any = None
@@ -153,8 +132,8 @@ class AnalyticLaw(BatchPolicy):
     # ---------------------------------------------------------- batch policy
     def __call__(self, obs: NDArray) -> NDArray[np.float32]:
         """Actions (n, m) for observations (n, k) (a single (k,) row is allowed)."""
-        o, single = self._batch(obs)
-        parts = split_observation(o, self.observations, self.dim)
+        o, lead = self._batch(obs)
+        parts = self.obs_layout.split(o)
         f = parts["field"]
         if np.any(f <= 0):
             raise ValueError(
@@ -164,22 +143,15 @@ class AnalyticLaw(BatchPolicy):
         act = self._assemble(f.shape[0], d, a, h)
         if self.action_transform is not None:
             act = np.asarray(self.action_transform(act), dtype=np.float32)
-        return act[0] if single else act
+        return self._unbatch(act, lead)
 
     def _assemble(
         self, n: int, d: NDArray, a: NDArray | None, h: NDArray | None
     ) -> NDArray[np.float32]:
-        cols = []
-        for c in self.controls:
-            if c == "diffusion":
-                cols.append(np.broadcast_to(d, (n,))[:, None])
-            elif c == "drift":
-                cols.append(np.zeros((n, self.dim)) if a is None else a)
-            else:
-                cols.append(
-                    np.zeros((n, 1)) if h is None else np.broadcast_to(h, (n,))[:, None]
-                )
-        return np.concatenate(cols, axis=1).astype(np.float32)
+        parts = {"diffusion": d, "drift": a, "switching": h}
+        return self.act_layout.assemble(
+            {c: parts[c] for c in self.controls}, (n,), np.float32
+        )
 
     # ------------------------------------------------------------ analysis
     def control_fn(self):
@@ -194,7 +166,7 @@ class AnalyticLaw(BatchPolicy):
 
     def max_controls(self, field: ScalarField) -> dict[str, float]:
         """Largest |D|, |a|, H over the field (on its check grid)."""
-        pts = field._check_points()
+        pts = field.check_points()
         d, a, h = self.evaluate(field.value(pts), field.gradient(pts))
         return {
             "diffusion": float(np.max(d)),
@@ -210,11 +182,19 @@ class AnalyticLaw(BatchPolicy):
         :meth:`from_bounds`, so the law never exceeds them. For an env that takes
         normalised actions in [−1, 1] (``AgentVecEnv``, which has
         ``normalize_actions``), the law's outputs are normalised the same way, so
-        ``env.step(law(obs))`` works on every face.
+        ``env.step(law(obs))`` works on every face; on a VectorEnv the law maps
+        (B, N, k) observations to (B, N, m) actions.
+
+        Raises:
+            TypeError: If ``env`` is not a box coverage env (a graph env, say).
         """
-        base = env
-        for attr in ("unwrapped", "swarm_env"):
-            base = getattr(base, attr, base)
+        task, face = task_of(env)
+        if task.name != "coverage":
+            raise ArgumentTypeError(
+                f"{cls.__name__} is a law of the box coverage task, not of "
+                f"{task.name!r}; use GraphDiffusionLaw.for_env for graph envs"
+            )
+        base: Any = task
         kwargs = {
             "dim": base.dim,
             "observations": base.observations,
@@ -222,7 +202,7 @@ class AnalyticLaw(BatchPolicy):
         }
         bounds = {"d_max": base.d_max, "v_max": base.v_max, "h_max": base.h_max}
         law = cls.from_bounds(base.field, **bounds, **kwargs, **params)
-        law.action_transform = normalizer_of(base)
+        law.action_transform = normalizer_of(face)
         return law
 
     @classmethod

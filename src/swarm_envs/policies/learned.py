@@ -25,8 +25,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_envs.core.validate import ArgumentTypeError
 from swarm_envs.policies.base import BatchPolicy
 from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
+from swarm_envs.tasks.base import task_of
 
 __all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
 
@@ -189,7 +191,7 @@ class MLPPolicy(BatchPolicy):
 
     def __call__(self, obs: NDArray) -> NDArray[np.float32]:
         """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
-        o, single = self._batch(obs)
+        o, lead = self._batch(obs)
         if self.features == "log" and "field" in self.observations:
             fcol = log_features_column(self.observations, self.dim)
             if np.any(o[:, fcol] <= 0):
@@ -200,7 +202,7 @@ class MLPPolicy(BatchPolicy):
         else:
             lo, hi = self.action_low, self.action_high
             out = (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
-        return out[0] if single else out
+        return self._unbatch(out, lead)
 
     def for_env(self, env: Any) -> MLPPolicy:
         """Check that ``env`` has this policy's layout; return the policy for it.
@@ -208,9 +210,13 @@ class MLPPolicy(BatchPolicy):
         For an env that takes normalised actions (``AgentVecEnv``) the result is a
         copy that emits them; otherwise the policy itself (physical actions).
         """
-        base = env
-        for attr in ("unwrapped", "swarm_env"):
-            base = getattr(base, attr, base)
+        task, face = task_of(env)
+        base: Any = task
+        if task.name != "coverage":
+            raise ArgumentTypeError(
+                f"policy {self.name!r} is a box coverage policy, the env is "
+                f"{task.name!r}"
+            )
         got = (tuple(base.observations), tuple(base.controls), int(base.dim))
         want = (self.observations, self.controls, self.dim)
         if got != want:
@@ -218,7 +224,7 @@ class MLPPolicy(BatchPolicy):
                 f"policy {self.name!r} was trained for observations/controls/dim {want}, "
                 f"the env has {got}; make the env with policy.env_kwargs"
             )
-        if normalizer_of(base) is None:
+        if normalizer_of(face) is None:
             return self
         out = copy.copy(self)
         out.emit_normalized = True

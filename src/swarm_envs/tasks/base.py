@@ -48,7 +48,14 @@ from swarm_envs.core.layout import Layout
 from swarm_envs.core.validate import ArgumentTypeError, check_keys
 from swarm_envs.tasks.config import TaskConfig
 
-__all__ = ["Describe", "EpisodeOver", "ResetNeeded", "Task", "check_options"]
+__all__ = [
+    "Describe",
+    "EpisodeOver",
+    "ResetNeeded",
+    "Task",
+    "check_options",
+    "task_of",
+]
 
 #: Describes a row in error messages: (swarm index, row index) -> text.
 Describe = Callable[[int, int], str]
@@ -62,8 +69,10 @@ class EpisodeOver(RuntimeError):
     """Raised by the single-swarm faces when ``step()`` follows the episode's end."""
 
 
-def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
-    """``reset(options=...)`` as a dict with only known keys.
+def check_options(
+    options: Any, known: tuple[str, ...], ignore: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict with only known keys (``ignore``: dropped).
 
     Raises:
         TypeError: If ``options`` is not a dict (or None), or has a key that is not
@@ -76,8 +85,9 @@ def check_options(options: Any, known: tuple[str, ...]) -> dict[str, Any]:
             f"reset options must be a dict, got {type(options).__name__}; known "
             f"keys: {list(known)}"
         )
-    check_keys("reset option(s)", options, known)
-    return dict(options)
+    opts = {k: v for k, v in options.items() if k not in ignore}
+    check_keys("reset option(s)", opts, known)
+    return opts
 
 
 class Task(abc.ABC):
@@ -310,6 +320,37 @@ class Task(abc.ABC):
             who = (describe or self.default_describe())(int(sb), int(si))
             raise ValueError(
                 f"action of {who} contains {arr[sb, si, sc]} in "
-                f"{self.act_layout.labels[sc]} (actions must be finite)"
+                f"{self.act_layout.labels[sc]} (actions must be finite: no NaN or inf)"
             )
         return arr
+
+
+def task_of(env: Any) -> tuple[Task, Any]:
+    """The task behind any face, wrapper or client adapter, and the face holding it.
+
+    Follows ``unwrapped``, ``env``, ``venv``, ``par_env`` and ``aec_env`` (the
+    attributes Gymnasium, PettingZoo, SuperSuit and SB3 wrappers use) until an
+    object with a ``.task`` that is a :class:`Task` is found.
+
+    Raises:
+        TypeError: If ``env`` holds no task (naming its type).
+    """
+    seen: set[int] = set()
+    todo = [env]
+    while todo:
+        obj = todo.pop(0)
+        if obj is None or id(obj) in seen:
+            continue
+        seen.add(id(obj))
+        d = getattr(obj, "__dict__", {})
+        task = d.get("task")
+        if isinstance(task, Task):
+            return task, obj
+        for attr in ("unwrapped", "env", "venv", "par_env", "aec_env"):
+            try:
+                todo.append(getattr(obj, attr, None))
+            except Exception:  # wrappers may raise on attribute access
+                continue
+    raise ArgumentTypeError(
+        f"{type(env).__name__} is not a swarm_envs env (no task behind it)"
+    )

@@ -77,7 +77,11 @@ def field_doc(cls: type[TaskConfig], name: str) -> str:
 def _check_dim(value: Any) -> int | None:
     if value is None:
         return None
-    return check_int("dim", value, 1, 3)
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ArgumentTypeError(f"dim must be 1, 2 or 3 (an integer), got {value!r}")
+    if value not in (1, 2, 3):
+        raise ValueError(f"dim must be 1, 2 or 3, got {value!r}")
+    return int(value)
 
 
 def _check_field_spec(value: Any, name: str = "field") -> Any:
@@ -258,7 +262,9 @@ class CoverageConfig(TaskConfig):
     )
     init: str = _doc("start: gaussian (the paper's) or uniform", default="gaussian")
     init_std: float = _doc(
-        "std of the Gaussian start as a fraction of the box side", default=0.1
+        "std of the Gaussian start as a fraction of the box side, in (0, 3] (wider "
+        "starts are uniform: use init='uniform')",
+        default=0.1,
     )
 
     def _validate(self) -> None:
@@ -277,7 +283,7 @@ class CoverageConfig(TaskConfig):
         check_choice("metric", self.metric, list(METRICS))
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         check_choice("init", self.init, ("gaussian", "uniform"))
-        self._set("init_std", check_float("init_std", self.init_std, high=1e6))
+        self._set("init_std", check_float("init_std", self.init_std, high=3.0))
         if self.metric_grid is not None:
             g = self.metric_grid
             if isinstance(g, list | tuple | np.ndarray):
@@ -428,7 +434,7 @@ class FieldEstimationConfig(TaskConfig):
         self._set("dim", _check_dim(self.dim))
         self._set("n_snapshots", check_int("n_snapshots", self.n_snapshots, 1, 10**6))
         check_choice("init", self.init, ("gaussian", "uniform", "stationary"))
-        self._set("init_std", check_float("init_std", self.init_std, high=1e6))
+        self._set("init_std", check_float("init_std", self.init_std, high=3.0))
         if self.law_gain is not None:
             self._set("law_gain", check_float("law_gain", self.law_gain))
         if self.grid is not None:

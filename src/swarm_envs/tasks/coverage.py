@@ -107,18 +107,20 @@ def _power_of_two(v: float) -> bool:
     return v > 0 and math.frexp(v)[0] == 0.5
 
 
-def _check_float32_range(field: ScalarField, table: Any, grad_used: bool) -> None:
+def _check_float32_range(field: ScalarField, grad_used: bool) -> None:
     """Field values (and gradients) must be normal float32 numbers."""
     f32 = np.finfo(np.float32)
-    lo, hi = float(table.values.min()), float(table.values.max())
-    if hi > f32.max or lo < f32.tiny:
+    top, tiny = float(f32.max), float(f32.tiny)
+    lo, hi = float(field.min), float(field.max)
+    if hi > top or lo < tiny:
         raise ValueError(
             f"field values span [{lo:.3g}, {hi:.3g}], outside the normal float32 range "
-            f"[{f32.tiny:.3g}, {f32.max:.3g}] of observations: rescale the field"
+            f"[{tiny:.3g}, {top:.3g}] of observations: rescale the field"
         )
     if grad_used:
-        g = float(np.abs(table.gradients).max())
-        if not np.isfinite(g) or g > f32.max:
+        with np.errstate(over="ignore", invalid="ignore"):
+            g = float(np.abs(field.gradient(field.check_points())).max())
+        if not np.isfinite(g) or g > top:
             raise ValueError(
                 f"field gradients reach {g:.3g}, beyond float32: rescale the field"
             )
@@ -234,7 +236,7 @@ class CoverageTask(Task):
         if grid.n_cells > 10**7:
             raise ValueError(f"metric_grid {grid.shape} has too many cells (≤ 1e7)")
         self.metric_grid = grid.shape
-        _check_float32_range(self.field, self.table, "gradient" in self.observations)
+        _check_float32_range(self.field, "gradient" in self.observations)
         self.record_history = False
         self._build_metric()
         self._build_layout()
@@ -284,6 +286,7 @@ class CoverageTask(Task):
                 "state": (0.0, 1.0),
                 "time": (0.0, 1.0),
             },
+            "observations",
         )
         self.act_layout = Layout(
             self.controls,
@@ -294,6 +297,7 @@ class CoverageTask(Task):
                 "drift": (-self.v_max, self.v_max),
                 "switching": (0.0, self.h_max),
             },
+            "controls",
         )
         self.action_names = list(self.act_layout.labels)
         self._obs_cols = self.obs_layout.columns
@@ -552,8 +556,12 @@ class CoverageTask(Task):
         r_i = −(c_j / P_j − 1) with c_j the swarm's fraction in agent i's metric
         cell j and P_j = μ_F(cell j): −½ ∂χ²/∂c_j, the marginal effect of agent i
         on the χ² distance between the cell fractions and μ_F. Its mean over the
-        agents is −χ².
+        agents is −χ². With a shared ``reward`` every agent gets its swarm's
+        :meth:`team_rewards` instead.
         """
+        if self.reward != "difference":
+            team = self.team_rewards().astype(np.float32)
+            return np.repeat(team[:, None], self.n_agents, axis=1)
         per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
         return np.take(per_cell.ravel(), self._flat_cells)
 

@@ -99,9 +99,11 @@ class GraphCoverageTask(Task):
         bounds: dict[str, tuple[float, float]] = {"time": (0.0, 1.0)}
         for name, v in (("field", self.field_values), ("degree", self.graph.strength)):
             bounds[name] = (float(np.float32(v.min())), float(np.float32(v.max())))
-        self.obs_layout = Layout(self.observations, 1, GRAPH_OBSERVATION_NAMES, bounds)
+        self.obs_layout = Layout(
+            self.observations, 1, GRAPH_OBSERVATION_NAMES, bounds, "observations"
+        )
         self.act_layout = Layout(
-            ("rate",), 1, GRAPH_CONTROL_NAMES, {"rate": (0.0, self.r_max)}
+            ("rate",), 1, GRAPH_CONTROL_NAMES, {"rate": (0.0, self.r_max)}, "controls"
         )
         # Observation features that do not change: f and the weighted degree per node.
         self._node_obs = np.zeros(
