@@ -185,8 +185,8 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
                 shape = np.shape(v)
                 if shape != (m,) and not (m == 1 and shape == ()):
                     raise ValueError(
-                        f"action of {agent} has shape {shape}, expected ({m},) "
-                        f"(layout {t.act_layout.describe()})"
+                        f"action of {agent} has shape {shape}; it must have shape "
+                        f"({m},) (layout {t.act_layout.describe()})"
                     )
             raise ValueError("actions could not be stacked into one array")
         names = self.possible_agents
