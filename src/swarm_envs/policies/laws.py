@@ -42,6 +42,7 @@ __all__ = [
     "ReactionLaw",
     "action_size",
     "observation_size",
+    "split_observation",
 ]
 
 
@@ -53,6 +54,15 @@ def observation_size(observations: Sequence[str], dim: int) -> int:
 def action_size(controls: Sequence[str], dim: int) -> int:
     """Length of a per-agent action vector for this layout."""
     return layout_size(controls, dim)
+
+
+def split_observation(
+    obs: NDArray, observations: Sequence[str], dim: int
+) -> dict[str, NDArray]:
+    """Named features of (n, k) observations (gradient: (n, d), others (n,))."""
+    return Layout(
+        tuple(observations), dim, OBSERVATION_NAMES, kind="observations"
+    ).split(obs)
 
 
 class AnalyticLaw(BatchPolicy):
