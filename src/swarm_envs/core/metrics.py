@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-
 from typing import Any
 
 import numpy as np

@@ -232,7 +232,8 @@ class FieldEstimationEnv(gym.Env):
             return None
         if self.task.swarm is None:
             raise ResetNeeded("call reset() before render()")
-        from swarm_envs.render.estimation import estimation_frame, import_pyplot
+        from swarm_envs.render.backend import import_pyplot
+        from swarm_envs.render.estimation import estimation_frame
 
         frame = estimation_frame(self)
         if self.render_mode == "rgb_array":
@@ -250,7 +251,7 @@ class FieldEstimationEnv(gym.Env):
     def close(self) -> None:
         """Close the human-mode window, if any."""
         if self.__dict__.get("_renderer") is not None:
-            from swarm_envs.render.estimation import import_pyplot
+            from swarm_envs.render.backend import import_pyplot
 
             import_pyplot().close(self._renderer[0])
             self._renderer = None

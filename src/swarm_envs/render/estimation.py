@@ -7,32 +7,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["estimation_frame", "import_pyplot"]
+from swarm_envs.render.backend import import_matplotlib
 
-
-def _import_matplotlib() -> Any:
-    try:
-        import matplotlib
-    except ImportError as e:  # pragma: no cover - depends on the installation
-        from gymnasium.error import DependencyNotInstalled
-
-        raise DependencyNotInstalled(
-            "matplotlib is needed to render (pip install swarm-envs[render])"
-        ) from e
-    return matplotlib
-
-
-def import_pyplot() -> Any:
-    """matplotlib.pyplot, with a clear error when matplotlib is missing."""
-    _import_matplotlib()
-    import matplotlib.pyplot as plt
-
-    return plt
+__all__ = ["estimation_frame"]
 
 
 def estimation_frame(env: Any) -> NDArray[np.uint8]:
     """One frame on an off-screen Agg canvas (no pyplot state)."""
-    _import_matplotlib()
+    import_matplotlib()
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib.patches import Rectangle

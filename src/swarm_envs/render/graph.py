@@ -13,20 +13,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.graph import Graph
+from swarm_envs.render.backend import import_matplotlib
 
 __all__ = ["GraphRenderer", "convergence_figure", "graph_layout", "render_graph"]
-
-
-def _import_matplotlib() -> Any:
-    try:
-        import matplotlib
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        from gymnasium.error import DependencyNotInstalled
-
-        raise DependencyNotInstalled(
-            "matplotlib is needed to render (pip install swarm-envs[render])"
-        ) from e
-    return matplotlib
 
 
 def graph_layout(graph: Graph) -> NDArray[np.float64]:
@@ -71,7 +60,7 @@ def render_graph(
     Returns:
         The axes.
     """
-    matplotlib = _import_matplotlib()
+    matplotlib = import_matplotlib()
     from matplotlib.collections import LineCollection
 
     if ax is None:
@@ -133,7 +122,7 @@ class GraphRenderer:
         self, counts: ArrayLike, title: str | None = None
     ) -> NDArray[np.uint8] | None:
         """Draw one frame: an (H, W, 3) uint8 array, or None in ``"human"`` mode."""
-        _import_matplotlib()
+        import_matplotlib()
         if self.mode == "rgb_array":
             from matplotlib.backends.backend_agg import FigureCanvasAgg
             from matplotlib.figure import Figure
@@ -218,7 +207,7 @@ def convergence_figure(
     Returns:
         A matplotlib ``Figure``.
     """
-    _import_matplotlib()
+    import_matplotlib()
     from matplotlib.figure import Figure
 
     from swarm_envs.core.graph import GraphMeanField, GraphSwarm, node_values

@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.fields import ScalarField
+from swarm_envs.render.backend import import_matplotlib
 
 __all__ = ["RENDER_MODES", "SwarmRenderer", "render_swarm"]
 
@@ -38,19 +39,6 @@ _NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
 
 _ACTIVE_COLOR = "#ffffff"
 _PASSIVE_COLOR = "#e4572e"
-
-
-def _import_matplotlib() -> Any:
-    """Import matplotlib, or raise Gymnasium's ``DependencyNotInstalled``."""
-    try:
-        import matplotlib
-    except ImportError as e:  # pragma: no cover - depends on the environment
-        from gymnasium.error import DependencyNotInstalled
-
-        raise DependencyNotInstalled(
-            "matplotlib is needed to render (pip install swarm-envs[render])"
-        ) from e
-    return matplotlib
 
 
 def _field_image(field: ScalarField, resolution: int) -> NDArray[np.float64]:
@@ -126,7 +114,7 @@ class SwarmRenderer:
         return state
 
     def _build(self) -> None:
-        mpl = _import_matplotlib()
+        mpl = import_matplotlib()
         dpi = 80
         figsize = (self.size[0] / dpi, self.size[1] / dpi)
         if self.render_mode == "human":
@@ -255,7 +243,7 @@ class SwarmRenderer:
         fig = self._fig
         if self.render_mode == "human":
             fig.canvas.draw_idle()
-            mpl = _import_matplotlib()
+            mpl = import_matplotlib()
             if mpl.get_backend().lower() not in _NON_INTERACTIVE:
                 import matplotlib.pyplot as plt
 
