@@ -539,3 +539,13 @@ def test_no_import_cycle():
         if n not in state:
             visit(n, [])
     assert swarm_envs.__version__
+
+
+def test_shipped_policy_records_are_valid_configs():
+    from swarm_envs.policies import available_policies, load_policy
+
+    for name in available_policies():
+        pol = load_policy(name)
+        cfg = pol.config
+        env = gym.make("swarm_envs/Coverage-v0", config=cfg.replace(n_agents=20))
+        assert pol.for_env(env) is not None

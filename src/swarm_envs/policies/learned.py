@@ -173,6 +173,17 @@ class MLPPolicy(BatchPolicy):
         #: :meth:`for_env` for envs with normalised actions, e.g. AgentVecEnv).
         self.emit_normalized = False
 
+    @property
+    def config(self) -> Any:
+        """The :class:`~swarm_envs.tasks.CoverageConfig` of the settings it was trained for.
+
+        Built with ``CoverageConfig.from_dict(env_kwargs)``, so a record with a
+        misspelt or invalid setting fails here, naming it.
+        """
+        from swarm_envs.tasks.config import CoverageConfig
+
+        return CoverageConfig.from_dict(self.env_kwargs)
+
     # --------------------------------------------------------------- forward
     def normalized_action(self, obs: NDArray) -> NDArray:
         """The deterministic action in [−1, 1] (the network's mean, clipped)."""
