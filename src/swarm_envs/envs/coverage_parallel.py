@@ -88,7 +88,7 @@ class CoverageParallelEnv(TaskParallelEnv):
     The keywords are the fields of :class:`~swarm_envs.tasks.CoverageConfig`;
     `max_cycles` is PettingZoo's name for `max_steps`; `render_mode`:
     `"rgb_array"` or `"human"`. `step()` before `reset()` raises `ResetNeeded`,
-    after the episode `EpisodeOver` (both `RuntimeError`).
+    after the episode `EpisodeOver` (both `RuntimeError` and `ValueError`).
 
     ## Version History
     * v0: Initial version.

@@ -61,12 +61,19 @@ __all__ = [
 Describe = Callable[[int, int], str]
 
 
-class ResetNeeded(RuntimeError):
-    """Raised by every face when ``step()`` comes before the first ``reset()``."""
+class ResetNeeded(RuntimeError, ValueError):
+    """Raised by every face when ``step()`` comes before the first ``reset()``.
+
+    A ``RuntimeError`` (a call in the wrong state) and a ``ValueError`` (what the
+    graph faces raised before 0.2), so either ``except`` catches it.
+    """
 
 
-class EpisodeOver(RuntimeError):
-    """Raised by the single-swarm faces when ``step()`` follows the episode's end."""
+class EpisodeOver(RuntimeError, ValueError):
+    """Raised by the single-swarm faces when ``step()`` follows the episode's end.
+
+    Both a ``RuntimeError`` and a ``ValueError``, like :class:`ResetNeeded`.
+    """
 
 
 def check_options(
