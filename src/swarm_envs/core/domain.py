@@ -1,5 +1,9 @@
 """Axis-aligned boxes: exact specular reflection, initial sampling and cell grids.
 
+Domains with walls and obstacles live beside it: ``OccupancyDomain``
+(:mod:`swarm_envs.core.occupancy`), ``PolygonDomain`` (:mod:`swarm_envs.core.polygon`)
+and the presets of :mod:`swarm_envs.core.domain_presets`.
+
 Everything here is plain numpy and works on arrays of positions whose last axis is
 the spatial dimension, so a batch ``(B, N, d)`` of swarms is handled like a single
 ``(N, d)`` swarm.
@@ -9,6 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -70,6 +75,9 @@ class Box:
 
     low: NDArray[np.float64]
     high: NDArray[np.float64]
+    #: Boxes reflect by folding (:meth:`reflect`); other domains have
+    #: ``is_box = False`` and reflect a path with ``reflect_segment(start, end)``.
+    is_box: ClassVar[bool] = True
 
     def __init__(self, low: ArrayLike, high: ArrayLike) -> None:
         lo, hi = _as_bounds(low, high)

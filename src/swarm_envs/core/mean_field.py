@@ -12,6 +12,13 @@ flux across the face between neighbouring cells i → j (spacing h) is
     J = −(D²_j y_j − D²_i y_i) / h + a_f (y_i + y_j) / 2,
 
 with D² at cell centres and the drift a_f at the face. Walls have no faces (zero flux).
+
+On a grid over a domain with obstacles (a ``FreeCellGrid``) the same scheme runs on
+cut cells: cell i holds the free volume V_i = φ_i |cell| and the face between i and j
+is open over a fraction ω_ij of its area, so the rate i → j is
+ω_ij/φ_i · (D²_i/h² + a_f/(2h)); obstacle faces are closed (zero flux) and cells with
+no free volume carry no mass. The stationary masses of both exact laws are then
+m_i ∝ F(x_i) V_i, still to round-off (the face flux vanishes whatever ω and φ).
 Controls are evaluated by a *law* from local observations, exactly as agents would:
 at a centre the observation is (F_i, ∇F(x_i)); at a face it is the face reconstruction
 (F_f = (F_i + F_j)/2, ∂_αF = (F_j − F_i)/h along the face normal α). With this choice
@@ -83,6 +90,12 @@ class MeanField:
                 raise ValueError(f"k must be > 0 with switching, got {k!r}")
         self.grid = grid
         self.k = float(k)
+        vol = getattr(grid, "volume_fraction", None)
+        if vol is not None:
+            grid.check_connected()
+            self._free: NDArray | None = grid.free_cells
+        else:
+            self._free = None
         idx = np.arange(n).reshape(grid.shape)
         rows, cols, vals = [], [], []
         for ax in range(grid.dim):
@@ -99,6 +112,12 @@ class MeanField:
                 a = np.zeros(lo.size)
             r_up = d2[lo] / h**2 + a / (2 * h)  # rate lo -> hi
             r_dn = d2[hi] / h**2 - a / (2 * h)  # rate hi -> lo
+            if vol is not None:  # cut cells: open face share over free volume share
+                face = grid.face_fraction[ax].ravel()
+                keep = face > 0
+                lo, hi, face = lo[keep], hi[keep], face[keep]
+                r_up = r_up[keep] * face / vol[lo]
+                r_dn = r_dn[keep] * face / vol[hi]
             rows += [hi, lo, lo, hi]
             cols += [lo, lo, hi, hi]
             vals += [r_up, -r_up, r_dn, -r_dn]
@@ -181,6 +200,14 @@ class MeanField:
                 f"initial masses must be ≥ 0 with shape ({self.grid.n_cells},) and "
                 "positive total"
             )
+        if self._free is not None:
+            blocked = np.ones(m.size, dtype=bool)
+            blocked[self._free] = False
+            if m[blocked].any():
+                j = int(np.flatnonzero(blocked & (m > 0))[0])
+                raise ValueError(
+                    f"initial masses put mass in cell {j}, which has no free volume"
+                )
         m = m / m.sum()
         if self.two_species:
             m = np.concatenate([m, np.zeros_like(m)])
@@ -199,13 +226,28 @@ class MeanField:
         scale = np.abs(self.generator.diagonal()).max() * np.abs(m).max()
         return float(np.abs(self.generator @ m).max() / scale)
 
+    def _unknowns(self) -> NDArray | None:
+        """Indices of the state entries that can hold mass (None: all of them)."""
+        if self._free is None:
+            return None
+        if self.two_species:
+            return np.concatenate([self._free, self._free + self.grid.n_cells])
+        return self._free
+
     def stationary(self) -> NDArray:
         """The stationary state (sums to 1): the null vector of Q."""
-        q = self.generator.tolil(copy=True)
+        keep = self._unknowns()
+        q = self.generator if keep is None else self.generator[keep][:, keep]
+        q = q.tolil(copy=True)
         q[0, :] = 1.0
-        rhs = np.zeros(self.size)
+        rhs = np.zeros(q.shape[0])
         rhs[0] = 1.0
-        return spla.spsolve(q.tocsc(), rhs)
+        sol = spla.spsolve(q.tocsc(), rhs)
+        if keep is None:
+            return sol
+        out = np.zeros(self.size)
+        out[keep] = sol
+        return out
 
     def evolve(
         self,
@@ -275,12 +317,14 @@ class MeanField:
         Computed by shift-invert Arnoldi (``scipy.sparse.linalg.eigs``) near 0, so
         ‖m(t) − m_∞‖ ~ exp(−gap · t) for generic initial states.
         """
-        q = self.generator
+        keep = self._unknowns()
+        q = self.generator if keep is None else self.generator[keep][:, keep].tocsc()
+        size = q.shape[0]
         scale = float(np.abs(q.diagonal()).max())
         sigma = 1e-7 * scale
-        kk = min(n_eigs, self.size - 2)
+        kk = min(n_eigs, size - 2)
         # A fixed start vector makes the result reproducible to the last digit.
-        v0 = np.random.default_rng(0).random(self.size) + 0.5
+        v0 = np.random.default_rng(0).random(size) + 0.5
         vals = spla.eigs(
             q, k=kk, sigma=sigma, which="LM", return_eigenvectors=False, v0=v0
         )

@@ -38,6 +38,7 @@ __all__ = [
     "METRICS",
     "CoverageMetric",
     "cell_distance",
+    "free_cell_masses",
     "tv_floor",
     "w1_exact_1d",
 ]
@@ -94,6 +95,33 @@ def tv_floor(p: NDArray, n: int) -> float:
         logmad = np.log(2 * nu) + logc + nu * np.log(p) + (n - nu + 1) * np.log1p(-p)
     mad = np.where(nu <= n, np.exp(logmad), 0.0)
     return float(0.5 * mad.sum() / n)
+
+
+def free_cell_masses(field: ScalarField, grid: CellGrid) -> NDArray[np.float64]:
+    """μ_F of each cell of a grid over a domain with obstacles (flat, sums to 1).
+
+    μ_F = F / ∫F with both integrals over the free space only: a partly blocked cell
+    counts its free part, a blocked cell gets 0. Each cell is integrated by the
+    midpoint rule on sub-cells (about a million in all), each weighted by its free
+    fraction (exact for occupancy domains, from the raster for polygons).
+
+    Args:
+        field: The field F, defined on the domain's bounding box.
+        grid: A grid with free volumes (``domain.grid(shape)``).
+    """
+    domain = getattr(grid, "domain", None)
+    if domain is None or getattr(grid, "volume_fraction", None) is None:
+        raise TypeError("free_cell_masses needs a grid from domain.grid(shape)")
+    if grid.box != field.domain:
+        raise ValueError(f"grid is on {grid.box}, field on {field.domain}")
+    sub = max(2, int((1_000_000 / grid.n_cells) ** (1 / grid.dim)))
+    fine = domain.grid(tuple(s * sub for s in grid.shape))
+    vals = fine.to_array(field.value(fine.centers()) * fine.volume_fraction)
+    shp: list[int] = []
+    for n in grid.shape:
+        shp += [n, sub]
+    m = vals.reshape(shp).sum(axis=tuple(range(1, 2 * grid.dim, 2))).ravel()
+    return m / m.sum()
 
 
 class _Quantile1D:
@@ -201,7 +229,21 @@ class CoverageMetric:
         self.grid = grid
         self.metric = metric
         self.kl_floor = kl_floor
-        self.target = field.cell_masses(grid)
+        # On a grid over a domain with obstacles the metric compares the cells with
+        # free volume only (agents are never elsewhere), against μ_F on free space.
+        self._cells: NDArray | None = None
+        self._free_volume: NDArray | None = None
+        if getattr(grid, "volume_fraction", None) is not None:
+            masses = free_cell_masses(field, grid)
+            cells = np.flatnonzero(masses > 0)
+            if metric == "wasserstein" and grid.dim == 1:
+                raise ValueError("the 1-D Wasserstein metric needs a box domain")
+            if cells.size < grid.n_cells:
+                self._cells = cells
+            self.target = masses[cells]
+            self._free_volume = grid.free_volume[cells]
+        else:
+            self.target = field.cell_masses(grid)
         self._floors: dict[tuple[int, int], float] = {}
         self._quantile: _Quantile1D | None = None
         self._cost: NDArray | None = None
@@ -210,6 +252,8 @@ class CoverageMetric:
                 self._quantile = _Quantile1D(field)
             else:
                 c = grid.centers()
+                if self._cells is not None:
+                    c = c[self._cells]
                 self._centers = c
                 self._cost = np.sqrt(((c[:, None, :] - c[None, :, :]) ** 2).sum(-1))
 
@@ -227,6 +271,11 @@ class CoverageMetric:
     def from_fractions(self, q: NDArray) -> NDArray:
         """The metric from cell fractions (..., n_cells) (cell metrics only)."""
         q = np.asarray(q, dtype=np.float64)
+        if self._cells is not None and q.shape[-1] == self.grid.n_cells:
+            q = q[..., self._cells]
+        if self.metric == "l2" and self._free_volume is not None:
+            w = 1.0 / np.sqrt(self._free_volume)  # cells of unequal free volume
+            return cell_distance(q * w, self.target * w, "l2", 1.0)
         if self.metric in CELL_METRICS:
             return cell_distance(
                 q, self.target, self.metric, self.grid.cell_volume, self.kl_floor

@@ -1,0 +1,113 @@
+"""Step cost on a domain with obstacles against the box step, in the same run.
+
+Run: ``.venv/bin/python benchmarks/bench_domains.py`` (``--n 100000 --repeats 7``).
+
+The domain is the ``"obstacles"`` preset on a 64×64 occupancy array (16 discs of
+radius 0.09, seed 1: 30.6 % of the cells blocked). Both steps do the same work as
+``Swarm.step`` (float32 state, one normal per agent and axis, per-axis update) and
+differ only in the reflection: the box folds every coordinate
+(``Box.reflect``), the domain follows each path through its walls
+(``OccupancyDomain.reflect_segment`` from the positions before the step, which it
+needs, so the step also copies them). Timings interleave box and domain in one
+process, best of ``repeats``. Two control settings:
+
+* ``law``: the diffusion law D = c/√F on the clipped case-1 field with
+  c = d_max·√min F, d_max = 1, dt = 0.002 (the coverage env's defaults), D read
+  from the field's lookup table, as in ``bench_core.py``'s full step;
+* ``d_max``: D = d_max = 1 everywhere (the largest steps the env allows: RMS
+  0.063 per axis, 4 cells of the array), the worst case for the reflection.
+
+It also prints the share of agents whose step met a wall.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from swarm_envs.core import Box, as_field
+from swarm_envs.core.domain_presets import obstacles_domain
+
+
+def _best(fn, repeats: int, inner: int) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        best = min(best, (time.perf_counter() - t0) / inner)
+    return best
+
+
+def make_step(domain, x: np.ndarray, rng: np.random.Generator, scale_fn):
+    """A Swarm-like step: noise, per-axis update, then the domain's reflection."""
+    noise = np.empty((x.shape[1], x.shape[0]), dtype=x.dtype)
+    start = np.empty_like(x)
+
+    def step() -> None:
+        rng.standard_normal(dtype=x.dtype, out=noise)
+        scale = scale_fn(x)
+        if not domain.is_box:
+            np.copyto(start, x)
+        for a in range(x.shape[1]):
+            za = noise[a]
+            za *= scale
+            x[:, a] += za
+        if domain.is_box:
+            domain.reflect(x, out=x)
+        else:
+            domain.reflect_segment(start, x, out=x)
+
+    return step
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=100_000)
+    ap.add_argument("--repeats", type=int, default=7)
+    args = ap.parse_args()
+    n = args.n
+    dom = obstacles_domain(16, 0.09, seed=1, resolution=64)
+    box = Box.unit(2)
+    field = as_field("case1", box)
+    table = field.table(1024)
+    dt, d_max = 0.002, 1.0
+    c = np.float32(d_max * np.sqrt(dom.check_field(field)[0]) * np.sqrt(2 * dt))
+    settings = {
+        "law": lambda x: c / np.sqrt(table.value(x)),
+        "d_max": lambda x: np.float32(d_max * np.sqrt(2 * dt)),
+    }
+    inner = max(3, 1_000_000 // n)
+    print(f"domain: {dom!r}, blocked {100 * (1 - dom.free_fraction):.1f} %")
+    print(f"N = {n}, float32, best of {args.repeats} × {inner} steps\n")
+    print(
+        "| setting | box step (ms) | domain step (ms) | ratio | steps meeting a wall |"
+    )
+    print("|---|---|---|---|---|")
+    for name, scale_fn in settings.items():
+        rng = np.random.default_rng(0)
+        xb = box.sample_uniform(rng, n).astype(np.float32)
+        xd = dom.sample_uniform(rng, n).astype(np.float32)
+        sb = make_step(box, xb, rng, scale_fn)
+        sd = make_step(dom, xd, rng, scale_fn)
+        for _ in range(20):  # burn in: the swarm spreads into its own law
+            sb()
+            sd()
+        tb, td = [], []
+        for _ in range(args.repeats):  # interleaved, so both see the same load
+            tb.append(_best(sb, 1, inner))
+            td.append(_best(sd, 1, inner))
+        before = xd.copy()
+        sc = np.broadcast_to(scale_fn(xd), xd.shape[:1])[:, None]
+        z = rng.standard_normal(xd.shape).astype(np.float32) * sc
+        free_end = before + z
+        end = dom.reflect_segment(before, free_end)
+        hit = float(np.mean(np.any(end != free_end, axis=1)))
+        b, d = min(tb) * 1e3, min(td) * 1e3
+        print(f"| {name} | {b:.2f} | {d:.2f} | {d / b:.2f} | {100 * hit:.1f} % |")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,738 @@
+"""Domains given by a boolean occupancy array over a box: walls, doors and obstacles.
+
+The free space is the union of the closed free cells of a regular array over a box
+(True = free, first axis x, like an array field), as loaded from a floor-plan image or
+an occupancy map, in 1, 2 or 3 dimensions. Its walls are the faces between free and
+blocked cells and the faces of the box.
+
+Reflection is exact for any step length: the straight path of a step is followed
+through the free space, and at every wall the component of the remaining displacement
+normal to the wall changes sign (specular reflection; several bounces in one step,
+corners included). To make long steps cheap, the free cells are partitioned once into
+axis-aligned free rectangles; a path crosses a rectangle in one vectorised iteration,
+whatever the number of cells in it, and the loop runs over bounce iterations with a
+shrinking set of agents, never over agents. Most steps touch no wall: a summed-area
+table of the blocked cells finds them in a few gathers and they skip the loop.
+"""
+
+from __future__ import annotations
+
+import itertools
+from collections.abc import Sequence
+from typing import ClassVar
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy import ndimage
+
+from swarm_envs.core.domain import Box
+from swarm_envs.core.free_grid import FreeCellGrid, describe_pieces, free_fractions
+
+__all__ = ["OccupancyDomain", "check_field_on", "dtype_margin"]
+
+# Safety bound on bounce iterations per call (a bug guard, never reached in practice:
+# each iteration crosses a free rectangle or reflects).
+_MAX_ITER = 10_000_000
+
+
+def dtype_margin(dtype: np.dtype, scale: float) -> float:
+    """Distance kept from walls by clipped end points, so they round to free space.
+
+    Sixteen units in the last place of ``dtype`` at the coordinates' magnitude: a
+    point this far inside a free cell stays there when stored in ``dtype``.
+    """
+    eps = float(
+        np.finfo(np.dtype(dtype) if np.dtype(dtype).kind == "f" else np.float64).eps
+    )
+    return 16.0 * eps * max(1.0, scale)
+
+
+def check_field_on(
+    domain: object, field: object, points: NDArray
+) -> tuple[float, NDArray, float]:
+    """Check that a field is finite and strictly positive at points of the free space.
+
+    Args:
+        domain: The domain (for the message).
+        field: A field with ``value(x)`` (e.g. a ``ScalarField`` on the bounding box).
+        points: Check points in the free space, (n, d).
+
+    Returns:
+        ``(min, argmin, max)`` of the field over the check points.
+
+    Raises:
+        ValueError: If the field is NaN/inf or ≤ 0 at a check point; the message names
+            the minimum and where it is.
+    """
+    vals = np.asarray(field.value(points), dtype=np.float64)  # type: ignore[attr-defined]
+    name = getattr(field, "name", "field")
+    bad = ~np.isfinite(vals)
+    if bad.any():
+        where = points[np.argmax(bad)]
+        raise ValueError(
+            f"field {name!r} is NaN or inf in the free space of {domain!r} at x = "
+            f"{np.round(where, 4).tolist()}"
+        )
+    i = int(np.argmin(vals))
+    if vals[i] <= 0:
+        raise ValueError(
+            f"field {name!r} must be strictly positive on the free space of "
+            f"{domain!r}, but its minimum there is {vals[i]:.4g} at x = "
+            f"{np.round(points[i], 4).tolist()}"
+        )
+    return float(vals[i]), points[i].copy(), float(vals.max())
+
+
+def _as_occupancy(free: ArrayLike) -> NDArray[np.bool_]:
+    arr = np.asarray(free)
+    if arr.dtype != np.bool_:
+        if arr.dtype.kind not in "biu" or not np.isin(arr, (0, 1)).all():
+            raise TypeError(
+                "occupancy must be a boolean array (True = free), or integers 0/1; "
+                f"got dtype {arr.dtype}"
+            )
+        arr = arr.astype(bool)
+    if not 1 <= arr.ndim <= 3:
+        raise ValueError(f"occupancy must have 1, 2 or 3 axes, got shape {arr.shape}")
+    if min(arr.shape) < 1:
+        raise ValueError(
+            f"occupancy must have at least one cell per axis, got {arr.shape}"
+        )
+    if not arr.any():
+        raise ValueError(
+            f"occupancy of shape {arr.shape} has no free cell (True = free): the swarm "
+            "has nowhere to be"
+        )
+    return np.ascontiguousarray(arr)
+
+
+def _sat_count(
+    sat: NDArray, strides: NDArray, lo: Sequence[NDArray], hi: Sequence[NDArray]
+) -> NDArray:
+    """Blocked cells in the boxes [lo, hi) (per axis, cell units) from a padded SAT."""
+    d = len(lo)
+    total: NDArray | None = None
+    for corner in range(1 << d):  # inclusion–exclusion over the 2^d corners
+        flat: NDArray | None = None
+        sign = 1
+        for a in range(d):
+            if corner >> a & 1:
+                term = hi[a] * strides[a]
+            else:
+                term = lo[a] * strides[a]
+                sign = -sign
+            flat = term if flat is None else flat + term
+        val = sat[flat]
+        if total is None:
+            total = val if sign > 0 else -val
+        elif sign > 0:
+            total = total + val
+        else:
+            total = total - val
+    assert total is not None
+    return total
+
+
+def _cell_rectangles(
+    free: NDArray[np.bool_], sat: NDArray, strides: NDArray, h: NDArray
+) -> tuple[NDArray, NDArray]:
+    """For every free cell, a large box of free cells containing it.
+
+    Each cell grows a box one axis after the other (both directions, as far as all
+    cells are free), for several axis orders; the box with the longest shortest side
+    (then the largest volume) is kept. Vectorised over cells, looping over growth
+    steps; boxes of different cells may overlap, which the reflection allows.
+
+    Returns:
+        ``(lo, hi)``: first and one-past-last cell index per axis, shape
+        (n_cells, d) in flat C order (blocked cells get their own cell).
+    """
+    d = free.ndim
+    n = np.asarray(free.shape)
+    cells = np.argwhere(free)
+    orders = (
+        list(itertools.permutations(range(d)))
+        if d <= 2
+        else [(0, 1, 2), (1, 2, 0), (2, 0, 1)]
+    )
+    best_lo = cells.copy()
+    best_hi = cells + 1
+    best_min = np.zeros(cells.shape[0])
+    best_vol = np.zeros(cells.shape[0])
+    for order in orders:
+        lo = cells.copy()
+        hi = cells + 1
+        for a in order:
+            for step in (-1, 1):
+                act = np.arange(cells.shape[0])
+                while act.size:
+                    tlo = lo[act].copy()
+                    thi = hi[act].copy()
+                    if step < 0:
+                        tlo[:, a] -= 1
+                        ok = tlo[:, a] >= 0
+                    else:
+                        thi[:, a] += 1
+                        ok = thi[:, a] <= n[a]
+                    act, tlo, thi = act[ok], tlo[ok], thi[ok]
+                    cnt = _sat_count(sat, strides, list(tlo.T), list(thi.T))
+                    ok = cnt == 0
+                    act = act[ok]
+                    lo[act] = tlo[ok]
+                    hi[act] = thi[ok]
+        sides = (hi - lo) * h
+        mins = sides.min(1)
+        vol = sides.prod(1)
+        better = (mins > best_min) | ((mins == best_min) & (vol > best_vol))
+        best_lo[better] = lo[better]
+        best_hi[better] = hi[better]
+        best_min[better] = mins[better]
+        best_vol[better] = vol[better]
+    all_cells = np.stack(np.unravel_index(np.arange(free.size), free.shape), -1)
+    out_lo = all_cells.copy()
+    out_hi = all_cells + 1
+    flat = np.ravel_multi_index(tuple(cells.T), free.shape)
+    out_lo[flat] = best_lo
+    out_hi[flat] = best_hi
+    return out_lo, out_hi
+
+
+class OccupancyDomain:
+    """The free cells of a boolean occupancy array over a box, with reflecting walls.
+
+    Args:
+        free: Boolean array (True = free), 1, 2 or 3 axes, first axis x (like an
+            array field: ``free[i, j]`` is the cell at the i-th x and j-th y).
+        low: Lower corner of the box the array covers (default 0 on every axis).
+        high: Upper corner (default 1 on every axis).
+        name: A short label for reprs and plots.
+
+    Raises:
+        TypeError: If ``free`` is not boolean (or 0/1 integers).
+        ValueError: If no cell is free, or the free cells form several pieces
+            (connected through shared faces; the message lists each piece with its
+            size, extent and a point in it, since a swarm cannot cover them all).
+
+    Example:
+        >>> free = np.ones((8, 8), dtype=bool)
+        >>> free[4, :6] = False  # a wall with a gap at the top
+        >>> dom = OccupancyDomain(free)
+        >>> bool(dom.contains(np.array([0.55, 0.3])))
+        False
+    """
+
+    is_box: ClassVar[bool] = False
+
+    def __init__(
+        self,
+        free: ArrayLike,
+        low: ArrayLike | None = None,
+        high: ArrayLike | None = None,
+        name: str = "occupancy",
+    ) -> None:
+        occ = _as_occupancy(free)
+        d = occ.ndim
+        box = Box(
+            np.zeros(d) if low is None else low, np.ones(d) if high is None else high
+        )
+        if box.dim != d:
+            raise ValueError(
+                f"low/high have {box.dim} axes but the occupancy has {d} ({occ.shape})"
+            )
+        labels, n_pieces = ndimage.label(occ)  # face connectivity: paths need faces
+        if n_pieces > 1:
+            raise ValueError(
+                f"the free space of the occupancy ({occ.shape}) is in {n_pieces} "
+                f"disconnected pieces, which a swarm cannot all cover: "
+                f"{describe_pieces(labels, n_pieces, box)}; join them (open a door) or "
+                "block all but one"
+            )
+        occ.setflags(write=False)
+        self.free = occ
+        self.box = box
+        self.name = name
+        self.meta: dict[str, object] = {}
+        self.shape = occ.shape
+        n = np.asarray(occ.shape)
+        self._n = n
+        self._h = box.lengths / n
+        self._inv_h = n / box.lengths
+        self._edges = [np.linspace(box.low[a], box.high[a], n[a] + 1) for a in range(d)]
+        self._scale = float(max(np.abs(box.low).max(), np.abs(box.high).max()))
+        # Summed-area table of blocked cells, zero-padded in front on every axis.
+        sat = (~occ).astype(np.int32)
+        for a in range(d):
+            sat = np.cumsum(sat, axis=a, dtype=np.int32)
+        self._sat = np.pad(sat, [(1, 0)] * d).ravel()
+        self._sat_strides = np.array(
+            [int(np.prod(n[a + 1 :] + 1)) for a in range(d)], dtype=np.intp
+        )
+        self._cell_strides = np.array(
+            [int(np.prod(n[a + 1 :])) for a in range(d)], dtype=np.intp
+        )
+        self._free_flat = occ.ravel()
+        # Chebyshev clearance: all cells within this many steps are free (in the box).
+        dist = ndimage.distance_transform_cdt(
+            np.pad(occ, 1, constant_values=False), metric="chessboard"
+        )
+        inner = tuple(slice(1, -1) for _ in range(d))
+        self._clear = (dist[inner] - 1).clip(-1, 127).astype(np.int8).ravel()
+        clo, chi = _cell_rectangles(occ, self._sat, self._sat_strides, self._h)
+        # The reflection loop works in padded cell units u = (x − low)/h + 1, on a
+        # copy of the array with a ring of blocked cells around it (so the box walls
+        # need no test of their own). Per padded cell: free or not, and the bounds
+        # of its free box (per axis, contiguous, float64).
+        npad = n + 2
+        self._pad_strides = np.array(
+            [int(np.prod(npad[a + 1 :])) for a in range(d)], dtype=np.intp
+        )
+        self._pad_free = np.pad(occ, 1, constant_values=False).ravel()
+        cells = np.stack(np.unravel_index(np.arange(occ.size), occ.shape), -1)
+        pflat = (cells + 1) @ self._pad_strides
+        self._pad_lo, self._pad_hi = [], []
+        for a in range(d):
+            lo_a = np.zeros(self._pad_free.size)
+            hi_a = np.zeros(self._pad_free.size)
+            lo_a[pflat] = clo[:, a] + 1.0
+            hi_a[pflat] = chi[:, a] + 1.0
+            self._pad_lo.append(lo_a)
+            self._pad_hi.append(hi_a)
+        self._pad_of_cell = pflat
+        self._free_cells = np.flatnonzero(self._free_flat)
+        c = self._cell_centre(np.argwhere(occ))
+        mid = box.center
+        self._center = (
+            mid.copy()
+            if bool(self.contains(mid))
+            else c[np.argmin(((c - mid) ** 2).sum(-1))]
+        )
+        self._center.setflags(write=False)
+
+    # ----------------------------------------------------------- properties
+    @property
+    def bounding_box(self) -> Box:
+        """The box the occupancy array covers."""
+        return self.box
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension d."""
+        return self.box.dim
+
+    @property
+    def low(self) -> NDArray[np.float64]:
+        """Lower corner of the bounding box."""
+        return self.box.low
+
+    @property
+    def high(self) -> NDArray[np.float64]:
+        """Upper corner of the bounding box."""
+        return self.box.high
+
+    @property
+    def lengths(self) -> NDArray[np.float64]:
+        """Side lengths of the bounding box."""
+        return self.box.lengths
+
+    @property
+    def cell_size(self) -> NDArray[np.float64]:
+        """Widths of the occupancy cells per axis."""
+        return self._h.copy()
+
+    @property
+    def volume(self) -> float:
+        """Lebesgue measure of the free space."""
+        return float(self._free_cells.size * np.prod(self._h))
+
+    @property
+    def free_fraction(self) -> float:
+        """Share of the bounding box that is free."""
+        return float(self._free_cells.size / self._free_flat.size)
+
+    @property
+    def center(self) -> NDArray[np.float64]:
+        """A free point: the box centre if free, else the nearest free cell centre."""
+        return self._center
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, OccupancyDomain)
+            and self.box == other.box
+            and np.array_equal(self.free, other.free)
+        )
+
+    def __hash__(self) -> int:
+        return hash((self.box, self.free.shape, self.free.tobytes()))
+
+    def __repr__(self) -> str:
+        return (
+            f"OccupancyDomain({self.name!r}, shape={self.shape}, "
+            f"low={self.low.tolist()}, high={self.high.tolist()}, "
+            f"free={100 * self.free_fraction:.1f}%)"
+        )
+
+    # ---------------------------------------------------------------- cells
+    def _cell_centre(self, cells: NDArray) -> NDArray[np.float64]:
+        return self.low + (cells + 0.5) * self._h
+
+    def _scaled(self, xa: NDArray, a: int) -> NDArray:
+        """Coordinate along axis ``a`` in cell units, computed in the dtype of ``xa``.
+
+        :meth:`contains`, :meth:`cells_of` and the fast path of the reflection all
+        use exactly these operations, so they agree to the last bit on which cell a
+        stored point is in (whatever its dtype). Ends computed by the reflection
+        loop are kept many units in the last place inside their cell, so they sit in
+        the same cell in every dtype.
+        """
+        if xa.dtype.kind != "f":
+            xa = xa.astype(np.float64)
+        dt = xa.dtype.type
+        t = np.multiply(xa, dt(self._inv_h[a]))
+        t -= dt(self.low[a] * self._inv_h[a])
+        return t
+
+    def cells_of(self, x: NDArray) -> NDArray[np.intp]:
+        """Occupancy cell index per axis of each point (..., d), clipped to the array."""
+        arr = np.asarray(x)
+        flat = arr.reshape(-1, self.dim)
+        out = np.empty(flat.shape, dtype=np.intp)
+        for a in range(self.dim):  # axes, not agents
+            t = self._scaled(flat[:, a], a)
+            np.clip(t, 0, self._n[a] - 1, out=t)
+            out[:, a] = t  # truncation = floor for t ≥ 0
+        return out.reshape(arr.shape)
+
+    def _flat(self, cells: NDArray) -> NDArray[np.intp]:
+        return cells @ self._cell_strides
+
+    # --------------------------------------------------------------- checks
+    def check_points(self, x: ArrayLike, name: str = "positions") -> NDArray:
+        """Return ``x`` as a float array of shape (..., d), or raise ``ValueError``."""
+        return self.box.check_points(x, name)
+
+    def contains(self, x: ArrayLike) -> NDArray[np.bool_]:
+        """Whether each point lies in the free space (closed box, free cell)."""
+        arr = np.asarray(x)
+        pts = arr.reshape(-1, self.dim)
+        inside = np.ones(pts.shape[0], dtype=bool)
+        flat = np.zeros(pts.shape[0], dtype=np.intp)
+        for a in range(self.dim):  # axes, not agents
+            t = self._scaled(pts[:, a], a)
+            inside &= (t >= 0) & (t <= self._n[a])
+            np.clip(t, 0, self._n[a] - 1, out=t)
+            flat += t.astype(np.intp) * self._cell_strides[a]
+        return (inside & self._free_flat[flat]).reshape(arr.shape[:-1])
+
+    def check_field(self, field: object) -> tuple[float, NDArray, float]:
+        """Min, argmin and max of a field over the free space, or ``ValueError``.
+
+        The field is evaluated at the corners and centres of 2^d sub-cells of every
+        free occupancy cell (walls included), like the box's positivity check.
+        """
+        pts = self._check_points()
+        return check_field_on(self, field, pts)
+
+    def _check_points(self, sub: int = 2) -> NDArray[np.float64]:
+        cells = np.argwhere(self.free)
+        offs = np.stack(
+            np.meshgrid(*[np.linspace(0, 1, sub + 1)] * self.dim, indexing="ij"), -1
+        ).reshape(-1, self.dim)
+        pts = self.low + (cells[:, None, :] + offs[None]) * self._h
+        return np.unique(pts.reshape(-1, self.dim), axis=0)
+
+    # ----------------------------------------------------------- reflection
+    def reflect_segment(
+        self,
+        start: ArrayLike,
+        end: ArrayLike,
+        out: NDArray | None = None,
+        max_bounces: int | None = None,
+    ) -> NDArray:
+        """End of the specularly reflected straight path from ``start`` towards ``end``.
+
+        Exact for any step length and any number of walls: the path is followed
+        rectangle by rectangle through the free space; at a wall the normal component
+        of the remaining displacement changes sign. At a corner hit exactly the two
+        reflections happen in turn. The result is always in the free space and the
+        path never crosses a blocked cell; ends within a few units in the last place
+        of a wall are moved that far inside, so that they stay free in the dtype of
+        ``out``.
+
+        Args:
+            start: Positions before the step (..., d), in the free space.
+            end: Unconstrained end positions start + displacement (..., d).
+            out: Array for the result (may be ``end``); a copy of ``end`` if None.
+            max_bounces: Only for tests of approximate schemes: after this many
+                reflections a path stops at the next wall it meets. None (exact).
+
+        Returns:
+            The reflected end positions, same shape and dtype as ``out``.
+        """
+        x0 = np.asarray(start)
+        if out is None:
+            out = np.array(end, copy=True, dtype=np.result_type(end, np.float32))
+        elif out is not end:
+            np.copyto(out, end)
+        if x0.shape != out.shape or out.shape[-1] != self.dim:
+            raise ValueError(
+                f"start and end must have the same shape (..., {self.dim}), got "
+                f"{x0.shape} and {out.shape}"
+            )
+        d = self.dim
+        s = x0.reshape(-1, d)
+        e = out.reshape(-1, d)  # a view for contiguous out; copied back otherwise
+        m = s.shape[0]
+        outside = np.zeros(m, dtype=bool)
+        start_flat = np.zeros(m, dtype=np.intp)
+        jump: NDArray | None = None
+        i0s_list, i1s_list = [], []
+        for a in range(d):  # loop over axes (≤ 3), not agents
+            n_a = int(self._n[a])
+            t0 = self._scaled(s[:, a], a)
+            t1 = self._scaled(e[:, a], a)
+            outside |= t1 < 0
+            outside |= t1 > n_a
+            i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
+            i1 = t1.astype(np.int32)
+            np.clip(i0, 0, n_a - 1, out=i0)
+            np.clip(i1, 0, n_a - 1, out=i1)
+            i0s = i0 * np.int32(self._cell_strides[a])
+            start_flat += i0s
+            i1 -= i0
+            np.abs(i1, out=i1)
+            jump = i1 if jump is None else np.maximum(jump, i1, out=jump)
+            i0s_list.append(i0)
+            i1s_list.append(t1)
+        # Stage 1: the end is within the start cell's clear square (all free).
+        assert jump is not None
+        unsure = np.flatnonzero(outside | (jump > self._clear[start_flat]))
+        # Stage 2 (the rest): no blocked cell in the bounding box of the step.
+        lo, hi = [], []
+        for a in range(d):
+            i0 = i0s_list[a][unsure]
+            i1 = i1s_list[a][unsure].astype(np.int32)
+            np.clip(i1, 0, int(self._n[a]) - 1, out=i1)
+            lo.append(np.minimum(i0, i1))
+            mx = np.maximum(i0, i1)
+            mx += 1
+            hi.append(mx)
+        blocked = _sat_count(self._sat, self._sat_strides, lo, hi)
+        slow = unsure[outside[unsure] | (blocked != 0)]
+        if slow.size:
+            p = s[slow].astype(np.float64)
+            r = e[slow].astype(np.float64) - p
+            e[slow] = self._march(p, r, start_flat[slow], max_bounces, out.dtype)
+            if not np.shares_memory(e, out):
+                out[...] = e.reshape(out.shape)
+        return out
+
+    def _march(
+        self,
+        p: NDArray,
+        r: NDArray,
+        cell: NDArray,
+        max_bounces: int | None,
+        dtype: np.dtype,
+    ) -> NDArray:
+        """Follow reflected paths from free points p (m, d) in cells ``cell``.
+
+        The state is kept per axis in contiguous 1-D float64 arrays, in padded cell
+        units, and compacted as paths finish. Each path keeps its direction r and
+        the fraction ``s`` of it still to go, so a step of fraction t is
+        ``u += t r``, ``s −= t``, and a bounce flips one component of r.
+        """
+        d = self.dim
+        if not self._free_flat[cell].all():
+            bad = p[np.argmax(~self._free_flat[cell])]
+            raise ValueError(
+                f"start positions must lie in the free space of {self!r}; "
+                f"x = {bad.tolist()} is in a blocked cell"
+            )
+        m = p.shape[0]
+        res = np.empty((m, d))
+        idx = np.arange(m)
+        u = [(p[:, a] - self.low[a]) * self._inv_h[a] + 1.0 for a in range(d)]
+        # Zero components would give 0/0 crossing times; a tiny positive one never
+        # reaches a face (and never underflows, since r is never rescaled).
+        v = []
+        for a in range(d):
+            va = r[:, a] * self._inv_h[a]
+            va[va == 0] = 1e-300
+            v.append(va)
+        frac = np.ones(m)
+        kk = self._pad_of_cell[cell]
+        bounces = np.zeros(m, dtype=np.int64) if max_bounces is not None else None
+        mc = [dtype_margin(dtype, self._scale) * self._inv_h[a] for a in range(d)]
+        strides = self._pad_strides
+        for _ in range(_MAX_ITER):
+            if idx.size == 0:
+                return res
+            lo = [t[kk] for t in self._pad_lo]
+            hi = [t[kk] for t in self._pad_hi]
+            bnd, tt = [], []
+            for a in range(d):
+                b = np.where(v[a] > 0, hi[a], lo[a])
+                with np.errstate(over="ignore"):
+                    ta = b - u[a]
+                    ta /= v[a]
+                bnd.append(b)
+                tt.append(ta)
+            if d == 1:
+                ax = np.zeros(idx.size, dtype=np.intp)
+                t = tt[0]
+            elif d == 2:
+                ax = (tt[1] < tt[0]).view(np.int8).astype(np.intp)
+                t = np.minimum(tt[0], tt[1])
+            else:
+                tm = np.stack(tt)
+                ax = np.argmin(tm, axis=0)
+                t = np.min(tm, axis=0)
+            done = t >= frac
+            if done.any():
+                fin = np.flatnonzero(done)
+                for a in range(d):
+                    end = u[a][fin] + frac[fin] * v[a][fin]
+                    np.clip(end, lo[a][fin] + mc[a], hi[a][fin] - mc[a], out=end)
+                    res[idx[fin], a] = self.low[a] + (end - 1.0) * self._h[a]
+                go = np.flatnonzero(~done)
+                idx, kk, ax, t, frac = idx[go], kk[go], ax[go], t[go], frac[go]
+                u = [x[go] for x in u]
+                v = [x[go] for x in v]
+                lo = [x[go] for x in lo]
+                hi = [x[go] for x in hi]
+                bnd = [x[go] for x in bnd]
+                if idx.size == 0:
+                    return res
+            frac -= t
+            nb = np.zeros(idx.size, dtype=np.intp)
+            hit = [ax == a for a in range(d)]
+            for a in range(d):
+                ua = u[a] + t * v[a]
+                ua = np.where(hit[a], bnd[a], ua)  # on the face exactly
+                u[a] = ua
+                # The cell beyond the face on the hit axis; elsewhere the cell the
+                # point is in, kept inside the current box.
+                inner = np.minimum(np.maximum(ua, lo[a]), hi[a] - 0.5)
+                across = np.where(v[a] > 0, bnd[a], bnd[a] - 0.5)
+                c = np.where(hit[a], across, inner).astype(np.intp)
+                c *= strides[a]
+                nb += c
+            open_ = self._pad_free[nb]
+            if bounces is not None:
+                wall = ~open_
+                stop = wall & (bounces[idx] >= max_bounces)
+                bounces[idx[wall]] += 1
+                if stop.any():
+                    fin = np.flatnonzero(stop)
+                    for a in range(d):
+                        end = np.clip(u[a][fin], lo[a][fin] + mc[a], hi[a][fin] - mc[a])
+                        res[idx[fin], a] = self.low[a] + (end - 1.0) * self._h[a]
+                    keep = np.flatnonzero(~stop)
+                    idx, kk, nb, frac = idx[keep], kk[keep], nb[keep], frac[keep]
+                    open_ = open_[keep]
+                    hit = [x[keep] for x in hit]
+                    u = [x[keep] for x in u]
+                    v = [x[keep] for x in v]
+            for a in range(d):
+                flip = hit[a] & ~open_
+                v[a] = np.where(flip, -v[a], v[a])
+            kk = np.where(open_, nb, kk)
+        raise RuntimeError("reflection did not finish (bounce guard reached)")
+
+    # ------------------------------------------------------------- sampling
+    def sample_uniform(
+        self, rng: np.random.Generator, shape: Sequence[int] | int
+    ) -> NDArray[np.float64]:
+        """Uniform points in the free space, of shape ``(*shape, d)``.
+
+        Exact: a free cell uniformly at random (all cells have the same volume), then
+        a uniform point in it.
+        """
+        shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
+        n = int(np.prod(shape)) if shape else 1
+        cells = self._free_cells[rng.integers(self._free_cells.size, size=n)]
+        idx = np.stack(np.unravel_index(cells, self.shape), axis=-1)
+        u = rng.random((n, self.dim))
+        x = self.low + (idx + u) * self._h
+        margin = dtype_margin(np.float64, self._scale)
+        lo = np.stack([self._edges[a][idx[:, a]] for a in range(self.dim)], -1)
+        hi = np.stack([self._edges[a][idx[:, a] + 1] for a in range(self.dim)], -1)
+        x = np.clip(x, lo + margin, hi - margin)
+        return x.reshape(*shape, self.dim)
+
+    def sample_gaussian(
+        self,
+        rng: np.random.Generator,
+        shape: Sequence[int] | int,
+        mean: ArrayLike | None = None,
+        std: float | ArrayLike = 0.1,
+    ) -> NDArray[np.float64]:
+        """Gaussian points truncated to the free space, by vectorised rejection.
+
+        Args:
+            rng: Random generator.
+            shape: Leading shape, e.g. ``(B, N)``.
+            mean: Centre, a free point; :attr:`center` by default.
+            std: Standard deviation, scalar or one per axis.
+
+        Raises:
+            ValueError: If ``std`` is not positive, ``mean`` is not free, or the
+                rejection cannot place every agent (acceptance too low).
+        """
+        return _rejection_gaussian(self, rng, shape, mean, std)
+
+    # ---------------------------------------------------------------- grids
+    def free_fractions(
+        self, shape: Sequence[int]
+    ) -> tuple[NDArray[np.float64], list[NDArray[np.float64]]]:
+        """Free volume and open face fractions of a cell grid (exact)."""
+        return free_fractions(self.free, self.box, shape)
+
+    def grid(self, shape: int | Sequence[int]) -> FreeCellGrid:
+        """A regular cell grid over the bounding box that knows each cell's free part."""
+        return FreeCellGrid(self, shape)
+
+
+def _rejection_gaussian(
+    domain: object,
+    rng: np.random.Generator,
+    shape: Sequence[int] | int,
+    mean: ArrayLike | None,
+    std: float | ArrayLike,
+    rounds: int = 1000,
+) -> NDArray[np.float64]:
+    """N(mean, std²) conditioned on the free space of ``domain``, by rejection."""
+    shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
+    dim = domain.dim  # type: ignore[attr-defined]
+    mu = (
+        np.asarray(domain.center, dtype=np.float64)  # type: ignore[attr-defined]
+        if mean is None
+        else np.broadcast_to(np.asarray(mean, dtype=np.float64), (dim,))
+    )
+    sd = np.broadcast_to(np.asarray(std, dtype=np.float64), (dim,))
+    if np.any(~np.isfinite(sd)) or np.any(sd <= 0):
+        raise ValueError(f"std must be positive and finite, got {std!r}")
+    if not np.isfinite(mu).all() or not bool(domain.contains(mu)):  # type: ignore[attr-defined]
+        raise ValueError(
+            f"Gaussian mean {mu.tolist()} must be a free point of {domain!r}"
+        )
+    x = rng.normal(mu, sd, size=(*shape, dim))
+    bad = ~domain.contains(x)  # type: ignore[attr-defined]
+    tried = x.size // dim
+    for _ in range(rounds):
+        nbad = int(bad.sum())
+        if nbad == 0:
+            return x
+        x[bad] = rng.normal(mu, sd, size=(nbad, dim))
+        tried += nbad
+        bad = ~domain.contains(x)  # type: ignore[attr-defined]
+    nbad = int(bad.sum())
+    if nbad == 0:
+        return x
+    total = x.size // dim
+    rate = (tried - nbad - 0) / tried
+    raise ValueError(
+        f"could not place {nbad} of {total} agents in the free space of {domain!r}: "
+        f"N(mean={mu.tolist()}, std={sd.tolist()}) truncated to it accepts about "
+        f"{rate:.2g} of the draws; use a smaller std or a mean in a larger free region"
+    )
