@@ -272,7 +272,7 @@ class CoverageMetric:
         """The metric from cell fractions (..., n_cells) (cell metrics only)."""
         q = np.asarray(q, dtype=np.float64)
         if self._cells is not None and q.shape[-1] == self.grid.n_cells:
-            q = q[..., self._cells]
+            q = np.ascontiguousarray(q[..., self._cells])
         if self.metric == "l2" and self._free_volume is not None:
             w = 1.0 / np.sqrt(self._free_volume)  # cells of unequal free volume
             return cell_distance(q * w, self.target * w, "l2", 1.0)
