@@ -18,6 +18,12 @@ process, best of ``repeats``. Two control settings:
   0.063 per axis, 4 cells of the array), the worst case for the reflection.
 
 It also prints the share of agents whose step met a wall.
+
+``--gap-table`` prints instead the mean-field spectral gap of the ``"rooms"`` preset
+against its door width (two unit-square rooms' worth of box, a wall 2 cells thick at
+mid-x, finite volumes on the occupancy's own 64² cells), for free diffusion (D = 1)
+and for the diffusion law D = c/√F on the clipped case-1 field with c = √min F (so
+D ≤ 1), with the time to shrink the distance to μ_F by e³ (3/gap).
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ import time
 import numpy as np
 
 from swarm_envs.core import Box, as_field
-from swarm_envs.core.domain_presets import obstacles_domain
+from swarm_envs.core.domain_presets import obstacles_domain, rooms_domain
 
 
 def _best(fn, repeats: int, inner: int) -> float:
@@ -63,11 +69,45 @@ def make_step(domain, x: np.ndarray, rng: np.random.Generator, scale_fn):
     return step
 
 
+def gap_table(resolution: int = 64) -> None:
+    """Spectral gap of the rooms preset against door width (see the docstring)."""
+    from swarm_envs.core import MeanField
+
+    box = Box.unit(2)
+    field = as_field("case1", box)
+    box_free = MeanField.from_controls(
+        field, box.grid(resolution), lambda f, g: (np.ones_like(f), None, None)
+    ).spectral_gap()
+    print(
+        f"rooms preset, {resolution}² cells; box without wall: free gap {box_free:.3f}"
+    )
+    print(
+        "| door width | free diffusion gap (D = 1) | diffusion-law gap | 3/gap (law) |"
+    )
+    print("|---|---|---|---|")
+    for cells in (1, 2, 4, 8, 16, 32, 62):
+        dom = rooms_domain(cells / resolution, resolution=resolution)
+        grid = dom.grid(resolution)
+        c = np.sqrt(dom.check_field(field)[0])
+        free = MeanField.from_controls(
+            field, grid, lambda f, g: (np.ones_like(f), None, None)
+        ).spectral_gap()
+        law = MeanField.from_controls(
+            field, grid, lambda f, g, c=c: (c / np.sqrt(f), None, None)
+        ).spectral_gap()
+        w = dom.meta["door_width"]
+        print(f"| {w:.4f} | {free:.4f} | {law:.4f} | {3 / law:.1f} |")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=7)
+    ap.add_argument("--gap-table", action="store_true")
     args = ap.parse_args()
+    if args.gap_table:
+        gap_table()
+        return
     n = args.n
     dom = obstacles_domain(16, 0.09, seed=1, resolution=64)
     box = Box.unit(2)

@@ -23,6 +23,7 @@ EXPECTED = [
     "03_field_estimation",
     "04_analytic_vs_learned",
     "05_graph_coverage",
+    "06_domains",
 ]
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 

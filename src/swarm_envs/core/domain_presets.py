@@ -219,12 +219,12 @@ def maze_domain(
     n = cells * k
     free = np.ones((n, n), dtype=bool)
     for i in range(1, cells):  # wall posts and closed walls (setup only)
-        free[i * k, ::k] = False
+        free[i * k, k::k] = False  # wall posts (none on the box's faces)
         for j in range(cells):
             if not open_x[i - 1, j]:
                 free[i * k, j * k : (j + 1) * k] = False
     for j in range(1, cells):
-        free[::k, j * k] = False
+        free[k::k, j * k] = False
         for i in range(cells):
             if not open_y[i, j - 1]:
                 free[i * k : (i + 1) * k, j * k] = False
