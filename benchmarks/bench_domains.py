@@ -24,6 +24,11 @@ against its door width (two unit-square rooms' worth of box, a wall 2 cells thic
 mid-x, finite volumes on the occupancy's own 64² cells), for free diffusion (D = 1)
 and for the diffusion law D = c/√F on the clipped case-1 field with c = √min F (so
 D ≤ 1), with the time to shrink the distance to μ_F by e³ (3/gap).
+
+``--figure PATH`` draws the README's figure instead: 3000 agents under the diffusion
+law (d_max = 1, dt = 0.002, exact reflection) on the two-room plan (door 0.125,
+started in the left room) and on the obstacle field (started at the centre) after
+t = 8, over μ_F on the free space, with their TV to μ_F against the floor.
 """
 
 from __future__ import annotations
@@ -99,12 +104,68 @@ def gap_table(resolution: int = 64) -> None:
         print(f"| {w:.4f} | {free:.4f} | {law:.4f} | {3 / law:.1f} |")
 
 
+def figure(path: str) -> None:
+    """The README figure (see the module docstring)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from swarm_envs.core import CoverageMetric
+    from swarm_envs.core.metrics import free_cell_masses
+
+    box = Box.unit(2)
+    field = as_field("case1", box)
+    rng = np.random.default_rng(0)
+    cases = [
+        ("two rooms, door 0.125", rooms_domain(0.125), (0.25, 0.5)),
+        ("obstacles (12 discs)", obstacles_domain(12, 0.1, seed=2), None),
+    ]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4.4))
+    n, dt, t_end = 3000, 0.002, 8.0
+    for ax, (title, dom, start) in zip(axes, cases):
+        grid = dom.grid(64)
+        dens = free_cell_masses(field, grid) / np.maximum(grid.free_volume, 1e-300)
+        img = np.where(grid.free, dens, np.nan).reshape(grid.shape).T
+        ax.imshow(img, origin="lower", extent=(0, 1, 0, 1), cmap="Greens")
+        ax.imshow(
+            np.where(dom.free, np.nan, 1.0).T,
+            origin="lower",
+            extent=(0, 1, 0, 1),
+            cmap="Greys",
+            vmin=0,
+            vmax=1.5,
+        )
+        c = np.sqrt(dom.check_field(field)[0])
+        x = dom.sample_gaussian(rng, n, mean=start, std=0.08)
+        for _ in range(int(t_end / dt)):
+            d = c / np.sqrt(field.value(x))
+            end = x + np.sqrt(2 * dt) * d[:, None] * rng.standard_normal(x.shape)
+            x = dom.reflect_segment(x, end, out=end)
+        metric = CoverageMetric(field, dom.grid(8), "tv")
+        ax.plot(*x.T, ".", ms=1.2, color="C3")
+        ax.set_title(
+            f"{title}: TV {float(metric(x)):.3f} (floor {metric.floor(n):.3f})",
+            fontsize=9,
+        )
+        ax.set_xticks([])
+        ax.set_yticks([])
+    fig.suptitle(f"D = c/√F on free space, N = {n}, t = {t_end:g}", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+    print(f"wrote {path}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--gap-table", action="store_true")
+    ap.add_argument("--figure", metavar="PATH")
     args = ap.parse_args()
+    if args.figure:
+        figure(args.figure)
+        return
     if args.gap_table:
         gap_table()
         return
