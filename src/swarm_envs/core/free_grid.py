@@ -12,6 +12,7 @@ grids); polygon domains pass a fine rasterisation of themselves.
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Sequence
 from typing import Any
 
@@ -162,6 +163,8 @@ class FreeCellGrid(CellGrid):
         object.__setattr__(self, "volume_fraction", vol)
         object.__setattr__(self, "face_fraction", faces)
         object.__setattr__(self, "free", free)
+        # μ_F cell masses per field (see metrics.free_cell_masses), computed once.
+        object.__setattr__(self, "mass_cache", weakref.WeakKeyDictionary())
 
     def __eq__(self, other: object) -> bool:
         return (
@@ -171,10 +174,13 @@ class FreeCellGrid(CellGrid):
         )
 
     def __hash__(self) -> int:
-        return hash((id(self.domain), self.shape))
+        return hash((self.domain, self.shape))
 
     def __repr__(self) -> str:
         return f"FreeCellGrid({self.domain!r}, shape={self.shape})"
+
+    def __reduce__(self) -> tuple[type, tuple[Any, tuple[int, ...]]]:
+        return (FreeCellGrid, (self.domain, self.shape))
 
     @property
     def free_volume(self) -> NDArray[np.float64]:

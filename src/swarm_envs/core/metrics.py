@@ -114,6 +114,9 @@ def free_cell_masses(field: ScalarField, grid: CellGrid) -> NDArray[np.float64]:
         raise TypeError("free_cell_masses needs a grid from domain.grid(shape)")
     if grid.box != field.domain:
         raise ValueError(f"grid is on {grid.box}, field on {field.domain}")
+    cache = getattr(grid, "mass_cache", None)
+    if cache is not None and field in cache:
+        return cache[field]
     sub = max(2, int((1_000_000 / grid.n_cells) ** (1 / grid.dim)))
     fine = domain.grid(tuple(s * sub for s in grid.shape))
     vals = fine.to_array(field.value(fine.centers()) * fine.volume_fraction)
@@ -121,7 +124,11 @@ def free_cell_masses(field: ScalarField, grid: CellGrid) -> NDArray[np.float64]:
     for n in grid.shape:
         shp += [n, sub]
     m = vals.reshape(shp).sum(axis=tuple(range(1, 2 * grid.dim, 2))).ravel()
-    return m / m.sum()
+    m = m / m.sum()
+    m.setflags(write=False)
+    if cache is not None:
+        cache[field] = m
+    return m
 
 
 class _Quantile1D:
