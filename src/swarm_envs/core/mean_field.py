@@ -1,4 +1,4 @@
-"""Finite-volume mean field of the swarm: the PDE of DESIGN.md §2 on a cell grid.
+"""Finite-volume mean field of the swarm: the PDE of ``docs/science.md`` on a cell grid.
 
 With active density y1 and passive density y2,
 

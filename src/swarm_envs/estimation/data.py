@@ -1,6 +1,6 @@
 """Observer data for field estimation: the two-phase swarm simulation and count records.
 
-The paper's estimation experiment (Section IV-B; DESIGN.md §2) has two phases:
+The paper's estimation experiment (Section IV-B; see ``docs/science.md``) has two phases:
 
 1. **Convergence**, t ∈ [0, T1]: agents run the diffusion law D = c / sqrt(F)
    (:class:`~swarm_envs.policies.DiffusionLaw`, stepped by
