@@ -1,24 +1,95 @@
-"""Batched swarm state and the Euler–Maruyama step with exact reflection and switching.
+"""Batched swarm state and the step with held controls, exact reflection and switching.
 
 The state is B independent swarms of N agents in d dimensions: positions ``(B, N, d)``
 and active flags ``(B, N)``. One step of length dt applies, to active agents only,
 
-    X ← reflect(X + a dt + sqrt(2 dt) D Z),   Z ~ N(0, I)        (Itô, DESIGN.md §2)
+    X ← reflect(X + a dt + sqrt(2 dt) D Z),   Z ~ N(0, I)        (Itô)
 
 and then switches states: active → passive with probability 1 − exp(−H dt), passive →
 active with probability 1 − exp(−k dt). Everything is vectorised over agents and swarms.
+
+The controls (D, a, H) are held over the step: ``dt`` is the control period. With D
+and H held, the step is exact in law (the reflected free Gaussian step is the
+method-of-images transition density of reflected Brownian motion in a box, and the
+switching probabilities are those of the held rates), so splitting a step into
+``substeps`` changes nothing for them; it refines only the drift near the walls.
+What a held control costs is a bias of the stationary law, first order in dt, which
+``docs/defaults.md`` measures and from which the env defaults are chosen.
+
+Random streams. ``streams="single"`` (the default) draws everything from the
+generator passed to :meth:`Swarm.step`, in one stream, exactly as earlier versions
+did: trajectories are reproduced bit for bit. ``streams="chunked"`` cuts the B·N
+agents into chunks of ``chunk_size`` consecutive agents (a cut that depends on B, N
+and ``chunk_size`` only, never on the number of threads); each step draws three
+64-bit words per chunk from the passed generator and seeds chunk j's SFC64 stream
+with them (numpy's own SFC64 seeding recipe, about 2 µs a chunk). The chunks run on
+``threads`` worker threads (numpy releases the GIL in its random fills and ufuncs),
+each chunk's work stays in cache, and the same seed gives bit-identical
+trajectories with any number of threads. A single chunk draws from the passed
+generator directly. The chunked step also does less arithmetic: a mirror per wall
+instead of the general fold (the fold only for a move longer than the box) and
+switching by one uniform per agent that can switch (none when no rate is positive).
 """
 
 from __future__ import annotations
 
+import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box
 
-__all__ = ["Swarm", "check_rates"]
+__all__ = ["DEFAULT_CHUNK", "STREAMS", "Swarm", "check_rates", "default_threads"]
+
+#: Random-stream modes of :class:`Swarm`.
+STREAMS = ("single", "chunked")
+#: Agents per chunk in the chunked mode: ~200 kB of float32 work per chunk (in L2).
+DEFAULT_CHUNK = 1 << 14
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+_SCRATCH = threading.local()
+
+
+def default_threads() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity``, else cpu_count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """A process-wide worker pool per thread count (shared by all swarms)."""
+    with _POOLS_LOCK:
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = ThreadPoolExecutor(threads, thread_name_prefix="swarm-step")
+            _POOLS[threads] = pool
+        return pool
+
+
+def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
+    """Per-thread work buffers (reused chunk after chunk, so they stay in cache)."""
+    key = (dtype, dim, size)
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None:
+        bufs = _SCRATCH.bufs = {}
+    if key not in bufs:
+        bufs[key] = (
+            np.empty(dim * size, dtype=dtype),  # noise, axis-major
+            np.empty(size, dtype=dtype),  # step scale
+            np.empty(size, dtype=dtype),  # drift / exponential draws
+            np.empty(size, dtype=bool),  # flips
+            np.empty(size, dtype=dtype),  # rates
+        )
+    return bufs[key]
 
 
 def check_rates(
@@ -57,19 +128,32 @@ def check_rates(
 
 @dataclass
 class Swarm:
-    """B swarms × N agents in a box, with active/passive flags.
+    """B swarms × N agents in a domain, with active/passive flags.
 
     Args:
-        domain: The box Ω.
+        domain: The domain Ω: a :class:`~swarm_envs.core.Box`, or any object with
+            ``dim``, ``contains(x)`` and either ``reflect(x, out=)`` or, when its
+            ``is_box`` attribute is False, ``reflect_segment(start, end, out=)``
+            (the end points of straight moves, reflected at the walls they cross).
         positions: Initial positions (B, N, d) or (N, d) (then B = 1).
         active: Initial flags (B, N); all active by default.
         dtype: Float dtype of the state. float32 halves the memory traffic and
             the cost of drawing normals; float64 is the default.
+        streams: ``"single"`` (one stream from the step's generator, the
+            trajectories of earlier versions bit for bit) or ``"chunked"``
+            (per-chunk streams, multi-threaded; see the module docstring).
+        threads: Worker threads of the chunked mode (default: the cores this
+            process may use). Trajectories do not depend on it.
+        chunk_size: Agents per chunk of the chunked mode. Trajectories depend on
+            it (and on B, N and the seed), so keep it fixed to reproduce a run.
 
     Attributes:
-        positions: (B, N, d) array, always inside the box.
+        positions: (B, N, d) array, always inside the domain.
         active: (B, N) bool array.
         time: Elapsed time.
+
+    Raises:
+        ValueError: On bad positions, flags, dtype, streams, threads or chunk_size.
     """
 
     domain: Box
@@ -83,9 +167,21 @@ class Swarm:
         positions: ArrayLike,
         active: ArrayLike | None = None,
         dtype: type = np.float64,
+        *,
+        streams: str = "single",
+        threads: int | None = None,
+        chunk_size: int = DEFAULT_CHUNK,
     ) -> None:
         if np.dtype(dtype) not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+        if streams not in STREAMS:
+            raise ValueError(f"streams must be one of {STREAMS}, got {streams!r}")
+        if threads is None:
+            threads = default_threads()
+        if not isinstance(threads, int | np.integer) or threads < 1:
+            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
+        if not isinstance(chunk_size, int | np.integer) or chunk_size < 1:
+            raise ValueError(f"chunk_size must be an integer ≥ 1, got {chunk_size!r}")
         x = np.array(positions, dtype=dtype)
         if x.ndim == 2:
             x = x[None]
@@ -96,7 +192,7 @@ class Swarm:
             )
         if not np.isfinite(x).all():
             raise ValueError("positions contain NaN or inf")
-        if not domain.contains(x).all():
+        if not np.all(domain.contains(x)):
             raise ValueError(f"initial positions must lie in {domain}")
         self.domain = domain
         self.positions = x
@@ -108,10 +204,16 @@ class Swarm:
                 raise ValueError(f"active must have shape {x.shape[:2]}, got {a.shape}")
             self.active = a.astype(bool, copy=True)
         self.time = 0.0
-        # Noise is drawn axis-major, (d, B, N), so each axis is one contiguous block.
-        self._noise = np.empty((x.shape[2], *x.shape[:2]), dtype=x.dtype)
-        self._uniform = np.empty(x.shape[:2], dtype=x.dtype)
-        self._flip = np.empty(x.shape[:2], dtype=bool)
+        self.streams = streams
+        self.threads = int(threads)
+        self.chunk_size = int(chunk_size)
+        # Single stream: noise drawn axis-major, (d, B, N), one contiguous block
+        # per axis (allocated on first use).
+        self._noise: NDArray | None = None
+        self._uniform: NDArray | None = None
+        self._flip: NDArray | None = None
+        self._gens: list[np.random.Generator] = []
+        self._walls: tuple | None = None
 
     @property
     def n_swarms(self) -> int:
@@ -128,6 +230,14 @@ class Swarm:
         """D."""
         return self.positions.shape[2]
 
+    @property
+    def n_chunks(self) -> int:
+        """Chunks of the chunked mode (1 in the single-stream mode)."""
+        if self.streams == "single":
+            return 1
+        return max(1, math.ceil(self.n_swarms * self.n_agents / self.chunk_size))
+
+    # ------------------------------------------------------------------ step
     def step(
         self,
         rng: np.random.Generator,
@@ -137,12 +247,16 @@ class Swarm:
         switching: ArrayLike | None = None,
         k: float = 0.0,
         check: bool = True,
+        substeps: int = 1,
     ) -> None:
-        """Advance all swarms by one Euler–Maruyama step of length ``dt`` in place.
+        """Advance all swarms by one control period ``dt`` in place.
+
+        The controls are held over the period; it is integrated in ``substeps``
+        equal substeps (each a Gaussian step, the reflection and the switching).
 
         Args:
             rng: Generator for the noise (the env's ``np_random``).
-            dt: Step length, > 0.
+            dt: Step length (the control period), > 0.
             diffusion: D ≥ 0 per agent, broadcastable to (B, N). The displacement
                 is sqrt(2 dt)·D·Z, so D² is the diffusivity.
             drift: Velocity a per agent, broadcastable to (B, N, d), or None.
@@ -150,10 +264,11 @@ class Swarm:
             k: Passive→active rate, ≥ 0.
             check: Validate the inputs (NaN, sign, shape); turn off only in
                 trusted hot loops.
+            substeps: Integration substeps per period, ≥ 1.
 
         Raises:
-            ValueError: On a bad dt, k or control array (NaN/inf, negative rates,
-                wrong shapes).
+            ValueError: On a bad dt, k, substeps or control array (NaN/inf,
+                negative rates, wrong shapes).
         """
         bn = self.positions.shape[:2]
         if check:
@@ -161,12 +276,37 @@ class Swarm:
                 raise ValueError(f"dt must be positive and finite, got {dt!r}")
             if not (np.isfinite(k) and k >= 0):
                 raise ValueError(f"k must be ≥ 0 and finite, got {k!r}")
+            if not isinstance(substeps, int | np.integer) or substeps < 1:
+                raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
             diffusion = check_rates(diffusion, bn, "diffusion")
             if drift is not None:
                 drift = check_rates(drift, self.positions.shape, "drift", lower=None)
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
+        if self.streams == "single":
+            h = dt / substeps
+            for _ in range(int(substeps)):
+                self._step_single(rng, h, diffusion, drift, switching, k)
+        else:
+            self._step_chunked(rng, dt, diffusion, drift, switching, k, int(substeps))
+        self.time += dt
+
+    # ------------------------------------------------------- single stream
+    def _step_single(
+        self,
+        rng: np.random.Generator,
+        dt: float,
+        diffusion: Any,
+        drift: Any,
+        switching: Any,
+        k: float,
+    ) -> None:
+        """One step from one stream: the draws and arithmetic of earlier versions."""
         x = self.positions
+        if self._noise is None:
+            self._noise = np.empty((x.shape[2], *x.shape[:2]), dtype=x.dtype)
+            self._uniform = np.empty(x.shape[:2], dtype=x.dtype)
+            self._flip = np.empty(x.shape[:2], dtype=bool)
         z = self._noise
         rng.standard_normal(dtype=z.dtype, out=z)
         scale = np.multiply(diffusion, np.sqrt(2.0 * dt), dtype=x.dtype)
@@ -176,6 +316,10 @@ class Swarm:
         v = None
         if drift is not None:
             v = np.multiply(drift, dt, dtype=x.dtype)
+        box = getattr(self.domain, "is_box", True)
+        if not box:
+            moving = self._moving(self.active, all_active)
+            start = x.reshape(-1, x.shape[2])[moving].copy()
         # Per-axis views: broadcasting a (B, N, 1) factor against (B, N, d) makes
         # numpy loop over d ≤ 3 elements at a time, several times slower.
         for a in range(self.dim):
@@ -187,7 +331,10 @@ class Swarm:
                 if not all_active:
                     va *= self.active
                 x[..., a] += va
-        self.domain.reflect(x, out=x)
+        if box:
+            self.domain.reflect(x, out=x)
+        else:
+            self._reflect_segments(x.reshape(-1, x.shape[2]), start, moving)
         if switching is not None or not all_active:
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
@@ -199,4 +346,227 @@ class Swarm:
                 p_on = -np.expm1(-k * dt)  # passive -> active
                 flip = np.less(u, np.where(self.active, p_off, p_on), out=self._flip)
             self.active ^= flip
-        self.time += dt
+
+    @staticmethod
+    def _moving(active: NDArray, all_active: bool) -> NDArray | slice:
+        """Rows of the agents that move this step (all, or the active ones)."""
+        return slice(None) if all_active else np.flatnonzero(active.ravel())
+
+    def _reflect_segments(
+        self, x: NDArray, start: NDArray, moving: NDArray | slice
+    ) -> None:
+        """Reflect the moves start → x[moving] with the domain's segment reflection."""
+        end = np.ascontiguousarray(x[moving])
+        end = self.domain.reflect_segment(start, end, out=end)
+        x[moving] = end
+
+    # ------------------------------------------------------- chunked streams
+    def _chunk_generators(self, rng: np.random.Generator, n: int) -> list:
+        """The per-chunk generators of this step (the passed one for one chunk).
+
+        Each chunk gets an SFC64 generator seeded the way numpy seeds SFC64 (three
+        64-bit words, counter 1, 12 discarded outputs), with the words drawn from
+        the passed generator: about 2 µs per chunk, where building a generator
+        from a SeedSequence costs 30–90 µs.
+        """
+        if n == 1:
+            return [rng]
+        while len(self._gens) < n:
+            self._gens.append(np.random.Generator(np.random.SFC64(0)))
+        words = rng.bit_generator.random_raw(3 * n).reshape(n, 3)
+        for w, g in zip(words, self._gens[:n]):
+            bg = g.bit_generator
+            bg.state = {
+                "bit_generator": "SFC64",
+                "state": {"state": np.array([w[0], w[1], w[2], 1], dtype=np.uint64)},
+                "has_uint32": 0,
+                "uinteger": 0,
+            }
+            bg.random_raw(12)
+        return self._gens[:n]
+
+    def _step_chunked(
+        self,
+        rng: np.random.Generator,
+        dt: float,
+        diffusion: Any,
+        drift: Any,
+        switching: Any,
+        k: float,
+        substeps: int,
+    ) -> None:
+        """One control period, chunk by chunk, each chunk with its own stream."""
+        b, n, d = self.positions.shape
+        total = b * n
+        size = self.chunk_size
+        n_chunks = max(1, math.ceil(total / size))
+        gens = self._chunk_generators(rng, n_chunks)
+        x = self.positions.reshape(total, d)
+        act = self.active.reshape(total)
+        dtype = x.dtype
+        diff = np.asarray(diffusion, dtype=dtype)
+        diff = diff.reshape(total) if diff.ndim else diff
+        if drift is not None:
+            drift = np.asarray(drift, dtype=dtype)
+            drift = np.broadcast_to(drift, self.positions.shape).reshape(total, d)
+        if switching is not None:
+            switching = np.asarray(switching, dtype=dtype)
+            switching = switching.reshape(total) if switching.ndim else switching
+        walls = self._walls
+        if walls is None or walls[0] is not self.domain or walls[1] != dtype:
+            walls = self._walls = (self.domain, dtype, _Walls(self.domain, dtype))
+        job = _ChunkJob(
+            walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
+        )
+        if self.threads == 1 or n_chunks == 1:
+            for j in range(n_chunks):
+                job(j)
+        else:
+            # list() re-raises a worker's exception here.
+            list(_pool(self.threads).map(job, range(n_chunks)))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_noise"] = state["_uniform"] = state["_flip"] = None
+        state["_gens"] = []
+        state["_walls"] = None
+        return state
+
+
+class _Walls:
+    """What the chunked step needs to know of the domain, computed once per swarm."""
+
+    def __init__(self, domain: Any, dtype: np.dtype) -> None:
+        self.domain = domain
+        self.box = isinstance(domain, Box)
+        self.segments = not getattr(domain, "is_box", True)
+        if self.box:
+            t = dtype.type
+            self.lo = [t(v) for v in domain.low]
+            self.two_lo = [t(2) * v for v in self.lo]
+            self.two_hi = [t(2) * t(v) for v in domain.high]
+            self.cube = bool(np.all(domain.low == domain.low[0])) and bool(
+                np.all(domain.high == domain.high[0])
+            )
+
+
+class _ChunkJob:
+    """The step of one chunk of agents: draws, move, reflection, switching.
+
+    A callable object rather than a closure so that worker threads share nothing
+    mutable but their own rows of the state.
+    """
+
+    def __init__(
+        self,
+        walls: _Walls,
+        x: NDArray,
+        act: NDArray,
+        diffusion: NDArray,
+        drift: NDArray | None,
+        switching: NDArray | None,
+        k: float,
+        dt: float,
+        substeps: int,
+        size: int,
+        gens: list,
+    ) -> None:
+        self.walls, self.domain, self.x, self.act = walls, walls.domain, x, act
+        self.diffusion, self.drift, self.switching = diffusion, drift, switching
+        self.k, self.size, self.gens = k, size, gens
+        self.h = dt / substeps
+        self.substeps = substeps
+
+    def __call__(self, j: int) -> None:
+        i0 = j * self.size
+        i1 = min(i0 + self.size, self.x.shape[0])
+        m = i1 - i0
+        x = self.x[i0:i1]
+        act = self.act[i0:i1]
+        d = x.shape[1]
+        dtype = x.dtype
+        zbuf, sbuf, ebuf, fbuf, rbuf = _scratch(dtype, d, self.size)
+        z = zbuf[: d * m].reshape(d, m)
+        s, e, flip, rate = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m]
+        gen = self.gens[j]
+        diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
+        drift = None if self.drift is None else self.drift[i0:i1]
+        sw = self.switching
+        if sw is not None and sw.ndim:
+            sw = sw[i0:i1]
+        h = self.h
+        walls = self.walls
+        c = dtype.type(math.sqrt(2.0 * h))
+        for _ in range(self.substeps):
+            all_active = bool(act.all())
+            gen.standard_normal(dtype=dtype, out=z)
+            if diff.ndim == 0 and all_active:
+                z *= diff * c
+            else:
+                np.multiply(diff, c, out=s)
+                if not all_active:
+                    s *= act
+                z *= s
+            if drift is not None:
+                for a in range(d):
+                    np.multiply(drift[:, a], dtype.type(h), out=e)
+                    if not all_active:
+                        e *= act
+                    z[a] += e
+            if walls.segments:
+                moving = Swarm._moving(act, all_active)
+                start = x[moving].copy()
+            for a in range(d):
+                xa = x[:, a]
+                xa += z[a]
+            if walls.segments:
+                end = np.ascontiguousarray(x[moving])
+                x[moving] = self.domain.reflect_segment(start, end, out=end)
+            elif walls.box:
+                self._reflect(x)
+            else:
+                self.domain.reflect(x, out=x)
+            if sw is None and all_active:
+                continue
+            if all_active:
+                r = sw
+            else:
+                r = rate
+                np.copyto(r, dtype.type(self.k))
+                np.copyto(r, 0 if sw is None else sw, where=act)
+            if not r.any():  # no agent can switch: draw nothing
+                continue
+            p = np.multiply(r, dtype.type(-h), out=s)
+            np.expm1(p, out=p)
+            np.negative(p, out=p)  # 1 − exp(−rate h)
+            gen.random(dtype=dtype, out=e)
+            np.less(e, p, out=flip)
+            act ^= flip
+
+    def _reflect(self, x: NDArray) -> None:
+        """Reflect a chunk into the box: one mirror per wall, the exact fold if needed.
+
+        Each mirror (about low, then about high) is a symmetry of the exact fold,
+        and leaves inside points untouched (no round-off), so when every point ends
+        inside the box the result is the fold; a point that crossed more than one
+        wall (a move longer than the box) sends the chunk to the exact fold.
+        """
+        w = self.walls
+        tmp = _scratch(x.dtype, x.shape[1], self.size)[0]
+        if w.cube:
+            views = [(x.reshape(-1), 0)]
+        else:
+            views = [(x[:, a], a) for a in range(x.shape[1])]
+        for v, a in views:
+            lo = w.lo[a]
+            t = tmp[: v.size]
+            if lo == 0:
+                np.abs(v, out=v)
+            else:
+                np.subtract(w.two_lo[a], v, out=t)
+                np.maximum(v, t, out=v)
+            np.subtract(w.two_hi[a], v, out=t)
+            np.minimum(v, t, out=v)
+            if v.min() < lo:  # a move longer than the box: the exact fold
+                self.domain.reflect(x, out=x)
+                return
