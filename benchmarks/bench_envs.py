@@ -22,6 +22,10 @@ interleaved (so drift in machine load hits every row alike), best of 7 rounds:
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
 ``core``.
 
+``--streams chunked --threads T`` swaps each task's core swarm for a chunked-stream
+one on T threads (what an env version built on the chunked core runs; the v0 ids
+use the single stream), so both cores are measured through the same faces.
+
 ``--defaults`` instead measures what the env defaults were chosen from: the
 mean-field spectral gaps, the sampling floors, and particle runs of the diffusion
 law (16 swarms × 3000 agents, 2000 steps) at three step sizes: steps to reach 1.2×
@@ -52,18 +56,46 @@ def _time(fn: Callable[[], object], inner: int) -> float:
     return (time.perf_counter() - t0) / inner
 
 
-def bench(n: int, n_swarms: int, rounds: int = 7) -> dict[str, float]:
+def _use_core(task, streams: str, threads: int | None) -> None:
+    """Give a task a core swarm with the given streams (same state, public names)."""
+    if streams == "single":
+        return
+    sw = task.swarm
+    task.swarm = Swarm(
+        sw.domain,
+        sw.positions,
+        sw.active,
+        dtype=sw.positions.dtype,
+        streams=streams,
+        threads=threads,
+    )
+
+
+def bench(
+    n: int,
+    n_swarms: int,
+    rounds: int = 7,
+    streams: str = "single",
+    threads: int | None = None,
+) -> dict[str, float]:
     """Seconds per step of each path for B = ``n_swarms`` swarms of N = ``n``."""
     big = 10**9  # no truncation during the benchmark
     vec = gym.make_vec(
         "swarm_envs/Coverage-v0", num_envs=n_swarms, n_agents=n, max_steps=big
     )
     obs, _ = vec.reset(seed=0)
+    _use_core(vec.unwrapped.task, streams, threads)
     law = DiffusionLaw.for_env(vec)
     acts = law(obs.reshape(-1, obs.shape[-1])).reshape(n_swarms, n, -1)
     task = vec.unwrapped.task
 
-    swarm = Swarm(task.domain, task.swarm.positions.copy(), dtype=np.float32)
+    swarm = Swarm(
+        task.domain,
+        task.swarm.positions.copy(),
+        dtype=np.float32,
+        streams=streams,
+        threads=threads,
+    )
     rng = np.random.default_rng(0)
     d = np.ascontiguousarray(acts[..., 0])
     a = np.ascontiguousarray(acts[..., 1:3])
@@ -80,6 +112,7 @@ def bench(n: int, n_swarms: int, rounds: int = 7) -> dict[str, float]:
     agent_vec = AgentVecEnv(n_swarms, n_agents=n, max_steps=big)
     agent_vec.seed(0)
     agent_vec.reset()
+    _use_core(agent_vec.task, streams, threads)
     norm = agent_vec.normalize_actions(acts.reshape(n_swarms * n, -1))
 
     def agent_step() -> None:
@@ -88,6 +121,7 @@ def bench(n: int, n_swarms: int, rounds: int = 7) -> dict[str, float]:
 
     par = coverage_v0.parallel_env(n_agents=n, max_steps=big)
     par_obs, _ = par.reset(seed=0)
+    _use_core(par.task, streams, threads)
     par_acts = law.act(par_obs)
 
     paths: dict[str, Callable[[], object]] = {
@@ -178,18 +212,21 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="*", default=[3000, 100_000])
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
+    ap.add_argument("--streams", default="single", choices=["single", "chunked"])
+    ap.add_argument("--threads", type=int, default=None, help="chunked: threads")
     args = ap.parse_args()
     if args.defaults:
         defaults()
         return
     print(
         "2-D, case-1 field, default controls (D, a, H) and observation (F), "
-        f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path\n"
+        f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path, "
+        f"core streams={args.streams!r}, threads={args.threads}\n"
     )
     print("| N | path | ms / step | agent-steps / s | × core |")
     print("|---|---|---|---|---|")
     for n in args.n:
-        r = bench(n, args.swarms)
+        r = bench(n, args.swarms, streams=args.streams, threads=args.threads)
         for name, sec in r.items():
             agents = n if name == "Parallel (dict)" else n * args.swarms
             print(

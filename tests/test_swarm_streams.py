@@ -212,3 +212,21 @@ def test_bad_substeps():
 def test_default_threads_is_the_machine():
     assert default_threads() >= 1
     assert Swarm(Box.unit(1), np.full((3, 1), 0.5)).threads == default_threads()
+
+
+@pytest.mark.parametrize("streams", ["single", "chunked"])
+def test_any_memory_layout_of_the_start_positions(streams):
+    # np.array of a broadcast start keeps its axis-major strides (as the envs' start
+    # at the centre does); the step must update the swarm's own positions.
+    box = Box.unit(2)
+    start = np.broadcast_to(box.center, (2, 3000, 2))
+    s = Swarm(box, start, dtype=np.float32, streams=streams, chunk_size=1000)
+    s.positions = np.asfortranarray(s.positions)  # reassigned from outside, too
+    s.step(np.random.default_rng(0), 0.5, 1.0)
+    x = s.positions
+    assert box.contains(x).all() and x.std() > 0.2  # moved, folded back inside
+    dom = SegmentDomain()
+    t = Swarm(dom, start, streams=streams)
+    t.positions = np.asfortranarray(t.positions)
+    t.step(np.random.default_rng(0), 0.01, 1.0)
+    assert len(dom.calls) == 1 and t.positions.std() > 0.05

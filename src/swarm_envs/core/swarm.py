@@ -45,7 +45,15 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box
 
-__all__ = ["DEFAULT_CHUNK", "STREAMS", "Swarm", "check_rates", "default_threads"]
+__all__ = [
+    "DEFAULT_CHUNK",
+    "HOLD_BIAS_RATE",
+    "STREAMS",
+    "Swarm",
+    "check_rates",
+    "default_threads",
+    "stationary_dt",
+]
 
 #: Random-stream modes of :class:`Swarm`.
 STREAMS = ("single", "chunked")
@@ -90,6 +98,57 @@ def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
             np.empty(size, dtype=dtype),  # rates
         )
     return bufs[key]
+
+
+#: Stationary TV bias of a held control per unit of dt·d_max²/L² (2-D case-1 field,
+#: diffusion law, TV on 8×8 cells: the largest of the three reference laws), measured
+#: by ``benchmarks/bench_bias.py`` (0.0194 at dt = 0.002, 0.0105 at 0.001, 0.0056 at
+#: 0.0005, d_max = L = 1).
+HOLD_BIAS_RATE = 9.7
+
+
+def stationary_dt(
+    floor: float,
+    d_max: float,
+    length: float = 1.0,
+    dt_max: float = 0.002,
+    bias_rate: float = HOLD_BIAS_RATE,
+    share: float = 0.9,
+) -> float:
+    """The longest control period whose stationary bias stays below the noise floor.
+
+    Holding D (and a, H) over a period dt shifts the stationary law of the laws by a
+    distance ≈ ``bias_rate`` · dt · d_max² / L² (first order in dt; the law of the
+    held step is D²Δ + (dt/2) D⁴Δ² + O(dt²)), while N agents sit at the sampling
+    floor ∝ N^−½ from their own law. Keeping the bias at ``share`` × floor keeps the
+    expected distance within 1.5× the floor (``docs/defaults.md``: 1.36× at
+    share 0.9 for the diffusion law).
+
+    Args:
+        floor: The sampling floor of the env's metric at its N (e.g. ``task.floor``).
+        d_max: Largest diffusion coefficient D.
+        length: Side L of the (smallest side of the) domain.
+        dt_max: Upper bound (the period chosen for convergence speed at small N).
+        bias_rate: Bias per unit dt·d_max²/L² (field and metric dependent).
+        share: Allowed bias as a share of the floor.
+
+    Returns:
+        dt = min(dt_max, share · floor · L² / (bias_rate · d_max²)).
+
+    Raises:
+        ValueError: On a non-positive argument.
+    """
+    for name, v in (
+        ("floor", floor),
+        ("d_max", d_max),
+        ("length", length),
+        ("dt_max", dt_max),
+        ("bias_rate", bias_rate),
+        ("share", share),
+    ):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be positive and finite, got {v!r}")
+    return float(min(dt_max, share * floor * length**2 / (bias_rate * d_max**2)))
 
 
 def check_rates(
@@ -194,6 +253,8 @@ class Swarm:
             raise ValueError("positions contain NaN or inf")
         if not np.all(domain.contains(x)):
             raise ValueError(f"initial positions must lie in {domain}")
+        if streams == "chunked":
+            x = np.ascontiguousarray(x)  # chunks are runs of rows
         self.domain = domain
         self.positions = x
         if active is None:
@@ -318,8 +379,7 @@ class Swarm:
             v = np.multiply(drift, dt, dtype=x.dtype)
         box = getattr(self.domain, "is_box", True)
         if not box:
-            moving = self._moving(self.active, all_active)
-            start = x.reshape(-1, x.shape[2])[moving].copy()
+            start = _starts(x, self.active, all_active)
         # Per-axis views: broadcasting a (B, N, 1) factor against (B, N, d) makes
         # numpy loop over d ≤ 3 elements at a time, several times slower.
         for a in range(self.dim):
@@ -334,7 +394,7 @@ class Swarm:
         if box:
             self.domain.reflect(x, out=x)
         else:
-            self._reflect_segments(x.reshape(-1, x.shape[2]), start, moving)
+            _reflect_moves(self.domain, x, start, self.active, all_active)
         if switching is not None or not all_active:
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
@@ -346,19 +406,6 @@ class Swarm:
                 p_on = -np.expm1(-k * dt)  # passive -> active
                 flip = np.less(u, np.where(self.active, p_off, p_on), out=self._flip)
             self.active ^= flip
-
-    @staticmethod
-    def _moving(active: NDArray, all_active: bool) -> NDArray | slice:
-        """Rows of the agents that move this step (all, or the active ones)."""
-        return slice(None) if all_active else np.flatnonzero(active.ravel())
-
-    def _reflect_segments(
-        self, x: NDArray, start: NDArray, moving: NDArray | slice
-    ) -> None:
-        """Reflect the moves start → x[moving] with the domain's segment reflection."""
-        end = np.ascontiguousarray(x[moving])
-        end = self.domain.reflect_segment(start, end, out=end)
-        x[moving] = end
 
     # ------------------------------------------------------- chunked streams
     def _chunk_generators(self, rng: np.random.Generator, n: int) -> list:
@@ -396,6 +443,10 @@ class Swarm:
         substeps: int,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
+        if not self.positions.flags.c_contiguous:  # reassigned from outside
+            self.positions = np.ascontiguousarray(self.positions)
+        if not self.active.flags.c_contiguous:
+            self.active = np.ascontiguousarray(self.active)
         b, n, d = self.positions.shape
         total = b * n
         size = self.chunk_size
@@ -431,6 +482,25 @@ class Swarm:
         state["_gens"] = []
         state["_walls"] = None
         return state
+
+
+def _starts(x: NDArray, active: NDArray, all_active: bool) -> NDArray:
+    """Start positions (M, d) of the agents that move (all, or the active ones)."""
+    d = x.shape[-1]
+    return np.array(x.reshape(-1, d)) if all_active else x[active]
+
+
+def _reflect_moves(
+    domain: Any, x: NDArray, start: NDArray, active: NDArray, all_active: bool
+) -> None:
+    """Replace the moved agents' end points by the domain's reflected ones."""
+    d = x.shape[-1]
+    end = np.array(x.reshape(-1, d)) if all_active else x[active]
+    end = domain.reflect_segment(start, end, out=end)
+    if all_active:
+        x[...] = end.reshape(x.shape)
+    else:
+        x[active] = end
 
 
 class _Walls:
@@ -514,14 +584,12 @@ class _ChunkJob:
                         e *= act
                     z[a] += e
             if walls.segments:
-                moving = Swarm._moving(act, all_active)
-                start = x[moving].copy()
+                start = _starts(x, act, all_active)
             for a in range(d):
                 xa = x[:, a]
                 xa += z[a]
             if walls.segments:
-                end = np.ascontiguousarray(x[moving])
-                x[moving] = self.domain.reflect_segment(start, end, out=end)
+                _reflect_moves(self.domain, x, start, act, all_active)
             elif walls.box:
                 self._reflect(x)
             else:
