@@ -254,13 +254,14 @@ def table(args: argparse.Namespace) -> None:
 
 
 def mechanism(args: argparse.Namespace) -> None:
-    """Print the experiments that locate the excess (diffusion law)."""
+    """Print the experiments that locate the excess (the first of ``--laws``)."""
     field = as_field("case1")
     m, dt = args.agents, args.dt[0]
-    law = setup("diffusion", field)
+    name = args.laws[0]
+    law = setup(name, field)
     p = law.reference
-    print(f"diffusion law, M={m:,}, control period dt={dt}, TV on 8×8 cells\n")
-    print("| variant | bias TV(p_dt, μ_F) | E TV / floor at N=M | s |")
+    print(f"{name} law, M={m:,}, control period dt={dt}, TV on 8×8 cells\n")
+    print("| variant | bias TV(p_dt, p_ref) | E TV / floor at N=M | s |")
     print("|---|---|---|---|")
     variants = [
         ("held over dt, 1024² table (env)", {}),
@@ -273,7 +274,7 @@ def mechanism(args: argparse.Namespace) -> None:
     boundary[1:-1, 1:-1] = False
     res = {}
     for label, kw in variants:
-        lw = setup("diffusion", field, kw.get("table_res", TABLE))
+        lw = setup(name, field, kw.get("table_res", TABLE))
         r = simulate(lw, field, m, dt, args.burn, args.avg, [m], args.seed, **kw)
         res[label] = r
         print(
@@ -282,16 +283,22 @@ def mechanism(args: argparse.Namespace) -> None:
             flush=True,
         )
     pm = res[variants[0][0]]["p"]
-    pred = first_order_bias(field, dt)
-    b_meas, b_pred = pm - p, pred - p
+    b_meas = pm - p
     wall = boundary.ravel()
+    share = np.abs(b_meas[wall]).sum() / np.abs(b_meas).sum()
     print(
-        f"\nfirst-order theory (held D: generator D²Δ + (dt/2)D⁴Δ²): bias TV "
+        f"\nshare of |bias| in the 28 wall cells: {share:.2f} (their share of the "
+        f"reference: {p[wall].sum():.2f})"
+    )
+    if name != "diffusion":
+        return
+    pred = first_order_bias(field, dt)
+    b_pred = pred - p
+    print(
+        f"first-order theory (held D: generator D²Δ + (dt/2)D⁴Δ²): bias TV "
         f"{tv(pred, p):.4f} (measured {tv(pm, p):.4f}); correlation of the 64 cell "
-        f"biases {np.corrcoef(b_meas, b_pred)[0, 1]:.3f}; share of |bias| in the 28 "
-        f"wall cells: measured {np.abs(b_meas[wall]).sum() / np.abs(b_meas).sum():.2f},"
-        f" theory {np.abs(b_pred[wall]).sum() / np.abs(b_pred).sum():.2f} (their share"
-        f" of μ_F: {p[wall].sum():.2f})"
+        f"biases {np.corrcoef(b_meas, b_pred)[0, 1]:.3f}; theory's wall share "
+        f"{np.abs(b_pred[wall]).sum() / np.abs(b_pred).sum():.2f}"
     )
 
 

@@ -12,10 +12,14 @@ For each (B, N) the script times, in one process and interleaved round by round
   k = 1, no drift, validation off, as the env calls it;
 * ``chunked T=t``: the same step with ``streams="chunked"`` on t threads (the
   per-chunk Philox streams, mirror reflection, exponential switching draws);
+* ``H = 0``: chunked on one thread with every rate 0 (the diffusion law's switching
+  column): no switching draws at all;
 * ``+drift``: chunked on the largest thread count with a drift array as well.
 
-It prints ms per step, agent-steps/s and the ratio to ``normals`` for every path,
-and the speed-up of the largest thread count over one thread.
+It prints wall and process-CPU ms per step, agent-steps/s and the ratios to
+``normals`` for every path, and the wall speed-up of the largest thread count over
+one thread. On a machine shared with other jobs the CPU-time ratios of the
+one-thread paths are the robust figures; the thread speed-up needs idle cores.
 """
 
 from __future__ import annotations
@@ -29,20 +33,24 @@ import numpy as np
 from swarm_envs.core import Box, Swarm
 
 
-def _time(fn: Callable[[], object], inner: int) -> float:
-    t0 = time.perf_counter()
+def _time(fn: Callable[[], object], inner: int) -> tuple[float, float]:
+    """Wall and process CPU seconds per call."""
+    t0, c0 = time.perf_counter(), time.process_time()
     for _ in range(inner):
         fn()
-    return (time.perf_counter() - t0) / inner
+    return (time.perf_counter() - t0) / inner, (time.process_time() - c0) / inner
 
 
-def bench(b: int, n: int, threads: list[int], rounds: int = 7) -> dict[str, float]:
-    """Seconds per step of each path for B swarms of N agents in 2-D (float32)."""
+def bench(
+    b: int, n: int, threads: list[int], rounds: int = 7
+) -> dict[str, tuple[float, float]]:
+    """Best wall and CPU seconds per step of each path, B swarms of N agents, 2-D."""
     box = Box.unit(2)
     rng = np.random.default_rng(0)
     x0 = box.sample_uniform(rng, (b, n))
     d = (0.02 + 0.05 * rng.random((b, n))).astype(np.float32)
     h = np.full((b, n), 0.1, np.float32)
+    zero = np.zeros((b, n), np.float32)
     v = rng.normal(size=(b, n, 2)).astype(np.float32)
     dt = 2e-3
     noise = np.empty((b, n, 2), np.float32)
@@ -56,14 +64,21 @@ def bench(b: int, n: int, threads: list[int], rounds: int = 7) -> dict[str, floa
     }
     for name, sw in swarms.items():
         paths[name] = lambda sw=sw: sw.step(rng, dt, d, None, h, 1.0, check=False)
+    one = swarms[f"chunked T={min(threads)}"]
+    paths[f"H = 0, chunked T={min(threads)}"] = lambda: one.step(
+        rng, dt, d, None, zero, 1.0, check=False
+    )
     top = swarms[f"chunked T={max(threads)}"]
     paths["+drift"] = lambda: top.step(rng, dt, d, v, h, 1.0, check=False)
     inner = max(3, 1_000_000 // (b * n))
-    best = dict.fromkeys(paths, np.inf)
+    wall = dict.fromkeys(paths, np.inf)
+    cpu = dict.fromkeys(paths, np.inf)
     for _ in range(rounds):
         for name, fn in paths.items():
-            best[name] = min(best[name], _time(fn, inner))
-    return best
+            w, c = _time(fn, inner)
+            wall[name] = min(wall[name], w)
+            cpu[name] = min(cpu[name], c)
+    return {name: (wall[name], cpu[name]) for name in paths}
 
 
 def main() -> None:
@@ -75,20 +90,24 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     args = ap.parse_args()
     print("2-D, float32, per-agent D and H (switching on), k = 1, no validation\n")
-    print("| B × N | path | ms / step | agent-steps / s | × normals |")
-    print("|---|---|---|---|---|")
+    print(
+        "| B × N | path | wall ms / step | agent-steps / s | × normals (wall) |"
+        " CPU ms / step | × normals (CPU) |"
+    )
+    print("|---|---|---|---|---|---|---|")
     t_lo, t_hi = f"chunked T={min(args.threads)}", f"chunked T={max(args.threads)}"
     for b in args.swarms:
         for n in args.n:
             r = bench(b, n, args.threads, args.rounds)
-            for name, sec in r.items():
+            w0, c0 = r["normals"]
+            for name, (w, c) in r.items():
                 print(
-                    f"| {b} × {n:,} | {name} | {1e3 * sec:.3f} | {b * n / sec:.3g} | "
-                    f"{sec / r['normals']:.2f} |"
+                    f"| {b} × {n:,} | {name} | {1e3 * w:.3f} | {b * n / w:.3g} | "
+                    f"{w / w0:.2f} | {1e3 * c:.3f} | {c / c0:.2f} |"
                 )
             print(
-                f"| {b} × {n:,} | speed-up {t_hi} / {t_lo} | | "
-                f"{r[t_lo] / r[t_hi]:.2f}× | |",
+                f"| {b} × {n:,} | wall speed-up {t_hi} / {t_lo} | | "
+                f"{r[t_lo][0] / r[t_hi][0]:.2f}× | | | |",
                 flush=True,
             )
 

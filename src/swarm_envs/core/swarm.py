@@ -604,11 +604,11 @@ class _ChunkJob:
                 np.copyto(r, 0 if sw is None else sw, where=act)
             if not r.any():  # no agent can switch: draw nothing
                 continue
-            p = np.multiply(r, dtype.type(-h), out=s)
-            np.expm1(p, out=p)
-            np.negative(p, out=p)  # 1 − exp(−rate h)
+            # Flip when U > exp(−rate h): probability 1 − exp(−rate h).
+            q = np.multiply(r, dtype.type(-h), out=s)
+            np.exp(q, out=q)
             gen.random(dtype=dtype, out=e)
-            np.less(e, p, out=flip)
+            np.greater(e, q, out=flip)
             act ^= flip
 
     def _reflect(self, x: NDArray) -> None:
