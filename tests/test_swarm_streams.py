@@ -230,3 +230,29 @@ def test_any_memory_layout_of_the_start_positions(streams):
     t.positions = np.asfortranarray(t.positions)
     t.step(np.random.default_rng(0), 0.01, 1.0)
     assert len(dom.calls) == 1 and t.positions.std() > 0.05
+
+
+def test_chunked_agents_move_only_while_active():
+    # An agent switching off at τ < dt moves for τ only: the displacement variance of
+    # those that end passive is 2 D² E[τ | τ < dt]; on-switchers move for dt − τ.
+    box = Box.unit(1)
+    n, dt, d, rate = 400_000, 1e-3, 1.0, 700.0
+    x0 = np.full((1, n, 1), 0.5)
+    act = np.zeros((1, n), bool)
+    act[0, : n // 2] = True
+    s = Swarm(box, x0, act, streams="chunked", threads=2)
+    s.step(np.random.default_rng(4), dt, d, switching=rate, k=rate)
+    disp = s.positions[0, :, 0] - 0.5
+    p = 1 - np.exp(-rate * dt)
+    m_tau = 1 / rate - dt * np.exp(-rate * dt) / p  # E[τ | τ < dt]
+    off = ~s.active[0, : n // 2]
+    on = s.active[0, n // 2 :]
+    assert abs(off.mean() - p) < 4 * np.sqrt(p * (1 - p) / (n // 2))
+    assert abs(on.mean() - p) < 4 * np.sqrt(p * (1 - p) / (n // 2))
+    var_off = disp[: n // 2][off].var()
+    var_on = disp[n // 2 :][on].var()
+    assert abs(var_off / (2 * d**2 * m_tau) - 1) < 0.03
+    assert abs(var_on / (2 * d**2 * (dt - m_tau)) - 1) < 0.03
+    stay = disp[: n // 2][~off]
+    assert abs(stay.var() / (2 * d**2 * dt) - 1) < 0.03
+    np.testing.assert_array_equal(disp[n // 2 :][~on], 0.0)  # stayed passive

@@ -26,9 +26,14 @@ with them (numpy's own SFC64 seeding recipe, about 2 µs a chunk). The chunks ru
 ``threads`` worker threads (numpy releases the GIL in its random fills and ufuncs),
 each chunk's work stays in cache, and the same seed gives bit-identical
 trajectories with any number of threads. A single chunk draws from the passed
-generator directly. The chunked step also does less arithmetic: a mirror per wall
-instead of the general fold (the fold only for a move longer than the box) and
-switching by one uniform per agent that can switch (none when no rate is positive).
+generator directly. The chunked step also does less arithmetic (a mirror per wall
+instead of the general fold; the fold only for a move longer than the box) and
+times the switches within the step: an agent switching at τ (drawn from the held
+rate) moves only while it is active (for τ, or for dt − τ), where the single stream
+moves it the whole step and switches it afterwards. That halves the reaction law's
+held-step bias at no extra cost (``docs/defaults.md``); one switch per agent and step
+is simulated (a second one has probability O(H k dt²)). No switching draw is made
+when no agent in a chunk can switch.
 """
 
 from __future__ import annotations
@@ -93,9 +98,10 @@ def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
         bufs[key] = (
             np.empty(dim * size, dtype=dtype),  # noise, axis-major
             np.empty(size, dtype=dtype),  # step scale
-            np.empty(size, dtype=dtype),  # drift / exponential draws
+            np.empty(size, dtype=dtype),  # drift / switch times
             np.empty(size, dtype=bool),  # flips
             np.empty(size, dtype=dtype),  # rates
+            np.empty(size, dtype=dtype),  # active share of the step
         )
     return bufs[key]
 
@@ -555,9 +561,9 @@ class _ChunkJob:
         act = self.act[i0:i1]
         d = x.shape[1]
         dtype = x.dtype
-        zbuf, sbuf, ebuf, fbuf, rbuf = _scratch(dtype, d, self.size)
+        zbuf, sbuf, ebuf, fbuf, rbuf, wbuf = _scratch(dtype, d, self.size)
         z = zbuf[: d * m].reshape(d, m)
-        s, e, flip, rate = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m]
+        s, e, flip, rate, wbuf = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m], wbuf[:m]
         gen = self.gens[j]
         diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
         drift = None if self.drift is None else self.drift[i0:i1]
@@ -569,47 +575,75 @@ class _ChunkJob:
         c = dtype.type(math.sqrt(2.0 * h))
         for _ in range(self.substeps):
             all_active = bool(act.all())
-            gen.standard_normal(dtype=dtype, out=z)
-            if diff.ndim == 0 and all_active:
-                z *= diff * c
-            else:
-                np.multiply(diff, c, out=s)
-                if not all_active:
-                    s *= act
-                z *= s
-            if drift is not None:
-                for a in range(d):
-                    np.multiply(drift[:, a], dtype.type(h), out=e)
-                    if not all_active:
-                        e *= act
-                    z[a] += e
-            if walls.segments:
-                start = _starts(x, act, all_active)
-            for a in range(d):
-                xa = x[:, a]
-                xa += z[a]
-            if walls.segments:
-                _reflect_moves(self.domain, x, start, act, all_active)
-            elif walls.box:
-                self._reflect(x)
-            else:
-                self.domain.reflect(x, out=x)
+            # Switching first: the rate at the start (H if active, k if passive).
             if sw is None and all_active:
-                continue
-            if all_active:
+                r = None
+            elif all_active:
                 r = sw
             else:
                 r = rate
                 np.copyto(r, dtype.type(self.k))
                 np.copyto(r, 0 if sw is None else sw, where=act)
-            if not r.any():  # no agent can switch: draw nothing
-                continue
-            # Flip when U > exp(−rate h): probability 1 − exp(−rate h).
-            q = np.multiply(r, dtype.type(-h), out=s)
-            np.exp(q, out=q)
-            gen.random(dtype=dtype, out=e)
-            np.greater(e, q, out=flip)
-            act ^= flip
+            if r is not None and not r.any():  # no agent can switch: draw nothing
+                r = None
+            w = None
+            if r is not None:
+                # The switch time τ = −log(1 − U)/rate: a switch within the step
+                # when log(1 − U) > −rate·h, probability 1 − exp(−rate h). The agent
+                # then moves for the part of the step it is active (τ if it switches
+                # off, h − τ if it switches on), not for the whole step.
+                gen.random(dtype=dtype, out=e)
+                np.subtract(dtype.type(1), e, out=e)
+                np.log(e, out=e)
+                q = np.multiply(r, dtype.type(-h), out=s)
+                np.greater(e, q, out=flip)
+                w = wbuf
+                if all_active:
+                    w.fill(1)
+                else:
+                    np.copyto(w, act)
+                if flip.any():
+                    np.divide(e, q, out=e, where=flip)  # τ / h where switching
+                    if all_active:
+                        np.copyto(w, e, where=flip)
+                    else:
+                        np.copyto(w, e, where=flip & act)
+                        np.subtract(1, e, out=w, where=flip & ~act)
+                np.sqrt(w, out=q)
+            moving_all = all_active and w is None
+            gen.standard_normal(dtype=dtype, out=z)
+            if diff.ndim == 0 and moving_all:
+                z *= diff * c
+            else:
+                if w is None:
+                    np.multiply(diff, c, out=s)
+                    s *= act
+                else:
+                    s *= diff  # s holds sqrt(w)
+                    s *= c
+                z *= s
+            if drift is not None:
+                for a in range(d):
+                    np.multiply(drift[:, a], dtype.type(h), out=e)
+                    if w is not None:
+                        e *= w
+                    elif not all_active:
+                        e *= act
+                    z[a] += e
+            if walls.segments:
+                moved = act if w is None else (act | flip)
+                start = _starts(x, moved, moving_all)
+            for a in range(d):
+                xa = x[:, a]
+                xa += z[a]
+            if walls.segments:
+                _reflect_moves(self.domain, x, start, moved, moving_all)
+            elif walls.box:
+                self._reflect(x)
+            else:
+                self.domain.reflect(x, out=x)
+            if w is not None:
+                act ^= flip
 
     def _reflect(self, x: NDArray) -> None:
         """Reflect a chunk into the box: one mirror per wall, the exact fold if needed.
