@@ -50,10 +50,15 @@ from swarm_envs.wrappers import AgentVecEnv
 
 
 def _time(fn: Callable[[], object], inner: int) -> float:
-    t0 = time.perf_counter()
+    """Seconds per call: wall time, or process CPU time when ``_CLOCK`` says so."""
+    t0 = _CLOCK()
     for _ in range(inner):
         fn()
-    return (time.perf_counter() - t0) / inner
+    return (_CLOCK() - t0) / inner
+
+
+#: Clock of the benchmark (``--cpu`` switches to process CPU time).
+_CLOCK: Callable[[], float] = time.perf_counter
 
 
 def _use_core(task, streams: str, threads: int | None) -> None:
@@ -214,14 +219,21 @@ def main() -> None:
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
     ap.add_argument("--streams", default="single", choices=["single", "chunked"])
     ap.add_argument("--threads", type=int, default=None, help="chunked: threads")
+    ap.add_argument(
+        "--cpu", action="store_true", help="process CPU time (shared machines)"
+    )
     args = ap.parse_args()
+    if args.cpu:
+        global _CLOCK
+        _CLOCK = time.process_time
     if args.defaults:
         defaults()
         return
     print(
         "2-D, case-1 field, default controls (D, a, H) and observation (F), "
         f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path, "
-        f"core streams={args.streams!r}, threads={args.threads}\n"
+        f"core streams={args.streams!r}, threads={args.threads}, "
+        f"{'process CPU' if args.cpu else 'wall'} time\n"
     )
     print("| N | path | ms / step | agent-steps / s | × core |")
     print("|---|---|---|---|---|")

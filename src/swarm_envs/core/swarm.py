@@ -30,9 +30,9 @@ generator directly. The chunked step also does less arithmetic (a mirror per wal
 instead of the general fold; the fold only for a move longer than the box) and
 times the switches within the step: an agent switching at τ (drawn from the held
 rate) moves only while it is active (for τ, or for dt − τ), where the single stream
-moves it the whole step and switches it afterwards. That halves the reaction law's
-held-step bias at no extra cost (``docs/defaults.md``); one switch per agent and step
-is simulated (a second one has probability O(H k dt²)). No switching draw is made
+moves it the whole step and switches it afterwards. That cuts the reaction law's
+held-step bias by ~40 % at no extra cost (``docs/defaults.md``); one switch per agent
+and step is simulated (a second one has probability O(H k dt²)). No switching draw is made
 when no agent in a chunk can switch.
 """
 
