@@ -8,6 +8,7 @@ controls, ``"field"`` observation, TV on 8×8 cells), actions of the diffusion l
 computed once (the policy is not timed). For each N, in one process and
 interleaved (so drift in machine load hits every row alike), best of 7 rounds:
 
+* ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone;
 * ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
   arrays, validation on): the simulator alone;
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
@@ -129,7 +130,9 @@ def bench(
     _use_core(par.task, streams, threads)
     par_acts = law.act(par_obs)
 
+    noise = np.empty((n_swarms, n, 2), np.float32)
     paths: dict[str, Callable[[], object]] = {
+        "normals": lambda: rng.standard_normal(dtype=np.float32, out=noise),
         "core": core,
         "core+obs": core_obs,
         "VectorEnv": lambda: vec.step(acts),
@@ -235,15 +238,16 @@ def main() -> None:
         f"core streams={args.streams!r}, threads={args.threads}, "
         f"{'process CPU' if args.cpu else 'wall'} time\n"
     )
-    print("| N | path | ms / step | agent-steps / s | × core |")
-    print("|---|---|---|---|---|")
+    print("| N | path | ms / step | agent-steps / s | × core | × normals |")
+    print("|---|---|---|---|---|---|")
     for n in args.n:
         r = bench(n, args.swarms, streams=args.streams, threads=args.threads)
         for name, sec in r.items():
             agents = n if name == "Parallel (dict)" else n * args.swarms
             print(
                 f"| {n:,} | {name} | {1e3 * sec:.3f} | {agents / sec:.3g} | "
-                f"{sec / r['core'] * (args.swarms * n / agents):.2f} |"
+                f"{sec / r['core'] * (args.swarms * n / agents):.2f} | "
+                f"{sec / r['normals'] * (args.swarms * n / agents):.2f} |"
             )
 
 

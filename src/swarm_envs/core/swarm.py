@@ -260,7 +260,7 @@ class Swarm:
         if not np.all(domain.contains(x)):
             raise ValueError(f"initial positions must lie in {domain}")
         if streams == "chunked":
-            x = np.ascontiguousarray(x)  # chunks are runs of rows
+            x = _axis_major(x)
         self.domain = domain
         self.positions = x
         if active is None:
@@ -449,8 +449,8 @@ class Swarm:
         substeps: int,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
-        if not self.positions.flags.c_contiguous:  # reassigned from outside
-            self.positions = np.ascontiguousarray(self.positions)
+        if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
+            self.positions = _axis_major(self.positions)  # reassigned from outside
         if not self.active.flags.c_contiguous:
             self.active = np.ascontiguousarray(self.active)
         b, n, d = self.positions.shape
@@ -458,7 +458,7 @@ class Swarm:
         size = self.chunk_size
         n_chunks = max(1, math.ceil(total / size))
         gens = self._chunk_generators(rng, n_chunks)
-        x = self.positions.reshape(total, d)
+        x = self.positions.transpose(2, 0, 1).reshape(d, total)  # a view
         act = self.active.reshape(total)
         dtype = x.dtype
         diff = np.asarray(diffusion, dtype=dtype)
@@ -488,6 +488,15 @@ class Swarm:
         state["_gens"] = []
         state["_walls"] = None
         return state
+
+
+def _axis_major(x: NDArray) -> NDArray:
+    """A (B, N, d) copy of ``x`` stored axis by axis: each axis one contiguous block.
+
+    The chunked step works on contiguous per-axis runs of agents, and so do the
+    envs' per-axis cell lookups.
+    """
+    return np.ascontiguousarray(x.transpose(2, 0, 1)).transpose(1, 2, 0)
 
 
 def _starts(x: NDArray, active: NDArray, all_active: bool) -> NDArray:
@@ -521,9 +530,6 @@ class _Walls:
             self.lo = [t(v) for v in domain.low]
             self.two_lo = [t(2) * v for v in self.lo]
             self.two_hi = [t(2) * t(v) for v in domain.high]
-            self.cube = bool(np.all(domain.low == domain.low[0])) and bool(
-                np.all(domain.high == domain.high[0])
-            )
 
 
 class _ChunkJob:
@@ -555,11 +561,11 @@ class _ChunkJob:
 
     def __call__(self, j: int) -> None:
         i0 = j * self.size
-        i1 = min(i0 + self.size, self.x.shape[0])
+        i1 = min(i0 + self.size, self.x.shape[1])
         m = i1 - i0
-        x = self.x[i0:i1]
+        x = self.x[:, i0:i1]  # (d, m), each axis contiguous
         act = self.act[i0:i1]
-        d = x.shape[1]
+        d = x.shape[0]
         dtype = x.dtype
         zbuf, sbuf, ebuf, fbuf, rbuf, wbuf = _scratch(dtype, d, self.size)
         z = zbuf[: d * m].reshape(d, m)
@@ -567,6 +573,8 @@ class _ChunkJob:
         gen = self.gens[j]
         diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
         drift = None if self.drift is None else self.drift[i0:i1]
+        if drift is not None and not drift.any():  # e.g. a law without drift
+            drift = None
         sw = self.switching
         if sw is not None and sw.ndim:
             sw = sw[i0:i1]
@@ -632,21 +640,19 @@ class _ChunkJob:
                     z[a] += e
             if walls.segments:
                 moved = act if w is None else (act | flip)
-                start = _starts(x, moved, moving_all)
-            for a in range(d):
-                xa = x[:, a]
-                xa += z[a]
+                start = _starts(x.T, moved, moving_all)
+            x += z
             if walls.segments:
-                _reflect_moves(self.domain, x, start, moved, moving_all)
+                _reflect_moves(self.domain, x.T, start, moved, moving_all)
             elif walls.box:
                 self._reflect(x)
             else:
-                self.domain.reflect(x, out=x)
+                self.domain.reflect(x.T, out=x.T)
             if w is not None:
                 act ^= flip
 
     def _reflect(self, x: NDArray) -> None:
-        """Reflect a chunk into the box: one mirror per wall, the exact fold if needed.
+        """Reflect a chunk (d, m) into the box: a mirror per wall, else the exact fold.
 
         Each mirror (about low, then about high) is a symmetry of the exact fold,
         and leaves inside points untouched (no round-off), so when every point ends
@@ -654,14 +660,10 @@ class _ChunkJob:
         wall (a move longer than the box) sends the chunk to the exact fold.
         """
         w = self.walls
-        tmp = _scratch(x.dtype, x.shape[1], self.size)[0]
-        if w.cube:
-            views = [(x.reshape(-1), 0)]
-        else:
-            views = [(x[:, a], a) for a in range(x.shape[1])]
-        for v, a in views:
+        t = _scratch(x.dtype, x.shape[0], self.size)[0][: x.shape[1]]
+        for a in range(x.shape[0]):
+            v = x[a]
             lo = w.lo[a]
-            t = tmp[: v.size]
             if lo == 0:
                 np.abs(v, out=v)
             else:
@@ -670,5 +672,5 @@ class _ChunkJob:
             np.subtract(w.two_hi[a], v, out=t)
             np.minimum(v, t, out=v)
             if v.min() < lo:  # a move longer than the box: the exact fold
-                self.domain.reflect(x, out=x)
+                self.domain.reflect(x.T, out=x.T)
                 return
