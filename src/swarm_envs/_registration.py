@@ -24,6 +24,20 @@ def register_envs() -> None:
                 "swarm_envs.envs.graph_coverage:GraphCoverageVectorEnv"
             ),
         },
+        # v1: faithful defaults at every N (docs/defaults.md). The old ids keep the
+        # old behaviour; `version` picks the config defaults of the id.
+        "swarm_envs/Coverage-v1": {
+            "entry_point": "swarm_envs.envs.coverage:CoverageEnv",
+            "vector_entry_point": "swarm_envs.envs.coverage:CoverageVectorEnv",
+            "kwargs": {"version": 1},
+        },
+        "swarm_envs/GraphCoverage-v1": {
+            "entry_point": "swarm_envs.envs.graph_coverage:GraphCoverageEnv",
+            "vector_entry_point": (
+                "swarm_envs.envs.graph_coverage:GraphCoverageVectorEnv"
+            ),
+            "kwargs": {"version": 1},
+        },
     }
     for env_id, kw in specs.items():
         if env_id not in registry:
@@ -40,6 +54,7 @@ def _register_pettingzoo() -> None:
         return
     for env_id, module in (
         ("swarm_envs/coverage-v0", "swarm_envs.coverage_v0"),
+        ("swarm_envs/coverage-v1", "swarm_envs.coverage_v1"),
         ("swarm_envs/graph_coverage-v0", "swarm_envs.graph_coverage_v0"),
     ):
         if env_id not in aec_registry:

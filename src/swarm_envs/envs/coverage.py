@@ -108,6 +108,11 @@ class CoverageEnv(TaskEnv):
     field, active white, passive red, and the distance so far) or `"human"`.
 
     ## Version History
+    * v1 (`swarm_envs/Coverage-v1`, since 0.2): `dt` and `max_steps` follow the
+      faithful rule `dt = min(0.002, 0.9·floor·L²/(9.7·d_max²))`, T = 1.2 (the
+      laws' hold bias stays under the sampling floor at every N, docs/defaults.md);
+      chunked random streams on `threads` worker threads. `domain=` (walls and
+      obstacles) works on both versions.
     * v0: Initial version (keywords and `config=` since 0.2, same dynamics).
     """
 
@@ -176,6 +181,7 @@ class CoverageVectorEnv(TaskVectorEnv):
     that reject 2-D Boxes.
 
     ## Version History
+    * v1: as :class:`CoverageEnv` v1.
     * v0: Initial version (autoreset modes, `flatten` and `config=` since 0.2).
     """
 

@@ -14,7 +14,13 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 from swarm_envs.envs.parallel_env import TaskAECEnv, TaskParallelEnv, aec_of
 from swarm_envs.tasks.coverage import CoverageTask
 
-__all__ = ["CoverageAECEnv", "CoverageParallelEnv", "env", "parallel_env"]
+__all__ = [
+    "CoverageAECEnv",
+    "CoverageParallelEnv",
+    "CoverageParallelEnvV1",
+    "env",
+    "parallel_env",
+]
 
 
 class CoverageParallelEnv(TaskParallelEnv):
@@ -102,6 +108,24 @@ class CoverageParallelEnv(TaskParallelEnv):
         "render_fps": 30,
         "is_parallelizable": True,
     }
+
+
+class CoverageParallelEnvV1(CoverageParallelEnv):
+    """``coverage_v1``: :class:`CoverageParallelEnv` with the v1 defaults.
+
+    The faithful time-step rule (``dt`` and ``max_steps`` from N: the laws' hold bias
+    stays under the sampling floor, ``docs/defaults.md``) and chunked random streams
+    stepped on threads. ``coverage_v0`` keeps the v0 defaults and trajectories.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        **CoverageParallelEnv.metadata,
+        "name": "coverage_v1",
+    }
+
+    def __init__(self, **kw: Any) -> None:
+        kw.setdefault("version", 1)
+        super().__init__(**kw)
 
 
 #: The AEC form of :class:`CoverageParallelEnv` (PettingZoo's converter).

@@ -146,6 +146,9 @@ class GraphCoverageEnv(TaskEnv):
     :class:`~swarm_envs.core.ScalarField` is evaluated at the node positions.
     ## Version History
 
+    * v1 (``swarm_envs/GraphCoverage-v1``, since 0.2): ``action_mode="node"`` by
+      default (exact within a step; the held rates of ``"agent"`` mode end at 2.9×
+      the floor with 20 000 agents on a 4×4 grid graph, docs/defaults.md).
     * v0: Initial version (``config=``, the VectorEnv and ``reward="improvement"``
       since 0.2, same dynamics).
     """

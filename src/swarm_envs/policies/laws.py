@@ -189,7 +189,8 @@ class AnalyticLaw(BatchPolicy):
         """The law for an env's field, bounds and observation/action layout.
 
         Parameters not given are derived from the env's actuation bounds with
-        :meth:`from_bounds`, so the law never exceeds them. For an env that takes
+        :meth:`from_bounds`, so the law never exceeds them (on a domain with
+        obstacles, from F over the free space: ``f_min``/``f_max``). For an env that takes
         normalised actions in [−1, 1] (``AgentVecEnv``, which has
         ``normalize_actions``), the law's outputs are normalised the same way, so
         ``env.step(law(obs))`` works on every face; on a VectorEnv the law maps
@@ -211,6 +212,10 @@ class AnalyticLaw(BatchPolicy):
             "controls": base.controls,
         }
         bounds = {"d_max": base.d_max, "v_max": base.v_max, "h_max": base.h_max}
+        if not getattr(task.domain, "is_box", True):
+            # Bounds over the free space, where the agents are (not the whole box).
+            f_min, _, f_max = task.domain.check_field(task.field)
+            bounds.update(f_min=f_min, f_max=f_max)
         law = cls.from_bounds(base.field, **bounds, **kwargs, **params)
         law.action_transform = normalizer_of(face)
         return law
@@ -275,9 +280,11 @@ class DiffusionLaw(AnalyticLaw):
         kwargs.pop("v_max", None)
         kwargs.pop("h_max", None)
         kwargs.setdefault("dim", field.dim)
+        kwargs.pop("f_max", None)
+        f_min = kwargs.pop("f_min", None) or field.min
         c = kwargs.pop("c", None)
         if c is None:
-            c = _positive("d_max", d_max) * np.sqrt(field.min)
+            c = _positive("d_max", d_max) * np.sqrt(f_min)
         return cls(c, **kwargs)
 
 
@@ -333,6 +340,8 @@ class AdvectionDiffusionLaw(AnalyticLaw):
         """
         kwargs.pop("h_max", None)
         kwargs.setdefault("dim", field.dim)
+        kwargs.pop("f_max", None)
+        f_min = kwargs.pop("f_min", None) or field.min
         d_max = _positive("d_max", d_max)
         if not 0 <= drift_share <= 1:
             raise ValueError(f"drift_share must be in [0, 1], got {drift_share}")
@@ -344,7 +353,7 @@ class AdvectionDiffusionLaw(AnalyticLaw):
             if np.isfinite(v_max) and glog > 0:
                 c2 = min(c2, float(v_max) / glog)
         if c1 is None:
-            c1 = max(d_max**2 - c2, 0.0) * field.min
+            c1 = max(d_max**2 - c2, 0.0) * f_min
         return cls(c1, c2, **kwargs)
 
 
@@ -381,7 +390,9 @@ class ReactionLaw(AnalyticLaw):
         cls, field: ScalarField, d_max: float = 1.0, h_max: float = 1.0, **kwargs: Any
     ) -> ReactionLaw:
         kwargs.pop("v_max", None)
+        kwargs.pop("f_min", None)
         kwargs.setdefault("dim", field.dim)
+        f_max = kwargs.pop("f_max", None) or field.max
         c1 = kwargs.pop("c1", _positive("d_max", d_max))
-        c2 = kwargs.pop("c2", _positive("h_max", h_max, allow_zero=True) / field.max)
+        c2 = kwargs.pop("c2", _positive("h_max", h_max, allow_zero=True) / f_max)
         return cls(c1, c2, **kwargs)

@@ -41,6 +41,28 @@ _ACTIVE_COLOR = "#ffffff"
 _PASSIVE_COLOR = "#e4572e"
 
 
+def _draw_walls(ax: Any, domain: Any, ext: tuple[float, ...]) -> None:
+    """Grey walls and obstacles over the field image (2-D view of the domain)."""
+    free = getattr(domain, "free", None)
+    if free is not None:  # occupancy array: blocked cells (3-D: blocked in every slice)
+        blocked = ~free if free.ndim == 2 else ~free.any(axis=2)
+        rgba = np.zeros((*blocked.T.shape, 4))
+        rgba[blocked.T] = (0.35, 0.35, 0.35, 1.0)
+        ax.imshow(
+            rgba, origin="lower", extent=ext, aspect="auto", interpolation="nearest"
+        )
+        return
+    rings = getattr(domain, "rings", None)
+    if rings is None:
+        return
+    from matplotlib.patches import Polygon
+
+    outer, *holes = rings
+    ax.add_patch(Polygon(outer, closed=True, fill=False, ec="0.35", lw=2.0))
+    for h in holes:
+        ax.add_patch(Polygon(h, closed=True, fc="0.35", ec="0.35", lw=1.0))
+
+
 def _field_image(field: ScalarField, resolution: int) -> NDArray[np.float64]:
     """F on a regular grid over the first two axes (3-D: averaged over the third)."""
     box = field.domain
@@ -70,6 +92,9 @@ class SwarmRenderer:
         max_agents: At most this many agents are drawn (every k-th agent beyond).
         resolution: Pixels per axis of the field image (2-D, 3-D) or points of
             the density curve (1-D).
+        domain: The free space if it is not the field's box: its walls and
+            obstacles are drawn in grey (occupancy arrays cell by cell, polygons by
+            their rings).
 
     Raises:
         ValueError: On an unknown render mode or a non-positive size.
@@ -87,6 +112,7 @@ class SwarmRenderer:
         fps: float = 30.0,
         max_agents: int = 20_000,
         resolution: int = 160,
+        domain: Any = None,
     ) -> None:
         if render_mode not in RENDER_MODES:
             raise ValueError(
@@ -103,6 +129,9 @@ class SwarmRenderer:
         self.fps = float(fps)
         self.max_agents = int(max_agents)
         self.resolution = int(resolution)
+        self.domain = (
+            None if domain is None or getattr(domain, "is_box", True) else domain
+        )
         self._fig: Any = None
         self._artists: dict[str, Any] = {}
 
@@ -158,6 +187,8 @@ class SwarmRenderer:
             ax_f.imshow(
                 img.T, origin="lower", extent=ext, cmap="viridis", aspect="auto"
             )
+            if self.domain is not None:
+                _draw_walls(ax_f, self.domain, ext)
             art["active"] = ax_f.scatter([], [], s=3, c=_ACTIVE_COLOR, lw=0, alpha=0.8)
             art["passive"] = ax_f.scatter([], [], s=4, c=_PASSIVE_COLOR, lw=0)
             ax_f.set_xlim(box.low[0], box.high[0])

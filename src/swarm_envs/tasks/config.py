@@ -133,7 +133,23 @@ class TaskConfig:
         """Store a normalised value (configs are frozen)."""
         object.__setattr__(self, name, value)
 
+    #: Defaults of each env id version; v0 is the dataclass's own defaults.
+    VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {0: {}}
+
     # ------------------------------------------------------------- building
+    @classmethod
+    def defaults(cls: type[C], version: int = 0) -> C:
+        """The config of an env id version (``Coverage-v1`` → ``defaults(1)``).
+
+        Raises:
+            ValueError: On a version this task does not have.
+        """
+        if version not in cls.VERSIONS:
+            raise ValueError(
+                f"{cls.__name__} has versions {sorted(cls.VERSIONS)}, got {version!r}"
+            )
+        return cls(**cls.VERSIONS[version])
+
     @classmethod
     def names(cls) -> tuple[str, ...]:
         """The field names, in order."""
@@ -266,6 +282,30 @@ class CoverageConfig(TaskConfig):
         "starts are uniform: use init='uniform')",
         default=0.1,
     )
+    domain: Any = _doc(
+        "the free space: None (the field's box), a Box, a boolean occupancy array over "
+        "the box (True = free, first axis x), polygons [outer, *holes], or a preset "
+        "(rooms, obstacles, maze)",
+        default=None,
+    )
+    domain_options: Mapping[str, Any] | None = _doc(
+        "options of a domain preset, e.g. {'door_width': 0.125}", default=None
+    )
+    streams: str = _doc(
+        "random streams: single (one stream, the v0 trajectories) or chunked "
+        "(per-chunk streams stepped on threads; trajectories do not depend on threads)",
+        default="single",
+    )
+    threads: int | None = _doc(
+        "worker threads of the chunked step (default: the machine's cores)",
+        default=None,
+    )
+
+    #: Defaults of each env id version (``Coverage-v0``, ``Coverage-v1``).
+    VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {
+        0: {},
+        1: {"dt": None, "max_steps": None, "streams": "chunked"},
+    }
 
     def _validate(self) -> None:
         self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
@@ -276,10 +316,24 @@ class CoverageConfig(TaskConfig):
             "observations",
             check_names("observations", self.observations, OBSERVATION_NAMES),
         )
-        for name in ("d_max", "v_max", "h_max", "dt"):
+        for name in ("d_max", "v_max", "h_max"):
             self._set(name, check_float(name, getattr(self, name)))
+        if self.dt is not None:
+            self._set("dt", check_float("dt", self.dt))
         self._set("k", check_float("k", self.k, allow_low=True))
-        self._set("max_steps", check_int("max_steps", self.max_steps))
+        if self.max_steps is not None:
+            self._set("max_steps", check_int("max_steps", self.max_steps))
+        check_choice("streams", self.streams, ("single", "chunked"))
+        if self.threads is not None:
+            self._set("threads", check_int("threads", self.threads, 1, 1024))
+        if self.domain_options is not None and not isinstance(
+            self.domain_options, Mapping
+        ):
+            raise ArgumentTypeError(
+                f"domain_options must be a dict, got {type(self.domain_options).__name__}"
+            )
+        if isinstance(self.domain, str):
+            check_choice("domain preset", self.domain, ("rooms", "obstacles", "maze"))
         check_choice("metric", self.metric, list(METRICS))
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         check_choice("init", self.init, ("gaussian", "uniform"))
@@ -337,6 +391,10 @@ class GraphCoverageConfig(TaskConfig):
     graph_options: Mapping[str, Any] | None = _doc(
         "options of a graph preset, e.g. {'shape': 16}", default=None
     )
+
+    #: GraphCoverage-v1: the exact node mode by default (the held rates of "agent"
+    #: mode end at 2.9× the floor with 20 000 agents; docs/defaults.md).
+    VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {0: {}, 1: {"action_mode": "node"}}
 
     def _validate(self) -> None:
         if self.reward == "shared":  # the v0 name of the shared reward

@@ -34,10 +34,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
+from swarm_envs.core.domain_presets import as_domain
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
-from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric
-from swarm_envs.core.swarm import Swarm
+from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
+from swarm_envs.core.swarm import Swarm, stationary_dt
 from swarm_envs.core.validate import ArgumentTypeError, check_int
 from swarm_envs.tasks.base import Describe, Task, check_options
 from swarm_envs.tasks.config import CoverageConfig
@@ -53,6 +54,9 @@ __all__ = [
 DEFAULT_METRIC_CELLS = {1: 64, 2: 8, 3: 4}
 #: Cells per axis of the nearest-cell field table used for observations.
 TABLE_RESOLUTION = {1: 1 << 16, 2: 1024, 3: 96}
+#: Episode length in time units when ``max_steps`` is None (1.4 e-foldings of the
+#: diffusion law's slowest mode at d_max = 1 on the case-1 field).
+EPISODE_TIME = 1.2
 #: float32 must resolve a step's largest excursion to this fraction of the box side.
 _F32_RESOLUTION = 1e-3
 
@@ -126,18 +130,18 @@ def _check_float32_range(field: ScalarField, grad_used: bool) -> None:
             )
 
 
-def _check_resolution(domain: Any, cfg: CoverageConfig) -> None:
+def _check_resolution(domain: Any, cfg: CoverageConfig, dt: float) -> None:
     """float32 positions must resolve the walls and the steps (raise before any state)."""
     side = float(np.min(domain.lengths))
     far = float(np.max(np.abs(np.concatenate([domain.low, domain.high]))))
     # A step's largest excursion: 6 sigma of the noise plus the drift.
-    step = 6.0 * math.sqrt(2.0 * cfg.dt) * cfg.d_max + (
-        cfg.v_max * cfg.dt if "drift" in cfg.controls else 0.0
+    step = 6.0 * math.sqrt(2.0 * dt) * cfg.d_max + (
+        cfg.v_max * dt if "drift" in cfg.controls else 0.0
     )
     step_frac = step / side
     if step_frac > 1e3:
         raise ValueError(
-            f"the step is too large for the box: d_max={cfg.d_max:g}, dt={cfg.dt:g}"
+            f"the step is too large for the box: d_max={cfg.d_max:g}, dt={dt:g}"
             + (f", v_max={cfg.v_max:g}" if "drift" in cfg.controls else "")
             + f" move an agent up to {step_frac:.3g} box sides per step; float32 "
             "positions lose the walls beyond 1e3 (lower d_max, v_max or dt)"
@@ -161,6 +165,8 @@ class CoverageTask(Task):
         n_swarms: B, the number of independent swarms.
         config: A :class:`~swarm_envs.tasks.CoverageConfig`; keywords override it
             (``CoverageTask(4, n_agents=500)`` works too).
+        version: The env id version whose defaults apply when ``config`` is None
+            (``Coverage-v1``: the faithful dt rule and chunked streams).
         **kw: Fields of :class:`~swarm_envs.tasks.CoverageConfig`.
 
     Raises:
@@ -194,6 +200,7 @@ class CoverageTask(Task):
             "obs_layout",
             "act_layout",
             "coverage_metric",
+            "version",
         }
     )
 
@@ -202,14 +209,25 @@ class CoverageTask(Task):
         n_swarms: int = 1,
         *,
         config: CoverageConfig | Mapping[str, Any] | None = None,
+        version: int = 0,
         **kw: Any,
     ) -> None:
+        if config is None:
+            config = CoverageConfig.defaults(version)
         cfg = CoverageConfig.make(config, **kw)
-        self.config = cfg
+        self.version = version
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
         self.n_agents = cfg.n_agents
         self.field, self._field_spec = build_field(cfg.field, cfg.dim)
         self.domain = self.field.domain
+        if cfg.domain is not None:
+            self.domain = as_domain(
+                cfg.domain, self.field.domain, **dict(cfg.domain_options or {})
+            )
+            if not self.domain.is_box:
+                self.domain.check_field(self.field)  # F > 0 on the free space
+        elif cfg.domain_options:
+            raise ValueError("domain_options given without a domain")
         self.dim = self.field.dim
         self.controls = cfg.controls
         self.observations = cfg.observations
@@ -217,13 +235,10 @@ class CoverageTask(Task):
         self.v_max = cfg.v_max
         self.h_max = cfg.h_max
         self.k = cfg.k
-        self.dt = cfg.dt
-        self.max_steps = cfg.max_steps
         self.metric = cfg.metric
         self.reward = cfg.reward
         self.init = cfg.init
         self.init_std = cfg.init_std
-        _check_resolution(self.domain, cfg)
         metric_grid = cfg.metric_grid
         if metric_grid is None:
             metric_grid = DEFAULT_METRIC_CELLS[self.dim]
@@ -232,23 +247,56 @@ class CoverageTask(Task):
                 f"metric_grid {metric_grid} must have {self.dim} entries (one per "
                 "axis) or be one integer"
             )
-        grid = CellGrid(self.domain, metric_grid)
+        grid = (
+            CellGrid(self.domain, metric_grid)
+            if self.domain.is_box
+            else self.domain.grid(metric_grid)
+        )
         if grid.n_cells > 10**7:
             raise ValueError(f"metric_grid {grid.shape} has too many cells (≤ 1e7)")
         self.metric_grid = grid.shape
+        self._grid = grid
         _check_float32_range(self.field, "gradient" in self.observations)
         self.record_history = False
         self._build_metric()
+        # dt and max_steps of None follow the faithful rule (docs/defaults.md): the
+        # longest control period whose hold bias stays below the sampling floor.
+        side = float(np.min(self.domain.lengths))
+        self.dt = (
+            cfg.dt
+            if cfg.dt is not None
+            else stationary_dt(self.floor, self.d_max, side)
+        )
+        self.max_steps = (
+            cfg.max_steps
+            if cfg.max_steps is not None
+            else max(1, round(EPISODE_TIME / self.dt))
+        )
+        self.config = cfg
+        _check_resolution(self.domain, cfg, self.dt)
         self._build_layout()
         self._build_state()
 
     # ----------------------------------------------------------- construction
     def _build_metric(self) -> None:
-        self.coverage_metric = CoverageMetric(self.field, self.metric_grid, self.metric)
-        self.target = self.coverage_metric.target
+        if self.domain.is_box:
+            self.coverage_metric = CoverageMetric(
+                self.field, self.metric_grid, self.metric
+            )
+            self.target = self.coverage_metric.target
+            self._free_cells: NDArray[np.bool_] | None = None
+            self._inv_target = (1.0 / self.target).astype(np.float32)
+        else:
+            # Cells count their free part; blocked cells have μ_F = 0 (no agent is
+            # ever there), so the per-cell arrays stay on the whole grid.
+            self.coverage_metric = CoverageMetric(self.field, self._grid, self.metric)
+            self.target = free_cell_masses(self.field, self._grid)
+            self._free_cells = self.target > 0
+            inv = np.zeros_like(self.target)
+            inv[self._free_cells] = 1.0 / self.target[self._free_cells]
+            self._inv_target = inv.astype(np.float32)
         self.floor = float(self.coverage_metric.floor(self.n_agents))
         self._cell_metric = self.metric in CELL_METRICS or self.dim > 1
-        self._inv_target = (1.0 / self.target).astype(np.float32)
         # Fast path of _locate: a cube at the origin whose table and metric grids
         # scale positions by powers of two (exact in floating point), metric cells
         # being unions of table cells: then one integer coordinate per axis gives
@@ -256,7 +304,8 @@ class CoverageTask(Task):
         res = self.table.grid.shape
         length = float(self.domain.lengths[0])
         self._fast_locate = (
-            len(set(res)) == 1
+            self.domain.is_box
+            and len(set(res)) == 1
             and len(set(self.metric_grid)) == 1
             and bool(np.all(self.domain.lengths == length))
             and bool(np.all(self.domain.low == 0))
@@ -306,7 +355,14 @@ class CoverageTask(Task):
     def _build_state(self) -> None:
         b, n, m = self.n_swarms, self.n_agents, self.action_size
         start = np.broadcast_to(self.domain.center, (b, n, self.dim))
-        self.swarm = Swarm(self.domain, start, dtype=np.float32)
+        cfg = self.config
+        self.swarm = Swarm(
+            self.domain,
+            start,
+            dtype=np.float32,
+            streams=cfg.streams,
+            threads=cfg.threads,
+        )
         self.steps = np.zeros(b, dtype=np.int64)
         self.distance = np.zeros(b)
         self._prev_distance = np.zeros(b)
@@ -328,17 +384,18 @@ class CoverageTask(Task):
             # Preset fields hold closures that do not pickle: rebuild them by name.
             state["field"] = None
             state["coverage_metric"] = None
-            state["domain"] = None
+            if self.domain.is_box:
+                state["domain"] = None
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         if self.field is None:
             self.field = _preset_field(self._field_spec, self.dim)
-            self.domain = self.field.domain
-            self.coverage_metric = CoverageMetric(
-                self.field, self.metric_grid, self.metric
-            )
+            if self.domain is None:
+                self.domain = self.field.domain
+            grid = self.metric_grid if self.domain.is_box else self._grid
+            self.coverage_metric = CoverageMetric(self.field, grid, self.metric)
 
     # ------------------------------------------------------------- accessors
     @property
@@ -577,6 +634,9 @@ class CoverageTask(Task):
         if self.reward == "improvement":
             return self._prev_distance - self.distance
         p = self.target
+        if self._free_cells is not None:
+            m = self._free_cells
+            return -(((self._fractions[:, m] - p[m]) ** 2) / p[m]).sum(-1)
         return -(((self._fractions - p) ** 2) / p).sum(-1)
 
     # ------------------------------------------------------------------ misc
@@ -641,6 +701,7 @@ class CoverageTask(Task):
             render_mode,
             title=f"coverage: {self.field.name}, N = {self.n_agents}",
             fps=fps,
+            domain=self.domain,
         )
 
     def describe(self) -> str:  # noqa: D102 - documented on the base class

@@ -41,6 +41,8 @@ class GraphCoverageTask(Task):
         n_swarms: B.
         config: A :class:`~swarm_envs.tasks.GraphCoverageConfig`; keywords override
             it.
+        version: The env id version whose defaults apply when ``config`` is None
+            (``GraphCoverage-v1``: ``action_mode="node"``).
         **kw: Fields of :class:`~swarm_envs.tasks.GraphCoverageConfig`.
 
     Raises:
@@ -77,9 +79,13 @@ class GraphCoverageTask(Task):
         n_swarms: int = 1,
         *,
         config: GraphCoverageConfig | Mapping[str, Any] | None = None,
+        version: int = 0,
         **kw: Any,
     ) -> None:
+        if config is None:
+            config = GraphCoverageConfig.defaults(version)
         cfg = GraphCoverageConfig.make(config, **kw)
+        self.version = version
         self.config = cfg
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
         self.graph: Graph = as_graph(cfg.graph, **dict(cfg.graph_options or {}))
