@@ -205,12 +205,12 @@ def test_graph_gets_vector_env_agentvecenv_and_pettingzoo_id():
     obs, infos = vec.reset(seed=0)
     assert obs.shape == (3, 25, 1) and infos["distance"].shape == (3,)
     law = GraphDiffusionLaw.for_env(vec)
-    obs, r, term, trunc, infos = vec.step(law(obs))
+    obs, r, _term, _trunc, infos = vec.step(law(obs))
     assert law(obs).shape == (3, 25, 1) and r.shape == (3,)
     venv = AgentVecEnv(2, task="graph_coverage", n_agents=25)
     o = venv.reset()
     assert o.shape == (50, 1)
-    _, rew, done, _ = venv.step(np.zeros((50, 1), np.float32))
+    _, rew, _done, _ = venv.step(np.zeros((50, 1), np.float32))
     assert rew.shape == (50,)
     par = pettingzoo.utils.env.ParallelEnv
     env = graph_coverage_v0.parallel_env(n_agents=5)
@@ -246,13 +246,13 @@ def test_autoreset_modes(mode):
     env.reset(seed=0)
     a = env.action_space.sample()
     env.step(a)
-    obs, r, term, trunc, infos = env.step(a)
+    _, r, _, trunc, infos = env.step(a)
     assert trunc.all()
     if mode == "same_step":
         assert infos["_final_obs"].all() and env.task.steps.tolist() == [0, 0]
         assert infos["final_obs"][0].shape == (30, 1)
     elif mode == "next_step":
-        obs, r, term, trunc, infos = env.step(a)
+        _obs, r, _term, trunc, infos = env.step(a)
         assert np.all(r == 0) and env.task.steps.tolist() == [0, 0]
     else:
         env.reset(options={"reset_mask": np.array([True, False])})
@@ -476,7 +476,7 @@ def test_random_configs_build_valid_envs_or_raise(kw, seed):
     for _ in range(50):
         if env.task.truncated[0]:
             obs, _ = env.reset()
-        obs, r, term, trunc, info = env.step(env.action_space.sample())
+        obs, r, _term, _trunc, info = env.step(env.action_space.sample())
         assert space.contains(obs), (kw, obs.min(0), obs.max(0))
         assert np.isfinite(r) and np.isfinite(info["distance"])
         assert env.task.domain.contains(env.positions).all()

@@ -63,7 +63,7 @@ def test_domain_presets_keep_agents_in_free_space_on_every_face(domain):
     law = DiffusionLaw.for_env(env)
     obs, info = env.reset(seed=0)
     for _ in range(30):
-        obs, r, term, trunc, info = env.step(law(obs))
+        obs, _r, _term, _trunc, info = env.step(law(obs))
         assert env.observation_space.contains(obs)
     assert env.task.domain.contains(env.positions).all()
     assert np.isfinite(info["distance"]) and info["floor"] > 0
