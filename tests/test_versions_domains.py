@@ -127,3 +127,29 @@ def test_bad_domains():
     split[:, 8] = False
     with pytest.raises(ValueError, match="piece"):
         _env(domain=split)
+
+
+def test_free_cell_graph_of_a_domain():
+    from swarm_envs.core.domain import Box
+    from swarm_envs.core.domain_presets import as_domain
+    from swarm_envs.core.graph import as_graph, free_cell_graph
+    from swarm_envs.policies import GraphDiffusionLaw
+
+    free = np.ones((8, 8), bool)
+    free[2:6, 2:6] = False
+    dom = as_domain(free, Box.unit(2))
+    g = free_cell_graph(dom.grid(8))
+    assert g.n_nodes == 48  # 64 cells less the 16 blocked
+    assert dom.contains(g.positions).all()
+    # every edge joins face neighbours, both free
+    coo = g.adjacency.tocoo()
+    d = np.abs(g.positions[coo.row] - g.positions[coo.col]).sum(1)
+    np.testing.assert_allclose(d, 1 / 8)
+    f = np.linspace(1, 2, g.n_nodes)
+    mf = GraphDiffusionLaw.from_bounds(f, 1.0).mean_field(g, f)
+    assert mf.residual(f / f.sum()) < 1e-12  # f / Σf is stationary on the free cells
+    assert as_graph("free_cells", domain=free, shape=8).n_nodes == 48
+    split = np.ones((8, 8), bool)
+    split[:, 4] = False
+    with pytest.raises(ValueError, match="piece"):
+        as_graph("free_cells", domain=split, shape=8)

@@ -58,6 +58,7 @@ from swarm_envs.core.graph.metrics import GRAPH_METRICS, GraphMetric, node_count
 from swarm_envs.core.graph.presets import (
     as_graph,
     cell_grid_graph,
+    free_cell_graph,
     graph_preset_names,
     lattice_graph,
     random_geometric_graph,
@@ -74,6 +75,7 @@ __all__ = [
     "GraphSwarm",
     "as_graph",
     "cell_grid_graph",
+    "free_cell_graph",
     "graph_preset_names",
     "held_rate_kernel",
     "lattice_graph",

@@ -48,6 +48,73 @@ def cell_grid_graph(grid: CellGrid, name: str | None = None) -> Graph:
     return Graph(a, positions=grid.centers(), box=grid.box, grid=grid, name=label)
 
 
+def free_cell_graph(grid: Any, name: str | None = None) -> Graph:
+    """The cell graph of a domain's free cells (walls and obstacles removed).
+
+    Nodes are the cells of ``grid`` (a ``domain.grid(shape)``) with free volume, at
+    their centres; edges join free cells through open faces, with weight
+    (h_0 / h_axis)² times the face's open fraction. On an occupancy domain whose
+    array the grid matches, every cell is free or blocked and this is the lattice of
+    the free cells: the graph walk with rate r_i = D_i² / h_0² is the finite-volume
+    mean field of the box law restricted to the free space.
+
+    Args:
+        grid: A :class:`~swarm_envs.core.free_grid.FreeCellGrid`.
+        name: Label.
+
+    Raises:
+        ValueError: If ``grid`` has no free volumes, fewer than 2 free cells, or
+            free cells in several pieces (naming them).
+    """
+    faces = getattr(grid, "face_fraction", None)
+    if faces is None:
+        raise ValueError(
+            f"free_cell_graph needs a grid from domain.grid(shape), got "
+            f"{type(grid).__name__}"
+        )
+    grid.check_connected()
+    free = grid.free_cells
+    if free.size < 2:
+        raise ValueError(f"a graph needs at least 2 free cells, got {free.size}")
+    n = grid.n_cells
+    node_of = np.full(n, -1, dtype=np.intp)
+    node_of[free] = np.arange(free.size)
+    idx = np.arange(n).reshape(grid.shape)
+    h0 = float(grid.spacing.min())
+    rows, cols, vals = [], [], []
+    for ax, frac in enumerate(faces):  # loop over axes, not nodes
+        lo = np.take(idx, np.arange(grid.shape[ax] - 1), axis=ax).ravel()
+        hi = np.take(idx, np.arange(1, grid.shape[ax]), axis=ax).ravel()
+        open_ = frac.ravel() > 0
+        w = (h0 / grid.spacing[ax]) ** 2 * frac.ravel()[open_]
+        a, b = node_of[lo[open_]], node_of[hi[open_]]
+        rows += [a, b]
+        cols += [b, a]
+        vals += [w, w]
+    m = free.size
+    adj = sp.coo_matrix(
+        (np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+        shape=(m, m),
+    ).tocsr()
+    label = name or f"free cells {'x'.join(map(str, grid.shape))} of {grid.domain!r}"
+    return Graph(adj, positions=grid.centers()[free], box=grid.box, name=label)
+
+
+def _free_cells_preset(
+    domain: Any = "rooms",
+    shape: int | Sequence[int] = 16,
+    dim: int = 2,
+    box: Box | None = None,
+    **domain_options: Any,
+) -> Graph:
+    from swarm_envs.core.domain_presets import as_domain
+
+    dom = as_domain(domain, box or Box.unit(dim), **domain_options)
+    if getattr(dom, "is_box", False):
+        return cell_grid_graph(CellGrid(dom, shape))
+    return free_cell_graph(dom.grid(shape))
+
+
 def lattice_graph(shape: int | Sequence[int], spacing: float = 1.0) -> Graph:
     """A d-dimensional lattice (path, grid or cubic lattice), d = 1, 2 or 3.
 
@@ -140,6 +207,7 @@ def _grid_preset(
 
 _GRAPH_PRESETS: dict[str, Callable[..., Graph]] = {
     "grid": _grid_preset,
+    "free_cells": _free_cells_preset,
     "lattice": lattice_graph,
     "geometric": random_geometric_graph,
 }
