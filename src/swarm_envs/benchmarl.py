@@ -1,0 +1,254 @@
+"""BenchMARL tasks over the native TorchRL env (:mod:`swarm_envs.torchrl`).
+
+``SwarmTask.COVERAGE`` (and ``SwarmTask.GRAPH_COVERAGE`` once the package has the
+batched graph task) plugs the swarm envs into BenchMARL's ``Experiment``: every agent
+of a swarm is a member of one group ``"agents"``, the swarm's histogram on the
+metric cells plus t/T is the global ``"state"`` a centralised critic (MAPPO) reads,
+and BenchMARL's ``num_envs`` swarms are stepped as one batch. The defaults are in the
+package's YAML (``swarm_envs/conf/benchmarl/<task>.yaml``): the keywords of
+:func:`swarm_envs.torchrl.make_env` on top of the task's own defaults, plus
+``log_features`` (the policy sees the scaled log of the field, see
+:class:`LogField`).
+
+Example:
+    >>> from benchmarl.algorithms import MappoConfig
+    >>> from benchmarl.experiment import Experiment, ExperimentConfig
+    >>> from benchmarl.models import MlpConfig
+    >>> from swarm_envs.benchmarl import SwarmTask
+    >>> task = SwarmTask.COVERAGE.get_from_yaml()           # doctest: +SKIP
+    >>> task.config.update(n_agents=500)                     # doctest: +SKIP
+    >>> Experiment(task=task, algorithm_config=MappoConfig.get_from_yaml(),
+    ...            model_config=MlpConfig.get_from_yaml(), critic_model_config=
+    ...            MlpConfig.get_from_yaml(), seed=0,
+    ...            config=ExperimentConfig.get_from_yaml()).run()  # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from collections.abc import Callable
+from importlib import resources
+from typing import Any
+
+try:
+    import torch
+    import yaml
+    from benchmarl.environments.common import Task, TaskClass
+    from torchrl.data import Composite
+    from torchrl.envs import EnvBase, Transform
+except ImportError as e:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "swarm_envs.benchmarl needs benchmarl: "
+        "pip install torch==2.13.0 'swarm-envs[benchmarl]'"
+    ) from e
+
+from swarm_envs.torchrl import SwarmTorchEnv, make_env
+
+__all__ = ["LogField", "SwarmTask", "SwarmTaskClass", "log_field_scaling"]
+
+#: Keys of a task config that are options of this integration, not task keywords.
+OPTIONS = ("normalize_actions", "log_features")
+
+
+def log_field_scaling(env: SwarmTorchEnv) -> tuple[int, float, float]:
+    """Column of F and the centre and half-width of log F over its bounds.
+
+    Raises:
+        ValueError: If the env's observations have no field value.
+    """
+    names = tuple(env.task.observations)
+    if "field" not in names:
+        raise ValueError(
+            f"log_features needs a 'field' observation, the layout is {list(names)}"
+        )
+    dim = int(getattr(env.task, "dim", 1))
+    col = 0
+    for name in names[: names.index("field")]:
+        col += dim if name == "gradient" else 1
+    lo = math.log(float(env.task.obs_low[col]))
+    hi = math.log(float(env.task.obs_high[col]))
+    return col, 0.5 * (lo + hi), max(0.5 * (hi - lo), 1e-6)
+
+
+class LogField(Transform):
+    """Observation transform: F -> (log F − centre) / half-width, ∇F -> ∇F / F.
+
+    The scaled log lies in [−1, 1] over the field's bounds, so a small MLP sees the
+    steep part of the law c/√F spread over its input range. It is the ``"log"``
+    feature transform of :class:`~swarm_envs.policies.MLPPolicy` followed by a fixed
+    normalisation, so an exported actor reproduces it without torch.
+
+    Args:
+        column: Column of F in the observation.
+        centre: Centre of log F over its bounds.
+        half_width: Half-width of log F over its bounds.
+        gradient: Columns of ∇F (divided by F), or None.
+        key: The observation key.
+    """
+
+    def __init__(
+        self,
+        column: int,
+        centre: float,
+        half_width: float,
+        gradient: slice | None = None,
+        key: tuple[str, str] = ("agents", "observation"),
+    ) -> None:
+        super().__init__(in_keys=[key], out_keys=[key])
+        self.column = int(column)
+        self.centre = float(centre)
+        self.half_width = float(half_width)
+        self.gradient = gradient
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        f = obs[..., self.column]
+        out = obs.clone()
+        out[..., self.column] = (torch.log(f) - self.centre) / self.half_width
+        if self.gradient is not None:
+            out[..., self.gradient] = obs[..., self.gradient] / f.unsqueeze(-1)
+        return out
+
+    def _reset(self, tensordict: Any, tensordict_reset: Any) -> Any:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        spec = observation_spec[self.in_keys[0]]
+        low, high = spec.space.low.clone(), spec.space.high.clone()
+        low[..., self.column], high[..., self.column] = -1.0, 1.0
+        if self.gradient is not None:
+            f_lo = spec.space.low[..., self.column].unsqueeze(-1)
+            bound = spec.space.high[..., self.gradient].abs() / f_lo
+            low[..., self.gradient], high[..., self.gradient] = -bound, bound
+        spec.space.low, spec.space.high = low, high
+        return observation_spec
+
+
+class SwarmTaskClass(TaskClass):
+    """BenchMARL's view of a swarm task: how to build it and read its specs."""
+
+    def _env_kwargs(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        config = copy.deepcopy(dict(self.config))
+        options = {key: config.pop(key) for key in OPTIONS if key in config}
+        for key in ("controls", "observations"):
+            if key in config:
+                config[key] = tuple(config[key])
+        return config, options
+
+    def get_env_fun(
+        self,
+        num_envs: int,
+        continuous_actions: bool,
+        seed: int | None,
+        device: Any,
+    ) -> Callable[[], EnvBase]:
+        """A function building ``num_envs`` swarms as one batched env."""
+        if not continuous_actions:
+            raise ValueError("the swarm tasks have continuous actions only")
+        kwargs, options = self._env_kwargs()
+        task = self.name.lower()
+        normalize = bool(options.get("normalize_actions", True))
+        return lambda: make_env(
+            num_envs,
+            task,
+            device=device,
+            seed=seed,
+            normalize_actions=normalize,
+            **kwargs,
+        )
+
+    def supports_continuous_actions(self) -> bool:
+        """Yes: D, a and H are continuous."""
+        return True
+
+    def supports_discrete_actions(self) -> bool:
+        """No."""
+        return False
+
+    def max_steps(self, env: EnvBase) -> int:
+        """The episode length of the task."""
+        return int(_base(env).task.max_steps)
+
+    def has_render(self, env: EnvBase) -> bool:
+        """No rendering through BenchMARL (use the Gymnasium face to draw)."""
+        return False
+
+    def group_map(self, env: EnvBase) -> dict[str, list[str]]:
+        """One group of N agents, named like the PettingZoo face's agents."""
+        return {"agents": [f"agent_{i}" for i in range(_base(env).n_agents)]}
+
+    def observation_spec(self, env: EnvBase) -> Composite:
+        """The agents' observations (without the global state)."""
+        spec = env.full_observation_spec_unbatched.clone()
+        del spec["state"]
+        return spec
+
+    def info_spec(self, env: EnvBase) -> Composite | None:
+        """No info entries."""
+        return None
+
+    def state_spec(self, env: EnvBase) -> Composite | None:
+        """The global state: cell fractions and t/T."""
+        spec = env.full_observation_spec_unbatched
+        return Composite({"state": spec["state"].clone()})
+
+    def action_spec(self, env: EnvBase) -> Composite:
+        """The agents' actions."""
+        return env.full_action_spec_unbatched
+
+    def action_mask_spec(self, env: EnvBase) -> Composite | None:
+        """No action masks."""
+        return None
+
+    def get_env_transforms(self, env: EnvBase) -> list[Transform]:
+        """:class:`LogField` when the config asks for ``log_features``."""
+        _, options = self._env_kwargs()
+        if not options.get("log_features", False):
+            return []
+        base = _base(env)
+        col, centre, half = log_field_scaling(base)
+        grad = None
+        if "gradient" in base.task.observations:
+            names = tuple(base.task.observations)
+            j = sum(
+                base.task.dim if n == "gradient" else 1
+                for n in names[: names.index("gradient")]
+            )
+            grad = slice(j, j + base.task.dim)
+        return [LogField(col, centre, half, grad)]
+
+    @staticmethod
+    def env_name() -> str:
+        """The environment's name in BenchMARL's logs."""
+        return "swarm_envs"
+
+
+class SwarmTask(Task):
+    """The swarm tasks for BenchMARL; ``get_from_yaml()`` reads the package's YAML."""
+
+    COVERAGE = None
+    GRAPH_COVERAGE = None
+
+    @staticmethod
+    def associated_class() -> type[SwarmTaskClass]:
+        """The class that builds the tasks."""
+        return SwarmTaskClass
+
+    def get_from_yaml(self, path: str | None = None) -> SwarmTaskClass:
+        """The task with the defaults of the package's YAML (or of ``path``)."""
+        if path is None:
+            res = resources.files("swarm_envs") / "conf" / "benchmarl"
+            text = (res / f"{self.name.lower()}.yaml").read_text()
+        else:
+            with open(path) as fh:
+                text = fh.read()
+        config = yaml.safe_load(text) or {}
+        return self.get_task(config=config)
+
+
+def _base(env: EnvBase) -> SwarmTorchEnv:
+    """The :class:`SwarmTorchEnv` under any TorchRL transforms."""
+    base = getattr(env, "base_env", env)
+    if not isinstance(base, SwarmTorchEnv):
+        raise TypeError(f"expected a swarm_envs TorchRL env, got {type(base).__name__}")
+    return base

@@ -1,0 +1,352 @@
+"""Native TorchRL environment: B whole swarms as one batch of tensors.
+
+:func:`make_env` returns a TorchRL :class:`~torchrl.envs.EnvBase` that steps B
+independent swarms of N agents with one call of the task's batched numpy simulator
+(no Python loop over swarms or agents) and exchanges tensors with TorchRL through
+``torch.from_numpy`` (no copy of observations, per-agent rewards or actions on the
+CPU).
+
+Tensordict layout (B swarms, N agents, k observation and m action numbers)::
+
+    "agents":                          batch_size [B, N]
+        "observation"  [B, N, k] float32   bounds of the task's observation layout
+        "action"       [B, N, m] float32   physical bounds, or [−1, 1] if normalised
+        "reward"       [B, N, 1] float32   per-agent difference reward, or the team
+                                           reward broadcast to every agent
+        "done" / "terminated" / "truncated"  [B, N, 1] bool
+    "state"            [B, n_cells + 1] float32   the swarm's fractions on the metric
+                                                  cells and t/T (centralised critics)
+    "done" / "terminated" / "truncated"  [B, 1] bool
+
+The swarm is never terminated; all its agents are truncated after ``max_steps``.
+Resets follow TorchRL's protocol: ``reset()`` with ``"_reset"`` masks (at the root
+[B, 1] or in ``"agents"`` [B, N, 1]) resets only those swarms, so collectors and
+``env.rollout(break_when_any_done=False)`` continue the other swarms.
+
+Randomness: one ``numpy.random.Generator`` per env, made by ``env.set_seed(s)`` exactly
+as Gymnasium seeds its envs (``gymnasium.utils.seeding.np_random(s)``), so for the same
+seed and actions the trajectory equals ``gymnasium.make_vec("swarm_envs/Coverage-v0",
+num_envs=B)`` after ``reset(seed=s)``.
+
+Devices: the simulator is numpy on the CPU. With ``device="cpu"`` (the default) no
+tensor is copied; another device costs one host↔device copy of the observations,
+rewards, state (to the device) and actions (back) per step, in :meth:`_to_torch` and
+:meth:`_to_numpy`, which is the only place a GPU simulator would plug in.
+
+Example:
+    >>> from swarm_envs.torchrl import make_env
+    >>> env = make_env(num_envs=8, n_agents=3000)  # doctest: +SKIP
+    >>> td = env.rollout(100)                      # doctest: +SKIP
+    >>> td["next", "agents", "reward"].shape       # doctest: +SKIP
+    torch.Size([8, 100, 3000, 1])
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
+
+try:
+    import torch
+    from tensordict import TensorDict, TensorDictBase
+    from torchrl.data import Bounded, Categorical, Composite, Unbounded
+    from torchrl.envs import EnvBase
+except ImportError as e:  # pragma: no cover - exercised only without the extra
+    raise ImportError(
+        "swarm_envs.torchrl needs torch, tensordict and torchrl: "
+        "pip install torch==2.13.0 'swarm-envs[torchrl]'"
+    ) from e
+
+__all__ = ["TASKS", "SwarmTorchEnv", "make_env", "swarm_fractions", "task_class"]
+
+#: Task names accepted by :func:`make_env`.
+TASKS = ("coverage", "graph_coverage")
+
+
+def task_class(name: str) -> type:
+    """The batched task class for a task name.
+
+    Args:
+        name: One of :data:`TASKS`.
+
+    Returns:
+        The class, called as ``cls(num_envs, **config)``.
+
+    Raises:
+        ValueError: On an unknown name.
+        NotImplementedError: For ``"graph_coverage"`` while this version of the
+            package has no batched graph task (``swarm_envs.tasks.GraphCoverageTask``).
+    """
+    if name == "coverage":
+        try:
+            from swarm_envs.tasks import CoverageTask
+        except ImportError:  # before the task package existed
+            from swarm_envs.envs.coverage import CoverageTask
+        return CoverageTask
+    if name == "graph_coverage":
+        try:
+            from swarm_envs.tasks import GraphCoverageTask
+        except ImportError:
+            raise NotImplementedError(
+                "task='graph_coverage' needs the batched graph task "
+                "swarm_envs.tasks.GraphCoverageTask, which this version of "
+                "swarm_envs does not have yet"
+            ) from None
+        return GraphCoverageTask
+    raise ValueError(f"unknown task {name!r}; known: {list(TASKS)}")
+
+
+def swarm_fractions(task: Any) -> NDArray[np.float64]:
+    """Each swarm's fractions of agents on the task's metric cells (B, n_cells).
+
+    ADAPTER: uses the task's public ``fractions`` where the task has it; otherwise
+    recounts them from the public ``positions`` with the public ``coverage_metric``
+    (the same cells the task's distance uses). Drop the fallback once every task has
+    ``fractions``.
+    """
+    if hasattr(type(task), "fractions") or "fractions" in vars(task):
+        return np.asarray(task.fractions, dtype=np.float64)
+    return np.asarray(task.coverage_metric.fractions(task.positions), dtype=np.float64)
+
+
+def _n_cells(task: Any) -> int:
+    return int(np.asarray(task.coverage_metric.target).size)
+
+
+class SwarmTorchEnv(EnvBase):
+    """B swarms of a batched swarm task as one TorchRL environment.
+
+    Build it with :func:`make_env`. See the module docstring for the tensordict
+    layout, resets and seeding.
+
+    Args:
+        task: A batched task (e.g. ``CoverageTask``) with B = ``task.n_swarms``.
+        device: Torch device of the tensors (the simulator stays on the CPU).
+        normalize_actions: Actions in [−1, 1] per component, mapped affinely onto
+            the physical bounds (the convention of the package's RL adapters);
+            otherwise actions are physical.
+    """
+
+    group = "agents"
+
+    def __init__(
+        self, task: Any, device: str | torch.device = "cpu", normalize_actions=False
+    ) -> None:
+        self.task = task
+        self.normalize_actions = bool(normalize_actions)
+        b, n = int(task.n_swarms), int(task.n_agents)
+        super().__init__(device=device, batch_size=torch.Size([b]))
+        self.n_agents = n
+        self.rng, _ = seeding.np_random(None)
+        self._make_specs()
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self) -> None:
+        t = self.task
+        b, n = self.batch_size[0], self.n_agents
+        dev = self.device
+        f32 = torch.float32
+        k = int(np.asarray(t.obs_low).size)
+        m = int(np.asarray(t.act_low).size)
+        if self.normalize_actions:
+            a_lo, a_hi = -torch.ones(m), torch.ones(m)
+        else:
+            a_lo = torch.as_tensor(np.asarray(t.act_low), dtype=f32)
+            a_hi = torch.as_tensor(np.asarray(t.act_high), dtype=f32)
+        o_lo = torch.as_tensor(np.asarray(t.obs_low), dtype=f32)
+        o_hi = torch.as_tensor(np.asarray(t.obs_high), dtype=f32)
+        n_state = _n_cells(t) + 1
+
+        def flags(shape: tuple[int, ...]) -> Composite:
+            return Composite(
+                {
+                    key: Categorical(2, (*shape, 1), dtype=torch.bool, device=dev)
+                    for key in ("done", "terminated", "truncated")
+                },
+                shape=shape,
+                device=dev,
+            )
+
+        self.full_observation_spec = Composite(
+            {
+                self.group: Composite(
+                    {
+                        "observation": Bounded(
+                            o_lo.expand(b, n, k), o_hi.expand(b, n, k), (b, n, k),
+                            dtype=f32, device=dev,
+                        )
+                    },
+                    shape=(b, n),
+                    device=dev,
+                ),
+                "state": Bounded(0.0, 1.0, (b, n_state), dtype=f32, device=dev),
+            },
+            shape=(b,),
+            device=dev,
+        )  # fmt: skip
+        self.full_action_spec = Composite(
+            {
+                self.group: Composite(
+                    {
+                        "action": Bounded(
+                            a_lo.expand(b, n, m), a_hi.expand(b, n, m), (b, n, m),
+                            dtype=f32, device=dev,
+                        )
+                    },
+                    shape=(b, n),
+                    device=dev,
+                )
+            },
+            shape=(b,),
+            device=dev,
+        )  # fmt: skip
+        self.full_reward_spec = Composite(
+            {
+                self.group: Composite(
+                    {"reward": Unbounded((b, n, 1), dtype=f32, device=dev)},
+                    shape=(b, n),
+                    device=dev,
+                )
+            },
+            shape=(b,),
+            device=dev,
+        )
+        done = flags((b,))
+        done[self.group] = flags((b, n))
+        self.full_done_spec = done
+
+    # -------------------------------------------------------------- plumbing
+    def _to_torch(self, x: NDArray) -> torch.Tensor:
+        """numpy -> tensor without a copy on the CPU (the device seam)."""
+        t = torch.from_numpy(x)
+        return t if self.device == t.device else t.to(self.device)
+
+    def _to_numpy(self, x: torch.Tensor) -> NDArray:
+        """Tensor -> numpy without a copy on the CPU (the device seam)."""
+        return x.detach().cpu().numpy()
+
+    def _output(self, rewards: bool) -> TensorDictBase:
+        """The tensordict of the current state of every swarm."""
+        t = self.task
+        b, n = self.batch_size[0], self.n_agents
+        state = np.empty((b, _n_cells(t) + 1), dtype=np.float32)
+        state[:, :-1] = swarm_fractions(t)
+        state[:, -1] = t.clock
+        trunc = self._to_torch(np.asarray(t.truncated, dtype=bool).reshape(b, 1))
+        term = torch.zeros_like(trunc)
+        agents: dict[str, torch.Tensor] = {
+            "observation": self._to_torch(t.observe()),
+            "done": trunc.unsqueeze(1).expand(b, n, 1).clone(),
+            "terminated": term.unsqueeze(1).expand(b, n, 1).clone(),
+            "truncated": trunc.unsqueeze(1).expand(b, n, 1).clone(),
+        }
+        if rewards:
+            if t.agent_reward_mode:
+                r = np.asarray(t.agent_rewards(), dtype=np.float32)
+            else:
+                team = np.asarray(t.team_rewards(), dtype=np.float32)
+                r = np.repeat(team[:, None], n, axis=1)
+            agents["reward"] = self._to_torch(r[..., None])
+        return TensorDict(
+            {
+                self.group: TensorDict(agents, batch_size=(b, n), device=self.device),
+                "state": self._to_torch(state),
+                "done": trunc.clone(),
+                "terminated": term,
+                "truncated": trunc,
+            },
+            batch_size=self.batch_size,
+            device=self.device,
+        )
+
+    def _reset_mask(self, tensordict: TensorDictBase | None) -> NDArray | None:
+        """Swarms to reset from the ``"_reset"`` entries (None: all of them)."""
+        if tensordict is None:
+            return None
+        mask = None
+        root = tensordict.get("_reset", None)
+        if root is not None:
+            mask = self._to_numpy(root).reshape(self.batch_size[0], -1).any(-1)
+        grp = tensordict.get((self.group, "_reset"), None)
+        if grp is not None:
+            g = self._to_numpy(grp).reshape(self.batch_size[0], -1).any(-1)
+            mask = g if mask is None else mask | g
+        return mask
+
+    # -------------------------------------------------------------- EnvBase
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs: Any):
+        mask = self._reset_mask(tensordict)
+        if mask is None or mask.all():
+            self.task.reset(self.rng)
+        elif mask.any():
+            self.task.reset(self.rng, swarms=np.flatnonzero(mask))
+        return self._output(rewards=False)
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = self._to_numpy(tensordict.get((self.group, "action")))
+        phys = self.task.check_actions(
+            action, batched=True, normalized=self.normalize_actions
+        )
+        self.task.step(self.rng, phys)
+        return self._output(rewards=True)
+
+    def _set_seed(self, seed: int | None) -> None:
+        self.rng, _ = seeding.np_random(seed)
+
+    def __repr__(self) -> str:
+        desc = getattr(self.task, "describe", lambda: "")()
+        return (
+            f"SwarmTorchEnv(batch_size={list(self.batch_size)}, "
+            f"normalize_actions={self.normalize_actions}, {desc})"
+        )
+
+
+def make_env(
+    num_envs: int = 1,
+    task: str = "coverage",
+    device: str | torch.device = "cpu",
+    *,
+    config: Any = None,
+    normalize_actions: bool = False,
+    seed: int | None = None,
+    **kwargs: Any,
+) -> SwarmTorchEnv:
+    """A native TorchRL env of ``num_envs`` swarms of a task.
+
+    Args:
+        num_envs: B, the number of independent swarms (the env's batch size).
+        task: One of :data:`TASKS`.
+        device: Torch device of the tensors (see the module docstring).
+        config: A task config (anything with ``to_dict()``, e.g. a
+            ``CoverageConfig``) or a mapping; keywords override it.
+        normalize_actions: Actions in [−1, 1] (see :class:`SwarmTorchEnv`).
+        seed: Seed of the env's generator (``env.set_seed`` later reseeds it).
+        **kwargs: The task's keywords (``n_agents``, ``field``, ``dim``,
+            ``controls``, ``observations``, ``reward``, ``max_steps``, ...).
+
+    Returns:
+        The env, not yet reset.
+
+    Raises:
+        ValueError: On an unknown task or a bad task keyword (from the task).
+    """
+    cls = task_class(task)
+    if config is None:
+        kw: dict[str, Any] = {}
+    elif isinstance(config, Mapping):
+        kw = dict(config)
+    elif hasattr(config, "to_dict"):
+        kw = dict(config.to_dict())
+    else:
+        raise TypeError(
+            f"config must be a task config or a mapping, got {type(config).__name__}"
+        )
+    kw.update(kwargs)
+    env = SwarmTorchEnv(cls(num_envs, **kw), device=device, normalize_actions=normalize_actions)
+    if seed is not None:
+        env.set_seed(seed)
+    return env
