@@ -346,7 +346,9 @@ def make_env(
             f"config must be a task config or a mapping, got {type(config).__name__}"
         )
     kw.update(kwargs)
-    env = SwarmTorchEnv(cls(num_envs, **kw), device=device, normalize_actions=normalize_actions)
+    env = SwarmTorchEnv(
+        cls(num_envs, **kw), device=device, normalize_actions=normalize_actions
+    )
     if seed is not None:
         env.set_seed(seed)
     return env

@@ -1,0 +1,364 @@
+"""MAPPO / IPPO through BenchMARL on the coverage task (one readable script).
+
+The env is ``swarm_envs.benchmarl.SwarmTask.COVERAGE`` (the native TorchRL env: B
+swarms of N agents as one batch, one agent group, the swarm's cell histogram plus t/T
+as the global state of MAPPO's centralised critic). Its defaults (package YAML) are the
+setting in which PPO rediscovers the diffusion law: diffusion control only, the field
+value as observation (as scaled log F), the per-agent difference reward, actions
+normalised to [−1, 1], a uniform start and 16×16 reward cells. One MLP actor is shared
+by all agents.
+
+BenchMARL counts *frames* as steps of one swarm; here every budget is in agent-steps
+(frames × N). Run, e.g.::
+
+    .venv/bin/python baselines/train_benchmarl.py --algorithm mappo --seed 0 \
+        --export runs/benchmarl_mappo_s0/policy.npz
+
+Writes, under the git-ignored ``runs/<run_name>/``: ``train.csv`` (one row per
+iteration), ``eval.csv`` (the learning curve: the deterministic actor, exported to
+numpy, for one episode on fresh swarms of the default coverage task with the policy's
+layout, against the analytic diffusion law on the same swarms), ``result.json``
+(agent_steps_per_s, wall_time_s, final_distance, law_distance, floor) and BenchMARL's
+own CSV logs. ``--export`` writes the actor of the best evaluation as a numpy-only
+``.npz`` that ``MLPPolicy.load`` (and so the benchmark) reads like the SB3 policies.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from benchmarl.algorithms import IppoConfig, MappoConfig
+from benchmarl.experiment import Callback, Experiment, ExperimentConfig
+from benchmarl.models import MlpConfig
+from torchrl.modules import MultiAgentMLP
+
+from swarm_envs.benchmark import rollout
+from swarm_envs.benchmarl import OPTIONS, SwarmTask, log_field_scaling
+from swarm_envs.envs.coverage import CoverageVectorEnv
+from swarm_envs.policies import DiffusionLaw, MLPPolicy
+
+
+@dataclass
+class Args:
+    """Command-line arguments (``--name value``)."""
+
+    algorithm: str = "mappo"
+    """'mappo' (critic on the global state) or 'ippo' (critic on the agent's obs)"""
+    seed: int = 0
+    agent_steps: int = 12_000_000
+    """training budget in agent-steps"""
+    n_swarms: int = 2
+    """swarms stepped as one batch (BenchMARL's n_envs_per_worker)"""
+    n_agents: int = 3000
+    max_steps: int = 600
+    rollout_steps: int = 32
+    """steps of every swarm per iteration"""
+    minibatch_agent_steps: int = 12_000
+    epochs: int = 4
+    lr: float = 1e-3
+    lr_decay: bool = True
+    """linear decay of the learning rate to 0 over the budget"""
+    gamma: float = 0.95
+    lmbda: float = 0.9
+    clip_epsilon: float = 0.2
+    initial_std: float = 0.37
+    """initial std of the Gaussian policy in normalised action units"""
+    hidden: str = "32,32"
+    evals: int = 12
+    """evaluations over the run (plus one at the start)"""
+    eval_swarms: int = 4
+    eval_seed: int = 10_000
+    run_dir: str = "runs"
+    run_name: str | None = None
+    export: str | None = None
+    """write the numpy actor of the best evaluation here (.npz)"""
+    threads: int = 1
+    progress: bool = False
+
+
+def parse_args(argv: list[str] | None = None) -> Args:
+    """An argparse parser built from the dataclass fields."""
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    for f in dataclasses.fields(Args):
+        flag = f"--{f.name.replace('_', '-')}"
+        if f.type in ("bool", bool):
+            ap.add_argument(
+                flag, action=argparse.BooleanOptionalAction, default=f.default
+            )
+        else:
+            typ = {"int": int, "float": float}.get(str(f.type), str)
+            ap.add_argument(flag, type=typ, default=f.default)
+    return Args(**vars(ap.parse_args(argv)))
+
+
+# ------------------------------------------------------------------ export
+def actor_mlp(experiment: Experiment) -> torch.nn.Module:
+    """The shared actor network (an MLP whose output is [loc, scale logits])."""
+    nets = [m for m in experiment.policy.modules() if isinstance(m, MultiAgentMLP)]
+    if len(nets) != 1 or not nets[0].share_params:
+        raise ValueError("expected one parameter-shared MultiAgentMLP actor")
+    return nets[0].get_stateful_net()
+
+
+def export_actor(
+    experiment: Experiment, task_config: dict[str, Any], info: dict
+) -> MLPPolicy:
+    """The numpy twin of the deterministic actor (the Gaussian's mean, clipped).
+
+    The actor's input is the env's observation after the task's transforms (the
+    scaled log F of ``LogField``), reproduced by ``MLPPolicy``'s ``"log"`` features
+    and its normalisation; its loc lives in [−1, 1] (normalised actions) where the
+    env clips and maps it onto the physical bounds, as ``MLPPolicy`` does.
+    """
+    net = actor_mlp(experiment)
+    linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    acts = {type(m).__name__.lower() for m in net.modules() if m not in linears}
+    acts &= {"tanh", "relu"}
+    if len(acts) != 1:
+        raise ValueError(f"unsupported activations {acts}")
+    base = experiment.test_env.base_env
+    task = base.task
+    m = int(task.act_low.size)
+    weights = [
+        lin.weight.detach().cpu().numpy().T.astype(np.float64) for lin in linears
+    ]
+    biases = [lin.bias.detach().cpu().numpy().astype(np.float64) for lin in linears]
+    weights[-1], biases[-1] = weights[-1][:, :m], biases[-1][:m]  # loc half
+    mean = std = None
+    features = "raw"
+    if task_config.get("log_features"):
+        features = "log"
+        col, centre, half = log_field_scaling(base)
+        k = int(task.obs_low.size)
+        mean, std = np.zeros(k), np.ones(k)
+        mean[col], std[col] = centre, half
+    env_kwargs = {
+        "n_agents": int(task.n_agents),
+        "field": task_config.get("field", "case1"),
+        "controls": list(task.controls),
+        "observations": list(task.observations),
+        "max_steps": int(task.max_steps),
+    }
+    return MLPPolicy(
+        weights,
+        biases,
+        acts.pop(),
+        task.act_low,
+        task.act_high,
+        mean,
+        std,
+        obs_clip=1e9,  # the transform does not clip
+        observations=task.observations,
+        controls=task.controls,
+        dim=task.dim,
+        env_kwargs=env_kwargs,
+        info=info,
+        name=f"benchmarl_{info.get('algorithm', 'mappo')}",
+        features=features,
+    )
+
+
+# -------------------------------------------------------------- evaluation
+def evaluate(policy: Any, env_kwargs: dict[str, Any], swarms: int, seed: int) -> dict:
+    """Final and late (last 20 % of the episode) distance of one episode."""
+    dists, env = rollout(policy, env_kwargs, swarms, seed)
+    late = dists[int(0.8 * (len(dists) - 1)) :].mean()
+    return {
+        "final_distance": float(dists[-1].mean()),
+        "late_distance": float(late),
+        "floor": float(env.floor),
+    }
+
+
+class Recorder(Callback):
+    """Per-iteration CSV rows, periodic evaluations and the best actor."""
+
+    def __init__(self, args: Args, run: Path, task_config: dict, eval_kwargs: dict):
+        super().__init__()
+        self.args, self.run = args, run
+        self.task_config, self.eval_kwargs = task_config, eval_kwargs
+        self.t0 = time.perf_counter()
+        self.iteration = 0
+        self.eval_rows: list[dict[str, float]] = []
+        self.best: tuple[float, MLPPolicy] | None = None
+        self.law = DiffusionLaw.for_env(CoverageVectorEnv(1, **eval_kwargs))
+        self.law_eval = evaluate(
+            self.law, eval_kwargs, args.eval_swarms, args.eval_seed
+        )
+        self.total_iters = 0
+        # BenchMARL pickles its callbacks: rows are appended by path, no open file.
+        self.train_path = run / "train.csv"
+        self._append(
+            ["iteration", "agent_steps", "wall_s", "mean_reward", "mean_scale", "lr"],
+            mode="w",
+        )
+
+    def _append(self, row: list, mode: str = "a") -> None:
+        with open(self.train_path, mode, newline="") as fh:
+            csv.writer(fh).writerow(row)
+
+    def on_setup(self) -> None:
+        n_iters = self.experiment.config.get_max_n_iters(self.experiment.on_policy)
+        self.total_iters = n_iters
+        self.eval_at = set(np.linspace(0, n_iters, self.args.evals + 1).astype(int))
+        self.evaluate_now(0)
+
+    def evaluate_now(self, agent_steps: int) -> None:
+        info = {
+            "script": "baselines/train_benchmarl.py",
+            **dataclasses.asdict(self.args),
+        }
+        pol = export_actor(self.experiment, self.task_config, info)
+        row = {
+            "agent_steps": agent_steps,
+            "wall_s": time.perf_counter() - self.t0,
+            **evaluate(
+                pol, self.eval_kwargs, self.args.eval_swarms, self.args.eval_seed
+            ),
+            "law_final_distance": self.law_eval["final_distance"],
+        }
+        self.eval_rows.append(row)
+        if self.best is None or row["late_distance"] < self.best[0]:
+            pol.info["selected_eval"] = row
+            self.best = (row["late_distance"], pol)
+        if self.args.progress:
+            print({k: round(v, 4) for k, v in row.items()}, flush=True)
+
+    def on_batch_collected(self, batch: Any) -> None:
+        a = self.args
+        self.iteration += 1
+        steps = self.iteration * a.n_swarms * a.rollout_steps * a.n_agents
+        lr = a.lr
+        if a.lr_decay:  # linear decay, set before this iteration's updates
+            lr = a.lr * max(1.0 - (self.iteration - 1) / max(self.total_iters, 1), 0.0)
+            for opts in self.experiment.optimizers.values():
+                for opt in opts.values():
+                    for g in opt.param_groups:
+                        g["lr"] = lr
+        reward = float(batch.get(("next", "agents", "reward")).mean())
+        scale = float(batch.get(("agents", "scale")).mean())
+        self._append(
+            [self.iteration, steps, time.perf_counter() - self.t0, reward, scale, lr]
+        )
+
+    def on_train_end(self, training_td: Any, group: str) -> None:
+        a = self.args
+        if self.iteration in self.eval_at and self.iteration > 0:
+            self.evaluate_now(
+                self.iteration * a.n_swarms * a.rollout_steps * a.n_agents
+            )
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Train, evaluate, export; return the summary written to ``result.json``."""
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    run = Path(args.run_dir) / (
+        args.run_name or f"benchmarl_{args.algorithm}_s{args.seed}"
+    )
+    (run / "benchmarl").mkdir(parents=True, exist_ok=True)
+
+    task = SwarmTask.COVERAGE.get_from_yaml()
+    task.config.update(n_agents=args.n_agents, max_steps=args.max_steps)
+    task_config = dict(task.config)
+    # Evaluation: the default coverage task (Gaussian start, 8×8 TV) with the layout.
+    eval_kwargs = {
+        k: task_config[k]
+        for k in ("n_agents", "controls", "observations", "max_steps", "field", "dim")
+        if k in task_config and k not in OPTIONS
+    }
+
+    frames_per_batch = args.n_swarms * args.rollout_steps
+    n_iters = max(1, round(args.agent_steps / (frames_per_batch * args.n_agents)))
+    cfg = ExperimentConfig.get_from_yaml()
+    cfg.max_n_frames = None
+    cfg.max_n_iters = n_iters
+    cfg.on_policy_collected_frames_per_batch = frames_per_batch
+    cfg.on_policy_n_envs_per_worker = args.n_swarms
+    cfg.on_policy_minibatch_size = max(1, args.minibatch_agent_steps // args.n_agents)
+    cfg.on_policy_n_minibatch_iters = args.epochs
+    cfg.lr = args.lr
+    cfg.gamma = args.gamma
+    cfg.loggers = ["csv"]
+    cfg.evaluation = False
+    cfg.render = False
+    cfg.create_json = False
+    cfg.checkpoint_at_end = False
+    cfg.save_folder = str((run / "benchmarl").resolve())
+
+    algo_cls = {"mappo": MappoConfig, "ippo": IppoConfig}.get(args.algorithm)
+    if algo_cls is None:
+        raise SystemExit(f"unknown algorithm {args.algorithm!r}; use mappo or ippo")
+    algo = algo_cls.get_from_yaml()
+    # IndependentNormal, not TanhNormal: its mean, clipped by the env, is exactly what
+    # the exported numpy policy computes.
+    algo.use_tanh_normal = False
+    algo.lmbda = args.lmbda
+    algo.clip_epsilon = args.clip_epsilon
+    algo.scale_mapping = f"biased_softplus_{args.initial_std}"
+    model = MlpConfig.get_from_yaml()
+    model.num_cells = [int(h) for h in args.hidden.split(",")]
+    critic = MlpConfig.get_from_yaml()
+    critic.num_cells = list(model.num_cells)
+
+    recorder = Recorder(args, run, task_config, eval_kwargs)
+    experiment = Experiment(
+        task=task,
+        algorithm_config=algo,
+        model_config=model,
+        critic_model_config=critic,
+        seed=args.seed,
+        config=cfg,
+        callbacks=[recorder],
+    )
+    t0 = time.perf_counter()
+    experiment.run()
+    wall = time.perf_counter() - t0
+    agent_steps = n_iters * frames_per_batch * args.n_agents
+
+    with open(run / "eval.csv", "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(recorder.eval_rows[0]))
+        w.writeheader()
+        w.writerows(recorder.eval_rows)
+    final = recorder.eval_rows[-1]
+    assert recorder.best is not None
+    best_row = recorder.best[1].info["selected_eval"]
+    law = recorder.law_eval
+    result = {
+        "algorithm": args.algorithm,
+        "agent_steps": agent_steps,
+        "agent_steps_per_s": agent_steps / wall,
+        "wall_time_s": wall,
+        "final_distance": final["final_distance"],
+        "best_final_distance": best_row["final_distance"],
+        "best_agent_steps": best_row["agent_steps"],
+        "law_distance": law["final_distance"],
+        "floor": law["floor"],
+        "excess_ratio_final": (final["final_distance"] - law["floor"])
+        / (law["final_distance"] - law["floor"]),
+        "excess_ratio_best": (best_row["final_distance"] - law["floor"])
+        / (law["final_distance"] - law["floor"]),
+        "eval": {"swarms": args.eval_swarms, "seed": args.eval_seed, **eval_kwargs},
+    }
+    (run / "result.json").write_text(json.dumps(result, indent=2, default=list))
+    if args.export:
+        recorder.best[1].info["result"] = result
+        out = Path(args.export)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        recorder.best[1].save(out)
+    print(json.dumps(result, indent=2, default=list))
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,283 @@
+"""Native TorchRL env: specs, trajectories equal to the Gymnasium VectorEnv, resets,
+bad actions and TorchRL's own machinery (rollout, transforms, collectors, ParallelEnv)."""
+
+import functools
+import subprocess
+import sys
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+
+from torchrl.envs import ParallelEnv, RewardSum, StepCounter, TransformedEnv  # noqa: E402
+from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
+
+import swarm_envs  # noqa: E402, F401  (registers the Gymnasium ids)
+from swarm_envs.torchrl import SwarmTorchEnv, make_env, swarm_fractions  # noqa: E402
+
+SMALL = {"n_agents": 40, "max_steps": 6}
+
+OPTIONS = {
+    "team_distance": {},
+    "team_improvement": {"reward": "improvement"},
+    "difference": {"reward": "difference"},
+    "switching": {"controls": ("diffusion", "switching"), "reward": "difference"},
+    "all_controls_obs": {
+        "controls": ("diffusion", "drift", "switching"),
+        "observations": ("field", "gradient", "state", "time"),
+    },
+    "1d": {"dim": 1, "reward": "difference"},
+    "3d": {"dim": 3, "controls": ("diffusion", "drift")},
+    "normalized": {"reward": "difference", "normalize_actions": True},
+}
+
+
+@pytest.mark.parametrize("name", list(OPTIONS))
+def test_check_env_specs(name):
+    env = make_env(num_envs=3, seed=0, **SMALL, **OPTIONS[name])
+    check_env_specs(env, seed=1)
+    td = env.reset()
+    b, n = 3, SMALL["n_agents"]
+    k, m = env.task.obs_size, env.task.action_size
+    assert td["agents", "observation"].shape == (b, n, k)
+    assert env.full_action_spec["agents", "action"].shape == (b, n, m)
+    assert td["state"].shape == (b, env.task.coverage_metric.target.size + 1)
+    assert td["done"].shape == (b, 1) and td["agents", "done"].shape == (b, n, 1)
+    if OPTIONS[name].get("normalize_actions"):
+        assert torch.all(env.full_action_spec["agents", "action"].space.high == 1)
+
+
+def _gym_and_torch(b, seed, **kw):
+    genv = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, **kw)
+    tenv = make_env(num_envs=b, **kw)
+    obs, _ = genv.reset(seed=seed)
+    tenv.set_seed(seed)
+    td = tenv.reset()
+    return genv, tenv, obs, td
+
+
+@pytest.mark.parametrize("reward", ["distance", "difference"])
+def test_trajectories_equal_gymnasium_vector_env_across_an_episode_end(reward):
+    b, n = 3, 30
+    kw = {
+        "n_agents": n,
+        "max_steps": 4,
+        "controls": ("diffusion", "drift"),
+        "reward": reward,
+    }
+    genv, tenv, obs, td = _gym_and_torch(b, 123, **kw)
+    np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
+    act_rng = np.random.default_rng(7)
+    low, high = genv.single_action_space.low, genv.single_action_space.high
+    steps = 0
+    for _ in range(11):
+        a = act_rng.uniform(low, high, size=(b, *low.shape)).astype(np.float32)
+        td["agents", "action"] = torch.from_numpy(a)
+        out, td = tenv.step_and_maybe_reset(td)
+        obs, rew, term, trunc, infos = genv.step(a)
+        steps += 1
+        nxt = out["next"]
+        np.testing.assert_array_equal(nxt["agents", "observation"].numpy(), obs)
+        if reward == "difference":
+            np.testing.assert_array_equal(
+                nxt["agents", "reward"].numpy()[..., 0], infos["agent_rewards"]
+            )
+        else:
+            r = nxt["agents", "reward"].numpy()[..., 0]
+            np.testing.assert_allclose(
+                r, np.repeat(rew[:, None], n, 1).astype(np.float32)
+            )
+        np.testing.assert_array_equal(nxt["truncated"].numpy()[:, 0], trunc)
+        assert not nxt["terminated"].any() and not term.any()
+        if not trunc.any():
+            np.testing.assert_array_equal(tenv.task.positions, genv.unwrapped.positions)
+        else:
+            # Gymnasium resets on the next step (next-step autoreset, action ignored);
+            # TorchRL has already reset: both draw the same fresh swarms.
+            obs, rew, *_ = genv.step(a)
+            np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
+            np.testing.assert_array_equal(tenv.task.positions, genv.unwrapped.positions)
+    assert steps == 11
+
+
+def test_normalised_actions_match_physical_ones():
+    b = 2
+    kw = {"n_agents": 25, "max_steps": 5, "controls": ("diffusion", "switching")}
+    genv = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, **kw)
+    tenv = make_env(num_envs=b, normalize_actions=True, **kw)
+    genv.reset(seed=3)
+    tenv.set_seed(3)
+    td = tenv.reset()
+    low, high = genv.single_action_space.low, genv.single_action_space.high
+    rng = np.random.default_rng(0)
+    for _ in range(4):
+        u = rng.choice([-1.0, 0.0, 1.0], size=(b, *low.shape)).astype(np.float32)
+        td["agents", "action"] = torch.from_numpy(u)
+        td = step_mdp(tenv.step(td))
+        obs, *_ = genv.step(low + 0.5 * (u + 1.0) * (high - low))
+        np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
+
+
+def test_state_is_fractions_and_clock():
+    env = make_env(num_envs=2, seed=0, n_agents=200, max_steps=10)
+    td = env.rollout(3)
+    state = td["next", "state"][:, -1].numpy()
+    np.testing.assert_allclose(state[:, :-1].sum(-1), 1.0, rtol=1e-6)
+    np.testing.assert_allclose(state[:, -1], 3 / 10)
+    task = env.task
+    q = task.coverage_metric.fractions(task.positions)
+    np.testing.assert_allclose(state[:, :-1], q, rtol=1e-6)
+    np.testing.assert_allclose(swarm_fractions(task), q)
+
+
+def test_partial_reset_resets_only_the_masked_swarms():
+    b = 3
+    env = make_env(num_envs=b, seed=5, n_agents=50, max_steps=20)
+    td = env.rollout(4, break_when_any_done=False)
+    before = env.task.positions
+    # TorchRL's contract: a partial reset keeps the input's entries where not reset.
+    cur = step_mdp(td[:, -1])
+    cur.set("_reset", torch.tensor([[False], [True], [False]]))
+    out = env.reset(cur)
+    after = env.task.positions
+    np.testing.assert_array_equal(after[[0, 2]], before[[0, 2]])
+    assert not np.array_equal(after[1], before[1])
+    np.testing.assert_allclose(out["state"][:, -1].numpy(), [4 / 20, 0.0, 4 / 20])
+    np.testing.assert_array_equal(
+        out["agents", "observation"].numpy(), env.task.observe()
+    )
+    assert not out["done"].any()
+    # A per-agent mask in the group resets the same way.
+    agents_mask = torch.zeros(b, 50, 1, dtype=torch.bool)
+    agents_mask[2] = True
+    out.set(("agents", "_reset"), agents_mask)
+    out = env.reset(out)
+    np.testing.assert_allclose(out["state"][:, -1].numpy(), [4 / 20, 0.0, 0.0])
+    np.testing.assert_array_equal(env.task.positions[:2], after[:2])
+
+
+def _gym_error(actions, b, **kw):
+    genv = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, **kw)
+    genv.reset(seed=0)
+    with pytest.raises(ValueError) as e:
+        genv.step(actions)
+    return str(e.value)
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "shape"])
+def test_bad_actions_raise_the_same_value_error_as_gymnasium(bad):
+    b, n = 2, 20
+    kw = {"n_agents": n, "controls": ("diffusion", "drift")}
+    env = make_env(num_envs=b, seed=0, **kw)
+    td = env.reset()
+    a = np.full((b, n, 3), 0.5, dtype=np.float32)
+    if bad == "shape":
+        a = np.zeros((b, n, 4), dtype=np.float32)
+    else:
+        a[1, 7, 2] = np.nan if bad == "nan" else np.inf
+    before = env.task.positions
+    td.set(("agents", "action"), torch.from_numpy(a))
+    with pytest.raises(ValueError) as e:
+        env.step(td)
+    assert str(e.value) == _gym_error(a, b, **kw)
+    np.testing.assert_array_equal(env.task.positions, before)  # no state change
+    if bad != "shape":
+        assert "agent 7 of swarm 1" in str(e.value) and "drift[1]" in str(e.value)
+
+
+def test_rollout_with_transforms():
+    env = TransformedEnv(
+        make_env(num_envs=2, seed=0, n_agents=30, max_steps=5, reward="difference"),
+        StepCounter(),
+    )
+    env.append_transform(
+        RewardSum(in_keys=[("agents", "reward")], reset_keys=["_reset"])
+    )
+    check_env_specs(env)
+    td = env.rollout(12, break_when_any_done=False)
+    assert td.batch_size == (2, 12)
+    np.testing.assert_array_equal(
+        td["next", "step_count"][0, :, 0].numpy(), [1, 2, 3, 4, 5, 1, 2, 3, 4, 5, 1, 2]
+    )
+    ep = td["next", "agents", "episode_reward"]
+    r = td["next", "agents", "reward"]
+    torch.testing.assert_close(ep[:, 4], r[:, :5].sum(1))
+    torch.testing.assert_close(ep[:, 5], r[:, 5])
+    # break_when_any_done stops at the first truncation.
+    assert env.rollout(50).batch_size == (2, 5)
+
+
+def test_sync_data_collector():
+    from torchrl.collectors import SyncDataCollector
+
+    env = make_env(num_envs=2, seed=0, n_agents=30, max_steps=4)
+    collector = SyncDataCollector(env, None, frames_per_batch=2 * 6, total_frames=24)
+    batches = list(collector)
+    collector.shutdown()
+    assert len(batches) == 2
+    b = batches[0]
+    assert b.batch_size == (2, 6)
+    assert b["next", "agents", "observation"].shape == (2, 6, 30, 1)
+    # Episodes of 4 steps, reset by the collector: done at steps 4 (index 3).
+    assert b["next", "done"][:, 3].all() and not b["next", "done"][:, 4].any()
+    assert b["collector", "traj_ids"][0, 4] != b["collector", "traj_ids"][0, 3]
+
+
+def test_parallel_env():
+    make = functools.partial(make_env, num_envs=2, n_agents=20, max_steps=5)
+    penv = ParallelEnv(2, make)
+    try:
+        penv.set_seed(0)
+        check_env_specs(penv)
+        td = penv.rollout(7, break_when_any_done=False)
+        assert td["next", "agents", "observation"].shape == (2, 2, 7, 20, 1)
+        assert td["next", "done"][:, :, 4].all()
+    finally:
+        penv.close()
+
+
+def test_seeding_is_reproducible_and_seed_dependent():
+    def traj(seed):
+        env = make_env(num_envs=2, n_agents=30, max_steps=8)
+        env.set_seed(seed)
+        return env.rollout(5)["next", "agents", "observation"]
+
+    torch.manual_seed(0)
+    a = traj(1)
+    torch.manual_seed(0)
+    assert torch.equal(a, traj(1))
+    torch.manual_seed(0)
+    assert not torch.equal(a, traj(2))
+
+
+def test_config_and_bad_arguments():
+    env = make_env(2, config={"n_agents": 11, "dim": 1}, max_steps=3)
+    assert isinstance(env, SwarmTorchEnv) and env.task.n_agents == 11
+    assert env.task.dim == 1 and env.task.max_steps == 3
+    with pytest.raises(ValueError, match="unknown task"):
+        make_env(2, task="maze")
+    with pytest.raises(TypeError, match="config"):
+        make_env(2, config=3)
+    with pytest.raises(ValueError, match="reward"):
+        make_env(2, n_agents=10, reward="bogus")
+    with pytest.raises(TypeError):
+        make_env(2, n_agents=10, n_agentz=3)
+
+
+def test_graph_coverage_task():
+    try:
+        from swarm_envs.tasks import GraphCoverageTask  # noqa: F401
+    except ImportError:
+        with pytest.raises(NotImplementedError, match="GraphCoverageTask"):
+            make_env(2, task="graph_coverage")
+        return
+    env = make_env(2, task="graph_coverage", seed=0, reward="difference")
+    check_env_specs(env)
+
+
+def test_import_swarm_envs_needs_no_torch():
+    code = "import sys, swarm_envs; assert 'torch' not in sys.modules, 'torch'"
+    assert subprocess.run([sys.executable, "-c", code]).returncode == 0
