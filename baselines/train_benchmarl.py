@@ -70,8 +70,10 @@ class Args:
     gamma: float = 0.95
     lmbda: float = 0.9
     clip_epsilon: float = 0.2
-    initial_std: float = 0.37
-    """initial std of the Gaussian policy in normalised action units"""
+    std_start: float = 0.37
+    """exploration std (normalised action units) at the start, annealed linearly"""
+    std_end: float = 0.05
+    """... to this at the end; a negative value lets the actor learn its own std"""
     hidden: str = "32,32"
     evals: int = 12
     """evaluations over the run (plus one at the start)"""
@@ -167,6 +169,44 @@ def export_actor(
     )
 
 
+class PinnedStd:
+    """A state-independent exploration std, annealed by the script.
+
+    BenchMARL's actor outputs [loc, scale logits] and maps the logits through
+    ``biased_softplus(std_start)``. The scale rows of the output layer are set to
+    weight 0 and the bias that gives the wanted std, and their gradients are masked,
+    so the optimiser never moves them. Annealing matters: the shipped action is the
+    Gaussian's mean, and under a large noise the mean learns to compensate for it
+    (E[D²] = mean² + σ²), which biases the deterministic policy.
+    """
+
+    MIN_VAL = 0.01  # biased_softplus's default floor
+
+    def __init__(self, experiment: Experiment, m: int, std_start: float) -> None:
+        nets = [n for n in experiment.policy.modules() if isinstance(n, MultiAgentMLP)]
+        params = nets[0].params
+        last = max((k for k in params.keys()), key=int)
+        self.weight, self.bias = params[last, "weight"], params[last, "bias"]
+        self.m = m
+        self.shift = self._inv_softplus(std_start - self.MIN_VAL)
+        mask = torch.ones_like(self.bias)
+        mask[m:] = 0.0
+        self.weight.register_hook(lambda g: g * mask[:, None])
+        self.bias.register_hook(lambda g: g * mask)
+
+    @staticmethod
+    def _inv_softplus(y: float) -> float:
+        return float(y + np.log(-np.expm1(-y)))
+
+    def set(self, std: float) -> None:
+        """Make the policy's std ``std`` for every observation."""
+        if std <= self.MIN_VAL:
+            raise ValueError(f"std must be > {self.MIN_VAL}, got {std}")
+        with torch.no_grad():
+            self.weight[self.m :] = 0.0
+            self.bias[self.m :] = self._inv_softplus(std - self.MIN_VAL) - self.shift
+
+
 # -------------------------------------------------------------- evaluation
 def evaluate(policy: Any, env_kwargs: dict[str, Any], swarms: int, seed: int) -> dict:
     """Final and late (last 20 % of the episode) distance of one episode."""
@@ -209,6 +249,14 @@ class Recorder(Callback):
     def on_setup(self) -> None:
         n_iters = self.experiment.config.get_max_n_iters(self.experiment.on_policy)
         self.total_iters = n_iters
+        # Advantages normalised per minibatch, as SB3's PPO does (BenchMARL: off).
+        for loss in self.experiment.losses.values():
+            loss.normalize_advantage = True
+        self.pinned = None
+        if self.args.std_end > 0:
+            m = int(self.experiment.test_env.base_env.task.act_low.size)
+            self.pinned = PinnedStd(self.experiment, m, self.args.std_start)
+            self.pinned.set(self.args.std_start)
         self.eval_at = set(np.linspace(0, n_iters, self.args.evals + 1).astype(int))
         self.evaluate_now(0)
 
@@ -244,6 +292,9 @@ class Recorder(Callback):
                 for opt in opts.values():
                     for g in opt.param_groups:
                         g["lr"] = lr
+        if self.pinned is not None:  # the std of the next collection
+            frac = min(self.iteration / max(self.total_iters, 1), 1.0)
+            self.pinned.set(a.std_start + (a.std_end - a.std_start) * frac)
         reward = float(batch.get(("next", "agents", "reward")).mean())
         scale = float(batch.get(("agents", "scale")).mean())
         self._append(
@@ -305,7 +356,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     algo.use_tanh_normal = False
     algo.lmbda = args.lmbda
     algo.clip_epsilon = args.clip_epsilon
-    algo.scale_mapping = f"biased_softplus_{args.initial_std}"
+    algo.scale_mapping = f"biased_softplus_{args.std_start}"
     model = MlpConfig.get_from_yaml()
     model.num_cells = [int(h) for h in args.hidden.split(",")]
     critic = MlpConfig.get_from_yaml()

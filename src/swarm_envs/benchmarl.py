@@ -113,6 +113,7 @@ class LogField(Transform):
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The observation bounds after the transform (F's column in [−1, 1])."""
         spec = observation_spec[self.in_keys[0]]
         low, high = spec.space.low.clone(), spec.space.high.clone()
         low[..., self.column], high[..., self.column] = -1.0, 1.0

@@ -221,7 +221,7 @@ class SwarmTorchEnv(EnvBase):
 
     # -------------------------------------------------------------- plumbing
     def _to_torch(self, x: NDArray) -> torch.Tensor:
-        """numpy -> tensor without a copy on the CPU (the device seam)."""
+        """Array -> tensor without a copy on the CPU (the device seam)."""
         t = torch.from_numpy(x)
         return t if self.device == t.device else t.to(self.device)
 
