@@ -16,7 +16,7 @@ from torchrl.envs import ParallelEnv, RewardSum, StepCounter, TransformedEnv  # 
 from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 
 import swarm_envs  # noqa: E402, F401  (registers the Gymnasium ids)
-from swarm_envs.torchrl import SwarmTorchEnv, make_env, swarm_fractions  # noqa: E402
+from swarm_envs.torchrl import SwarmTorchEnv, make_env  # noqa: E402
 
 SMALL = {"n_agents": 40, "max_steps": 6}
 
@@ -130,7 +130,7 @@ def test_state_is_fractions_and_clock():
     task = env.task
     q = task.coverage_metric.fractions(task.positions)
     np.testing.assert_allclose(state[:, :-1], q, rtol=1e-6)
-    np.testing.assert_allclose(swarm_fractions(task), q)
+    np.testing.assert_allclose(task.fractions, q)
 
 
 def test_partial_reset_resets_only_the_masked_swarms():
@@ -261,21 +261,59 @@ def test_config_and_bad_arguments():
         make_env(2, task="maze")
     with pytest.raises(TypeError, match="config"):
         make_env(2, config=3)
+    from swarm_envs.tasks import CoverageConfig
+
+    env = make_env(2, config=CoverageConfig(n_agents=12), max_steps=4)
+    assert env.task.n_agents == 12 and env.task.max_steps == 4
     with pytest.raises(ValueError, match="reward"):
         make_env(2, n_agents=10, reward="bogus")
     with pytest.raises(TypeError):
         make_env(2, n_agents=10, n_agentz=3)
 
 
-def test_graph_coverage_task():
-    try:
-        from swarm_envs.tasks import GraphCoverageTask  # noqa: F401
-    except ImportError:
-        with pytest.raises(NotImplementedError, match="GraphCoverageTask"):
-            make_env(2, task="graph_coverage")
-        return
-    env = make_env(2, task="graph_coverage", seed=0, reward="difference")
+@pytest.mark.parametrize("reward", ["distance", "difference"])
+def test_graph_coverage_task(reward):
+    pytest.importorskip("networkx")
+    env = make_env(3, task="graph_coverage", seed=0, n_agents=60, reward=reward)
     check_env_specs(env)
+    td = env.rollout(4)
+    task = env.task
+    assert td["next", "agents", "observation"].shape == (
+        3,
+        4,
+        task.n_rows,
+        task.obs_size,
+    )
+    assert td["next", "state"].shape == (3, 4, task.fractions.shape[1] + 1)
+    np.testing.assert_allclose(
+        td["next", "state"][:, -1, :-1].sum(-1).numpy(), 1.0, rtol=1e-6
+    )
+
+
+def test_graph_trajectories_equal_gymnasium_vector_env():
+    pytest.importorskip("networkx")
+    b = 2
+    kw = {"n_agents": 50, "max_steps": 5, "reward": "difference"}
+    genv = gym.make_vec("swarm_envs/GraphCoverage-v0", num_envs=b, **kw)
+    tenv = make_env(num_envs=b, task="graph_coverage", **kw)
+    obs, _ = genv.reset(seed=9)
+    tenv.set_seed(9)
+    td = tenv.reset()
+    np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
+    low, high = genv.single_action_space.low, genv.single_action_space.high
+    rng = np.random.default_rng(1)
+    for _ in range(4):
+        a = rng.uniform(low, high, size=(b, *low.shape)).astype(np.float32)
+        td["agents", "action"] = torch.from_numpy(a)
+        out = tenv.step(td)
+        td = step_mdp(out)
+        obs, _, _, _, infos = genv.step(a)
+        np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
+        np.testing.assert_array_equal(tenv.task.positions, genv.unwrapped.positions)
+        np.testing.assert_array_equal(  # float32, as the reward spec says
+            out["next", "agents", "reward"].numpy()[..., 0],
+            infos["agent_rewards"].astype(np.float32),
+        )
 
 
 def test_import_swarm_envs_needs_no_torch():

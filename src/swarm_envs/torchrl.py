@@ -6,7 +6,8 @@ independent swarms of N agents with one call of the task's batched numpy simulat
 ``torch.from_numpy`` (no copy of observations, per-agent rewards or actions on the
 CPU).
 
-Tensordict layout (B swarms, N agents, k observation and m action numbers)::
+Tensordict layout (B swarms, N agents, k observation and m action numbers; N is the
+task's ``n_rows``: the graph task's ``action_mode="node"`` has one row per node)::
 
     "agents":                          batch_size [B, N]
         "observation"  [B, N, k] float32   bounds of the task's observation layout
@@ -14,8 +15,10 @@ Tensordict layout (B swarms, N agents, k observation and m action numbers)::
         "reward"       [B, N, 1] float32   per-agent difference reward, or the team
                                            reward broadcast to every agent
         "done" / "terminated" / "truncated"  [B, N, 1] bool
-    "state"            [B, n_cells + 1] float32   the swarm's fractions on the metric
-                                                  cells and t/T (centralised critics)
+    "state"            [B, n_cells + 1] float32   ``task.global_state()``: the swarm's
+                                                  fractions on the metric cells (or
+                                                  nodes) and t/T, for centralised
+                                                  critics
     "done" / "terminated" / "truncated"  [B, 1] bool
 
 The swarm is never terminated; all its agents are truncated after ``max_steps``.
@@ -26,7 +29,10 @@ Resets follow TorchRL's protocol: ``reset()`` with ``"_reset"`` masks (at the ro
 Randomness: one ``numpy.random.Generator`` per env, made by ``env.set_seed(s)`` exactly
 as Gymnasium seeds its envs (``gymnasium.utils.seeding.np_random(s)``), so for the same
 seed and actions the trajectory equals ``gymnasium.make_vec("swarm_envs/Coverage-v0",
-num_envs=B)`` after ``reset(seed=s)``.
+num_envs=B)`` (or ``GraphCoverage-v0``) after ``reset(seed=s)``.
+
+Bad actions (NaN, inf, a wrong shape) raise the task's ``ValueError``, the same as
+every other face, before any state changes; finite out-of-range actions are clipped.
 
 Devices: the simulator is numpy on the CPU. With ``device="cpu"`` (the default) no
 tensor is copied; another device costs one host↔device copy of the observations,
@@ -50,6 +56,10 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
+from swarm_envs.core.validate import check_choice
+from swarm_envs.tasks.base import Task
+from swarm_envs.tasks.config import TaskConfig
+
 try:
     import torch
     from tensordict import TensorDict, TensorDictBase
@@ -61,60 +71,10 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
         "pip install torch==2.13.0 'swarm-envs[torchrl]'"
     ) from e
 
-__all__ = ["TASKS", "SwarmTorchEnv", "make_env", "swarm_fractions", "task_class"]
+__all__ = ["TASKS", "SwarmTorchEnv", "make_env"]
 
 #: Task names accepted by :func:`make_env`.
 TASKS = ("coverage", "graph_coverage")
-
-
-def task_class(name: str) -> type:
-    """The batched task class for a task name.
-
-    Args:
-        name: One of :data:`TASKS`.
-
-    Returns:
-        The class, called as ``cls(num_envs, **config)``.
-
-    Raises:
-        ValueError: On an unknown name.
-        NotImplementedError: For ``"graph_coverage"`` while this version of the
-            package has no batched graph task (``swarm_envs.tasks.GraphCoverageTask``).
-    """
-    if name == "coverage":
-        try:
-            from swarm_envs.tasks import CoverageTask
-        except ImportError:  # before the task package existed
-            from swarm_envs.envs.coverage import CoverageTask
-        return CoverageTask
-    if name == "graph_coverage":
-        try:
-            from swarm_envs.tasks import GraphCoverageTask
-        except ImportError:
-            raise NotImplementedError(
-                "task='graph_coverage' needs the batched graph task "
-                "swarm_envs.tasks.GraphCoverageTask, which this version of "
-                "swarm_envs does not have yet"
-            ) from None
-        return GraphCoverageTask
-    raise ValueError(f"unknown task {name!r}; known: {list(TASKS)}")
-
-
-def swarm_fractions(task: Any) -> NDArray[np.float64]:
-    """Each swarm's fractions of agents on the task's metric cells (B, n_cells).
-
-    ADAPTER: uses the task's public ``fractions`` where the task has it; otherwise
-    recounts them from the public ``positions`` with the public ``coverage_metric``
-    (the same cells the task's distance uses). Drop the fallback once every task has
-    ``fractions``.
-    """
-    if hasattr(type(task), "fractions") or "fractions" in vars(task):
-        return np.asarray(task.fractions, dtype=np.float64)
-    return np.asarray(task.coverage_metric.fractions(task.positions), dtype=np.float64)
-
-
-def _n_cells(task: Any) -> int:
-    return int(np.asarray(task.coverage_metric.target).size)
 
 
 class SwarmTorchEnv(EnvBase):
@@ -124,7 +84,8 @@ class SwarmTorchEnv(EnvBase):
     layout, resets and seeding.
 
     Args:
-        task: A batched task (e.g. ``CoverageTask``) with B = ``task.n_swarms``.
+        task: A batched task (``CoverageTask``, ``GraphCoverageTask``) with
+            B = ``task.n_swarms``.
         device: Torch device of the tensors (the simulator stays on the CPU).
         normalize_actions: Actions in [−1, 1] per component, mapped affinely onto
             the physical bounds (the convention of the package's RL adapters);
@@ -134,12 +95,17 @@ class SwarmTorchEnv(EnvBase):
     group = "agents"
 
     def __init__(
-        self, task: Any, device: str | torch.device = "cpu", normalize_actions=False
+        self,
+        task: Task,
+        device: str | torch.device = "cpu",
+        normalize_actions: bool = False,
     ) -> None:
         self.task = task
         self.normalize_actions = bool(normalize_actions)
-        b, n = int(task.n_swarms), int(task.n_agents)
+        b, n = int(task.n_swarms), int(task.n_rows)
         super().__init__(device=device, batch_size=torch.Size([b]))
+        #: Rows of the "agents" group: the agents (or the graph's nodes in the
+        #: graph task's node action mode).
         self.n_agents = n
         self.rng, _ = seeding.np_random(None)
         self._make_specs()
@@ -159,7 +125,7 @@ class SwarmTorchEnv(EnvBase):
             a_hi = torch.as_tensor(np.asarray(t.act_high), dtype=f32)
         o_lo = torch.as_tensor(np.asarray(t.obs_low), dtype=f32)
         o_hi = torch.as_tensor(np.asarray(t.obs_high), dtype=f32)
-        n_state = _n_cells(t) + 1
+        n_state = int(t.fractions.shape[-1]) + 1
 
         def flags(shape: tuple[int, ...]) -> Composite:
             return Composite(
@@ -233,9 +199,7 @@ class SwarmTorchEnv(EnvBase):
         """The tensordict of the current state of every swarm."""
         t = self.task
         b, n = self.batch_size[0], self.n_agents
-        state = np.empty((b, _n_cells(t) + 1), dtype=np.float32)
-        state[:, :-1] = swarm_fractions(t)
-        state[:, -1] = t.clock
+        state = t.global_state()
         trunc = self._to_torch(np.asarray(t.truncated, dtype=bool).reshape(b, 1))
         term = torch.zeros_like(trunc)
         agents: dict[str, torch.Tensor] = {
@@ -321,8 +285,8 @@ def make_env(
         num_envs: B, the number of independent swarms (the env's batch size).
         task: One of :data:`TASKS`.
         device: Torch device of the tensors (see the module docstring).
-        config: A task config (anything with ``to_dict()``, e.g. a
-            ``CoverageConfig``) or a mapping; keywords override it.
+        config: A task config (``CoverageConfig``, ``GraphCoverageConfig``) or a
+            mapping of its fields; keywords override it.
         normalize_actions: Actions in [−1, 1] (see :class:`SwarmTorchEnv`).
         seed: Seed of the env's generator (``env.set_seed`` later reseeds it).
         **kwargs: The task's keywords (``n_agents``, ``field``, ``dim``,
@@ -332,23 +296,18 @@ def make_env(
         The env, not yet reset.
 
     Raises:
-        ValueError: On an unknown task or a bad task keyword (from the task).
+        ValueError: On an unknown task or a bad task value (from the task).
+        TypeError: On a misspelt keyword or a config of the wrong kind.
     """
-    cls = task_class(task)
-    if config is None:
-        kw: dict[str, Any] = {}
-    elif isinstance(config, Mapping):
-        kw = dict(config)
-    elif hasattr(config, "to_dict"):
-        kw = dict(config.to_dict())
-    else:
+    from swarm_envs.tasks import make_task
+
+    check_choice("task", task, TASKS)
+    if config is not None and not isinstance(config, Mapping | TaskConfig):
         raise TypeError(
             f"config must be a task config or a mapping, got {type(config).__name__}"
         )
-    kw.update(kwargs)
-    env = SwarmTorchEnv(
-        cls(num_envs, **kw), device=device, normalize_actions=normalize_actions
-    )
+    swarms = make_task(task, num_envs, config=config, **kwargs)
+    env = SwarmTorchEnv(swarms, device=device, normalize_actions=normalize_actions)
     if seed is not None:
         env.set_seed(seed)
     return env
