@@ -210,11 +210,14 @@ def test_rollout_with_transforms():
     assert env.rollout(50).batch_size == (2, 5)
 
 
-def test_sync_data_collector():
-    from torchrl.collectors import SyncDataCollector
+def test_collector():
+    try:  # torchrl >= 0.11 (SyncDataCollector, its old name, is gone in 0.13)
+        from torchrl.collectors import Collector
+    except ImportError:  # pragma: no cover
+        from torchrl.collectors import SyncDataCollector as Collector
 
     env = make_env(num_envs=2, seed=0, n_agents=30, max_steps=4)
-    collector = SyncDataCollector(env, None, frames_per_batch=2 * 6, total_frames=24)
+    collector = Collector(env, None, frames_per_batch=2 * 6, total_frames=24)
     batches = list(collector)
     collector.shutdown()
     assert len(batches) == 2
