@@ -309,16 +309,11 @@ class Recorder(Callback):
             )
 
 
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    """Train, evaluate, export; return the summary written to ``result.json``."""
-    args = parse_args(argv)
+def make_experiment(args: Args, run: Path) -> tuple[Experiment, Recorder]:
+    """The BenchMARL experiment of ``args`` and its recorder (nothing trained yet)."""
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    run = Path(args.run_dir) / (
-        args.run_name or f"benchmarl_{args.algorithm}_s{args.seed}"
-    )
     (run / "benchmarl").mkdir(parents=True, exist_ok=True)
-
     task = SwarmTask.COVERAGE.get_from_yaml()
     task.config.update(n_agents=args.n_agents, max_steps=args.max_steps)
     task_config = dict(task.config)
@@ -372,10 +367,22 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         config=cfg,
         callbacks=[recorder],
     )
+    return experiment, recorder
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    """Train, evaluate, export; return the summary written to ``result.json``."""
+    args = parse_args(argv)
+    run = Path(args.run_dir) / (
+        args.run_name or f"benchmarl_{args.algorithm}_s{args.seed}"
+    )
+    experiment, recorder = make_experiment(args, run)
     t0 = time.perf_counter()
     experiment.run()
     wall = time.perf_counter() - t0
-    agent_steps = n_iters * frames_per_batch * args.n_agents
+    agent_steps = (
+        recorder.iteration * args.n_swarms * args.rollout_steps * args.n_agents
+    )
 
     with open(run / "eval.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(recorder.eval_rows[0]))
@@ -399,7 +406,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         / (law["final_distance"] - law["floor"]),
         "excess_ratio_best": (best_row["final_distance"] - law["floor"])
         / (law["final_distance"] - law["floor"]),
-        "eval": {"swarms": args.eval_swarms, "seed": args.eval_seed, **eval_kwargs},
+        "eval": {
+            "swarms": args.eval_swarms,
+            "seed": args.eval_seed,
+            **recorder.eval_kwargs,
+        },
     }
     (run / "result.json").write_text(json.dumps(result, indent=2, default=list))
     if args.export:

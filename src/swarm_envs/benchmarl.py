@@ -113,13 +113,25 @@ class LogField(Transform):
         return self._call(tensordict_reset)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        """The observation bounds after the transform (F's column in [−1, 1])."""
+        """The observation bounds after the transform.
+
+        F's column gets the transform of F's bounds, computed in float32 like the
+        data (rounding is monotone, so transformed observations stay inside); ∇F/F
+        gets ±max|∇F| / min F, one float32 step wider.
+        """
         spec = observation_spec[self.in_keys[0]]
         low, high = spec.space.low.clone(), spec.space.high.clone()
-        low[..., self.column], high[..., self.column] = -1.0, 1.0
+        c = self.column
+        low[..., c] = (
+            torch.log(spec.space.low[..., c]) - self.centre
+        ) / self.half_width
+        high[..., c] = (
+            torch.log(spec.space.high[..., c]) - self.centre
+        ) / self.half_width
         if self.gradient is not None:
-            f_lo = spec.space.low[..., self.column].unsqueeze(-1)
+            f_lo = spec.space.low[..., c].unsqueeze(-1)
             bound = spec.space.high[..., self.gradient].abs() / f_lo
+            bound = torch.nextafter(bound, torch.full_like(bound, torch.inf))
             low[..., self.gradient], high[..., self.gradient] = -bound, bound
         spec.space.low, spec.space.high = low, high
         return observation_spec
