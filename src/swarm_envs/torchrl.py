@@ -21,7 +21,8 @@ task's ``n_rows``: the graph task's ``action_mode="node"`` has one row per node)
                                                   critics
     "done" / "terminated" / "truncated"  [B, 1] bool
 
-The swarm is never terminated; all its agents are truncated after ``max_steps``.
+Done flags come from the task (``truncated``, ``terminated``): a coverage swarm is
+never terminated, and all its agents are truncated after ``max_steps``.
 Resets follow TorchRL's protocol: ``reset()`` with ``"_reset"`` masks (at the root
 [B, 1] or in ``"agents"`` [B, N, 1]) resets only those swarms, so collectors and
 ``env.rollout(break_when_any_done=False)`` continue the other swarms.
@@ -201,10 +202,11 @@ class SwarmTorchEnv(EnvBase):
         b, n = self.batch_size[0], self.n_agents
         state = t.global_state()
         trunc = self._to_torch(np.asarray(t.truncated, dtype=bool).reshape(b, 1))
-        term = torch.zeros_like(trunc)
+        term = self._to_torch(np.asarray(t.terminated, dtype=bool).reshape(b, 1))
+        done = trunc | term
         agents: dict[str, torch.Tensor] = {
             "observation": self._to_torch(t.observe()),
-            "done": trunc.unsqueeze(1).expand(b, n, 1).clone(),
+            "done": done.unsqueeze(1).expand(b, n, 1).clone(),
             "terminated": term.unsqueeze(1).expand(b, n, 1).clone(),
             "truncated": trunc.unsqueeze(1).expand(b, n, 1).clone(),
         }
@@ -219,7 +221,7 @@ class SwarmTorchEnv(EnvBase):
             {
                 self.group: TensorDict(agents, batch_size=(b, n), device=self.device),
                 "state": self._to_torch(state),
-                "done": trunc.clone(),
+                "done": done,
                 "terminated": term,
                 "truncated": trunc,
             },
