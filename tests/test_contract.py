@@ -549,3 +549,16 @@ def test_shipped_policy_records_are_valid_configs():
         cfg = pol.config
         env = gym.make("swarm_envs/Coverage-v0", config=cfg.replace(n_agents=20))
         assert pol.for_env(env) is not None
+
+
+def test_load_policy_takes_a_path_too(tmp_path):
+    from swarm_envs.policies import available_policies, load_policy
+
+    pol = load_policy(available_policies()[0])
+    path = tmp_path / "p.npz"
+    pol.save(path)
+    again = load_policy(str(path))
+    obs = np.linspace(0.02, 0.3, pol.obs_size * 5).reshape(5, pol.obs_size)
+    np.testing.assert_array_equal(again(obs), pol(obs))
+    with pytest.raises(ValueError, match="no policy file"):
+        load_policy(tmp_path / "missing.npz")

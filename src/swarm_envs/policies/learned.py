@@ -308,15 +308,24 @@ def available_policies() -> list[str]:
     return sorted(p.stem for p in d.glob("*.npz")) if d.is_dir() else []
 
 
-def load_policy(name: str) -> MLPPolicy:
-    """A shipped learned policy by name (see :func:`available_policies`).
+def load_policy(name: str | Path) -> MLPPolicy:
+    """A learned policy: a shipped one by name, or any exported ``.npz`` by path.
 
-    The result has the analytic laws' interface (``policy(obs)``, ``.act``,
-    ``.for_env``) and an ``env_kwargs`` dict of the settings it was trained for.
+    Shipped names are listed by :func:`available_policies`; a path (``str`` ending
+    in ``.npz`` or a ``Path``) loads a policy exported by the SB3, BenchMARL or
+    RLlib training scripts. The result has the analytic laws' interface
+    (``policy(obs)``, ``.act``, ``.for_env``) and an ``env_kwargs`` dict of the
+    settings it was trained for.
 
     Raises:
-        ValueError: Unknown name; the message lists the known ones.
+        ValueError: Unknown name (the message lists the known ones), or a path that
+            does not exist.
     """
+    if isinstance(name, Path) or str(name).endswith(".npz"):
+        path = Path(name)
+        if not path.is_file():
+            raise ValueError(f"no policy file {str(path)!r}")
+        return MLPPolicy.load(path)
     known = available_policies()
     if name not in known:
         raise ValueError(f"unknown learned policy {name!r}; known: {known}")
