@@ -59,13 +59,16 @@ def test_pettingzoo_render_test():
 
 @pytest.mark.parametrize("action_mode", ["agent", "node"])
 def test_gymnasium_check_env_warnings_as_errors(action_mode):
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        env = gym.make(
-            ENV_ID, render_mode="rgb_array", action_mode=action_mode, **SMALL
-        )
-        check_env(env.unwrapped)
-        env.close()
+    for env_id in (ENV_ID, ENV_ID.replace("-v0", "-v1")):
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")
+            # Gymnasium's notice that a newer version of the id exists (v1).
+            warnings.filterwarnings("ignore", message=".*is out of date.*")
+            env = gym.make(
+                env_id, render_mode="rgb_array", action_mode=action_mode, **SMALL
+            )
+            check_env(env.unwrapped)
+            env.close()
 
 
 def test_sb3_check_env():
@@ -78,6 +81,8 @@ def test_sb3_check_env():
     # [0, r_max] action box; the agent-slot adapter presents a flat, normalised face.
     for w in caught:
         msg = str(w.message)
+        if "is out of date" in msg:  # Gymnasium: a newer version (v1) of the id exists
+            continue
         assert "unconventional shape" in msg or "symmetric and normalized" in msg, msg
 
 

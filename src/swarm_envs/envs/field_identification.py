@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike, NDArray
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.swarm import Swarm
+from swarm_envs.core.validate import check_float, check_int
 from swarm_envs.estimation.data import (
     CountRecord,
     LawTable,
@@ -26,22 +27,6 @@ from swarm_envs.estimation.data import (
 from swarm_envs.estimation.identification import IDENTIFICATION_INITS, law_step
 
 __all__ = ["FieldIdentificationEnv"]
-
-
-def _positive(name: str, value: Any) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be > 0 and finite, got {value!r}")
-    return v
-
-
-def _count(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
 
 
 class FieldIdentificationEnv(gym.Env):
@@ -129,18 +114,18 @@ class FieldIdentificationEnv(gym.Env):
         self.field: ScalarField = as_field(field, dim=dim)
         self.domain = self.field.domain
         self.cells = ObservedCells(self.domain, observed, cell_width)
-        self.n_agents = _count("n_agents", n_agents)
-        self.t_end = _positive("t_end", t_end)
-        self.dt = _positive("dt", dt)
-        self.n_snapshots = _count("n_snapshots", n_snapshots)
+        self.n_agents = check_int("n_agents", n_agents)
+        self.t_end = check_float("t_end", t_end)
+        self.dt = check_float("dt", dt)
+        self.n_snapshots = check_int("n_snapshots", n_snapshots)
         self.times = snapshot_times(0.0, self.t_end, self.n_snapshots)
         if init not in IDENTIFICATION_INITS:
             raise ValueError(
                 f"init must be one of {IDENTIFICATION_INITS}, got {init!r}"
             )
         self.init = init
-        self.init_std = _positive("init_std", init_std)
-        self.law_gain = None if law_gain is None else _positive("law_gain", law_gain)
+        self.init_std = check_float("init_std", init_std)
+        self.law_gain = None if law_gain is None else check_float("law_gain", law_gain)
         self.grid = CellGrid(self.domain, grid)
         self.target = self.field.cell_masses(self.grid).copy()
         self.target.setflags(write=False)

@@ -7,6 +7,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
+from swarm_envs.core.validate import check_float
+
 
 def check_dt(dt: float) -> None:
     """Raise unless ``dt`` is a positive finite number."""
@@ -18,13 +20,7 @@ def check_dt(dt: float) -> None:
 
 def positive_scalar(name: str, value: Any) -> float:
     """``value`` as a float > 0, or a ValueError naming ``name``."""
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number > 0, got {value!r}") from None
-    if not (np.isfinite(v) and v > 0):
-        raise ValueError(f"{name} must be > 0 and finite, got {value!r}")
-    return v
+    return check_float(name, value)
 
 
 def rate_array(values: ArrayLike, shape: tuple[int, ...], name: str, check: bool):
