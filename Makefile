@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint format clean
+.PHONY: install demo test test-fast bench lint format clean install-rllib test-rllib bench-rllib
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -38,12 +38,34 @@ bench: install
 	@for f in benchmarks/bench_*.py; do [ "$$f" = benchmarks/bench_core.py ] || $(PY) $$f; done
 
 lint: install
-	$(VENV)/bin/ruff format --check src tests benchmarks baselines
-	$(VENV)/bin/ruff check src tests benchmarks baselines
+	$(VENV)/bin/ruff format --check src tests tests_rllib benchmarks baselines
+	$(VENV)/bin/ruff check src tests tests_rllib benchmarks baselines
 
 format: install
-	$(VENV)/bin/ruff format src tests benchmarks baselines
-	$(VENV)/bin/ruff check --fix src tests benchmarks baselines
+	$(VENV)/bin/ruff format src tests tests_rllib benchmarks baselines
+	$(VENV)/bin/ruff check --fix src tests tests_rllib benchmarks baselines
+
+# RLlib in a second venv: ray[rllib] pins an older gymnasium than the main install
+# (ray 2.61: gymnasium 1.2.2). Its tests live in tests_rllib/, which the main venv's
+# pytest does not collect. Install measured at 93 s on the loaded 2-core machine.
+RLLIB_VENV  := .venv-rllib
+RLLIB_PY    := $(RLLIB_VENV)/bin/python
+RLLIB_STAMP := $(RLLIB_VENV)/.installed
+
+$(RLLIB_STAMP): pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	$(RLLIB_PY) -m pip install -q --upgrade pip
+	$(RLLIB_PY) -m pip install -q torch==2.13.0
+	$(RLLIB_PY) -m pip install -q -e ".[rllib]" "pytest>=7"
+	touch $(RLLIB_STAMP)
+
+install-rllib: $(RLLIB_STAMP)
+
+test-rllib: install-rllib
+	$(TEST_ENV) $(RLLIB_PY) -m pytest -q tests_rllib -p no:cacheprovider --durations=5
+
+bench-rllib: install-rllib
+	$(RLLIB_PY) benchmarks/bench_rllib.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache runs
+	rm -rf $(VENV) $(RLLIB_VENV) build *.egg-info src/*.egg-info .pytest_cache runs

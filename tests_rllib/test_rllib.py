@@ -1,0 +1,178 @@
+"""RLlib on the coverage task: env checks, the env runner, export, training end to end."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from ray.rllib.algorithms.ppo import PPOConfig
+from ray.rllib.env.single_agent_env_runner import SingleAgentEnvRunner
+from ray.rllib.utils.pre_checks.env import check_multiagent_environments
+from ray.tune.registry import ENV_CREATOR, _global_registry
+
+import swarm_envs.rllib as sr
+from swarm_envs.policies import MLPPolicy
+
+ROOT = Path(__file__).resolve().parents[1]
+KW = dict(n_agents=100, controls=["diffusion"], max_steps=5)
+
+
+def test_register_names_both_creators():
+    names = sr.register()
+    assert names == (sr.AGENT_SLOT_ENV, sr.MULTI_AGENT_ENV)
+    for name in names:
+        assert _global_registry.contains(ENV_CREATOR, name)
+
+
+def test_multi_agent_env_passes_rllib_check():
+    sr.register()
+    env = _global_registry.get(ENV_CREATOR, sr.MULTI_AGENT_ENV)(
+        {"n_agents": 20, "reward": "difference"}
+    )
+    check_multiagent_environments(env)
+    obs, _ = env.reset(seed=0)
+    assert len(obs) == 20
+
+
+def test_agent_slot_env_through_rllib_env_runner():
+    """RLlib's SingleAgentEnvRunner builds the env by name and samples it."""
+    config = sr.agent_slot_config(PPOConfig(), n_swarms=2, **KW)
+    config.env_runners(rollout_fragment_length=3)
+    runner = SingleAgentEnvRunner(config=config)
+    assert runner.num_envs == 200
+    env = runner.env.unwrapped
+    assert isinstance(env, sr.AgentSlotVectorEnv) and env.n_swarms == 2
+    episodes = runner.sample(num_timesteps=200 * 7, random_actions=False)
+    assert sum(len(e) for e in episodes) == 200 * 7
+    done = [e for e in episodes if e.is_done]
+    # every slot's episode ends at max_steps = 5 by truncation, never terminated
+    assert len(done) == 200 and all(e.is_truncated and len(e) == 5 for e in done)
+    space = runner.env.single_observation_space
+    for e in episodes[:20]:
+        assert all(space.contains(o) for o in e.get_observations())
+    runner.stop()
+
+
+def test_agent_slot_rewards_are_difference_rewards():
+    config = sr.agent_slot_config(PPOConfig(), n_swarms=1, **KW)
+    runner = SingleAgentEnvRunner(config=config)
+    eps = runner.sample(num_timesteps=100, random_actions=True)
+    env = runner.env.unwrapped
+    # the last step's rewards, slot by slot, are the task's per-agent rewards
+    last = np.array([e.get_rewards(-1) for e in sorted(eps, key=lambda e: e.id_)])
+    assert last.shape == (100,)
+    got = np.sort(last)
+    np.testing.assert_allclose(
+        got, np.sort(env.task.agent_rewards().ravel()), atol=1e-6
+    )
+    runner.stop()
+
+
+def _tiny_algo(features="log", normalize=True, controls=("diffusion", "switching")):
+    config = PPOConfig().framework("torch").debugging(seed=0)
+    sr.agent_slot_config(
+        config,
+        n_swarms=1,
+        features=features,
+        normalize_obs=normalize,
+        n_agents=100,
+        controls=list(controls),
+        max_steps=8,
+    )
+    config.env_runners(num_env_runners=0, rollout_fragment_length=4)
+    config.training(train_batch_size_per_learner=400, minibatch_size=200, num_epochs=1)
+    config.rl_module(model_config={"fcnet_hiddens": [8, 8], "vf_share_layers": False})
+    return config.build_algo()
+
+
+@pytest.mark.parametrize("free_log_std", [False, True])
+def test_exported_policy_matches_rllib_module(ray_session, tmp_path, free_log_std):
+    algo = _tiny_algo()
+    if free_log_std:  # the layout train_rllib.py uses
+        algo.stop()
+        config = algo.config.copy(copy_frozen=False)
+        config.rl_module(
+            model_config={
+                "fcnet_hiddens": [8, 8],
+                "vf_share_layers": False,
+                "free_log_std": True,
+            }
+        )
+        algo = config.build_algo()
+    algo.train()  # weights moved away from their initialisation
+    module = algo.get_module()
+    env = sr.make_agent_slot_env({**algo.config.env_config, "num_envs": 100})
+    base = env.unwrapped
+    policy = sr.policy_from_module(module, base, features="log", normalize_obs=True)
+    policy.save(tmp_path / "p.npz")
+    loaded = MLPPolicy.load(tmp_path / "p.npz")
+    rng = np.random.default_rng(0)
+    # observations from the env itself, over the whole field range
+    env.reset(seed=1)
+    raw = base.task.observe().reshape(100, -1)
+    lo, hi = base.single_observation_space.low, base.single_observation_space.high
+    raw = np.concatenate([raw, rng.uniform(lo, hi, (400, lo.size)).astype(np.float32)])
+    learner_obs = env.func(raw)
+    with torch.no_grad():
+        out = module.forward_inference({"obs": torch.from_numpy(learner_obs)})
+    mean = out["action_dist_inputs"].numpy()[:, :2]
+    # RLlib's deterministic action for a Box(-1, 1) space: the mean, clipped
+    expected = base.physical_actions(np.clip(mean, -1, 1))
+    np.testing.assert_allclose(loaded(raw), expected, atol=1e-5)
+    np.testing.assert_allclose(
+        loaded.normalized_action(raw), np.clip(mean, -1, 1), atol=1e-5
+    )
+    # and the env runner's own deterministic actions on its own observations
+    eps = algo.env_runner.sample(num_timesteps=100, explore=False, force_reset=True)
+    z = np.concatenate([e.get_observations()[:1] for e in eps]).astype(np.float64)
+    acts = np.concatenate([e.get_actions()[:1] for e in eps])
+    raw_seen = np.exp(policy.obs_mean + policy.obs_std * z)  # inverse of the log map
+    np.testing.assert_allclose(
+        loaded.normalized_action(raw_seen), np.clip(acts, -1, 1), atol=1e-5
+    )
+    algo.stop()
+
+
+@pytest.mark.slow
+def test_train_rllib_end_to_end(tmp_path):
+    cmd = [
+        sys.executable,
+        str(ROOT / "baselines" / "train_rllib.py"),
+        "--setting",
+        "diffusion_field",
+        "--num-env-runners",
+        "1",
+        "--agent-steps",
+        "3000",
+        "--n-agents",
+        "100",
+        "--n-swarms",
+        "1",
+        "--max-steps",
+        "20",
+        "--eval-swarms",
+        "2",
+        "--out",
+        str(tmp_path),
+    ]
+    out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr[-3000:]
+    (run,) = tmp_path.iterdir()
+    result = json.loads((run / "result.json").read_text())
+    for key in (
+        "agent_steps_per_s",
+        "wall_time_s",
+        "final_distance",
+        "law_distance",
+        "floor",
+    ):
+        assert np.isfinite(result[key]), key
+    assert result["agent_steps"] >= 3000 and result["agent_steps_per_s"] > 0
+    assert 0 < result["floor"] < result["law_distance"]
+    curve = (run / "curve.csv").read_text().splitlines()
+    assert curve[0].startswith("agent_steps,") and len(curve) >= 2
+    policy = MLPPolicy.load(run / "policy.npz")
+    assert policy.controls == ("diffusion",) and policy.features == "log"
