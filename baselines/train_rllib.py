@@ -156,7 +156,10 @@ def apply_to_modules(algo: Any, fn: Any) -> None:
 
 
 def set_log_std(value: float):
+    """Exploration noise set by the schedule only: frozen, the same on every copy."""
+
     def fn(module: Any) -> None:
+        module.pi.log_std.requires_grad_(False)
         with torch.no_grad():
             module.pi.log_std.fill_(value)
 
@@ -268,6 +271,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             ),
             "final_distance": np.nan,
         }
+        learner = result.get("learners", {}).get(MODULE_ID, {})
+        for key in ("curr_lr", "policy_loss", "vf_explained_var", "entropy"):
+            row[key] = float(learner.get(key, np.nan))
         if steps >= next_eval or steps >= budget:
             next_eval += every
             row["final_distance"] = evaluate()

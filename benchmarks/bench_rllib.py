@@ -160,38 +160,44 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=32, help="steps per sample call")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--iters", type=int, default=2, help="timed PPO iterations")
+    ap.add_argument("--only", choices=["paths", "runners"], help="one part only")
     ap.add_argument("--out", default="results/bench_rllib.json")
     args = ap.parse_args()
     ray.init(num_cpus=max(2, os.cpu_count() or 1), include_dashboard=False)
-    res = {
-        "cpus": os.cpu_count(),
-        "ray": ray.__version__,
-        "paths": bench_paths(args.n_agents, args.steps, args.repeats),
-        "runners": bench_runners(
+    res: dict[str, Any] = {"cpus": os.cpu_count(), "ray": ray.__version__}
+    if args.only != "runners":
+        res["paths"] = bench_paths(args.n_agents, args.steps, args.repeats)
+    if args.only != "paths":
+        res["runners"] = bench_runners(
             args.n_agents, args.n_swarms, args.steps, args.repeats, args.iters
-        ),
-    }
+        )
     ray.shutdown()
-    p, r = res["paths"], res["runners"]
-    print(
-        f"N = {args.n_agents}, {os.cpu_count()} CPUs, agent-steps/s (best of {args.repeats})"
-    )
-    print(f"  agent-slot path   {p['agent_slot_steps_per_s']:>10,.0f}")
-    print(f"  multi-agent path  {p['multi_agent_steps_per_s']:>10,.0f}")
-    print(f"  speed-up          {p['speedup']:>10.2f}x")
-    print(f"  bare task step    {p['env_only_steps_per_s']:>10,.0f}")
-    print(
-        f"  sampling, 1 / 2 env runners  {r['sample_steps_per_s_1']:>9,.0f} / "
-        f"{r['sample_steps_per_s_2']:,.0f}  ({r['sample_scaling']:.2f}x)"
-    )
-    print(
-        f"  training, 1 / 2 env runners  {r['train_steps_per_s_1']:>9,.0f} / "
-        f"{r['train_steps_per_s_2']:,.0f}  ({r['train_scaling']:.2f}x)"
-    )
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(res, indent=2))
+    report(res, args.n_agents, args.repeats)
     print(f"wrote {out}")
+
+
+def report(res: dict[str, Any], n_agents: int, repeats: int) -> None:
+    """Print the figures."""
+    print(f"N = {n_agents}, {os.cpu_count()} CPUs, agent-steps/s (best of {repeats})")
+    if "paths" in res:
+        p = res["paths"]
+        print(f"  agent-slot path   {p['agent_slot_steps_per_s']:>10,.0f}")
+        print(f"  multi-agent path  {p['multi_agent_steps_per_s']:>10,.0f}")
+        print(f"  speed-up          {p['speedup']:>10.2f}x")
+        print(f"  bare task step    {p['env_only_steps_per_s']:>10,.0f}")
+    if "runners" in res:
+        r = res["runners"]
+        print(
+            f"  sampling, 1 / 2 env runners  {r['sample_steps_per_s_1']:>9,.0f} / "
+            f"{r['sample_steps_per_s_2']:,.0f}  ({r['sample_scaling']:.2f}x)"
+        )
+        print(
+            f"  training, 1 / 2 env runners  {r['train_steps_per_s_1']:>9,.0f} / "
+            f"{r['train_steps_per_s_2']:,.0f}  ({r['train_scaling']:.2f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -207,7 +207,8 @@ def agent_slot_config(
     """Point an RLlib ``AlgorithmConfig`` at the agent-slot env of B swarms.
 
     Registers the envs, checks the keywords by building the env once, and sets
-    ``environment(AGENT_SLOT_ENV, env_config=...)`` and ``env_runners(
+    ``environment(AGENT_SLOT_ENV, env_config=..., normalize_actions=False,
+    clip_actions=False)`` (the env clips its [−1, 1] actions itself) and ``env_runners(
     num_envs_per_env_runner=B·N, gym_env_vectorize_mode="vector_entry_point")``:
     each env runner steps B swarms of N agents as B·N slots.
 
@@ -228,7 +229,15 @@ def agent_slot_config(
     env_config = {**env_kwargs, "features": features, "normalize_obs": normalize_obs}
     probe = AgentSlotVectorEnv(n_swarms, **env_kwargs)
     feature_map(probe, features, normalize_obs)  # validates features
-    config.environment(AGENT_SLOT_ENV, env_config=env_config)
+    # The env takes [-1, 1] actions and clips them itself, so RLlib's per-slot
+    # unsquash/clip connector (a deepcopy and a tree map per slot and step: a third
+    # of the sampling time at N = 3000) is switched off; the env sees the same values.
+    config.environment(
+        AGENT_SLOT_ENV,
+        env_config=env_config,
+        normalize_actions=False,
+        clip_actions=False,
+    )
     config.env_runners(
         num_envs_per_env_runner=probe.num_envs,
         gym_env_vectorize_mode="vector_entry_point",
@@ -281,7 +290,7 @@ def policy_from_module(
     the policy head; with a state-dependent log std the head's first m outputs
     are the Gaussian mean) and folds in the observation map of
     :func:`feature_map`. The result reproduces the module's deterministic action
-    (its mean, clipped to [−1, 1] as RLlib's action normalisation does) mapped
+    (its mean, clipped to [−1, 1] as the env does) mapped
     onto the env's physical bounds; ``MLPPolicy.save`` writes the ``.npz`` that
     ``swarm-envs benchmark`` and ``MLPPolicy.load`` read.
 
