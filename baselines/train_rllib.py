@@ -272,7 +272,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             "final_distance": np.nan,
         }
         learner = result.get("learners", {}).get(MODULE_ID, {})
-        for key in ("curr_lr", "policy_loss", "vf_explained_var", "entropy"):
+        lrs = [v for k, v in learner.items() if "learning_rate" in k]
+        row["learning_rate"] = float(lrs[0]) if lrs else np.nan
+        for key in ("policy_loss", "vf_explained_var", "entropy"):
             row[key] = float(learner.get(key, np.nan))
         if steps >= next_eval or steps >= budget:
             next_eval += every
