@@ -155,6 +155,21 @@ def apply_to_modules(algo: Any, fn: Any) -> None:
     )
 
 
+def sb3_init(module: Any) -> None:
+    """SB3's initialisation: orthogonal weights (gain √2 hidden, 0.01 policy head,
+    1 value head), zero biases (RLlib's catalog does not expose the heads' init)."""
+    parts = [(module.encoder, np.sqrt(2)), (module.pi, 0.01), (module.vf, 1.0)]
+    for part, gain in parts:
+        linears = [m for m in part.modules() if isinstance(m, torch.nn.Linear)]
+        for i, layer in enumerate(linears):
+            head = part is not module.encoder and i == len(linears) - 1
+            with torch.no_grad():
+                torch.nn.init.orthogonal_(
+                    layer.weight, gain=gain if head else np.sqrt(2)
+                )
+                layer.bias.zero_()
+
+
 def set_log_std(value: float):
     """Exploration noise set by the schedule only: frozen, the same on every copy."""
 
@@ -216,6 +231,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     config = ppo_config(hp, env_kwargs, args, n_swarms)
     algo = config.build_algo()
     probe = sr.AgentSlotVectorEnv(n_swarms, **env_kwargs)  # layout and bounds
+    algo.learner_group.foreach_learner(
+        lambda learner: sb3_init(learner.module[MODULE_ID])
+    )
+    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group)
     if hp.get("action_bias_init"):
         cols = action_columns(list(probe.controls), probe.dim)
         bias = {cols[k]: float(v) for k, v in hp["action_bias_init"].items()}
