@@ -24,7 +24,11 @@ def register_envs() -> None:
     }
     for env_id, kw in specs.items():
         if env_id not in registry:
-            register(id=env_id, **kw)
+            register(
+                id=env_id,
+                entry_point=kw["entry_point"],
+                vector_entry_point=kw.get("vector_entry_point"),
+            )
     _register_pettingzoo()
 
 

@@ -60,6 +60,10 @@ class ScalarField:
         1.5
     """
 
+    #: A preset's recipe (factory name, box low, box high, keywords), set by the
+    #: preset factories so that pickling rebuilds the field; absent otherwise.
+    _preset_spec: tuple[str, list[float], list[float], dict[str, Any]]
+
     def __init__(
         self,
         domain: Box,

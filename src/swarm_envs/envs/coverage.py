@@ -8,7 +8,7 @@ face is :mod:`swarm_envs.envs.coverage_parallel`; the SB3 face
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 from swarm_envs.envs.gym_env import TaskEnv
 from swarm_envs.envs.vector_env import TaskVectorEnv
@@ -113,7 +113,7 @@ class CoverageEnv(TaskEnv):
 
     task_class = CoverageTask
     task: CoverageTask
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
     }

@@ -12,7 +12,7 @@ ended.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -40,8 +40,9 @@ def check_render_mode(render_mode: str | None, modes: Sequence[str]) -> str | No
 class TaskFace:
     """Mixin of every face: the task, its attributes, the reset/episode guards."""
 
-    #: The task class this face builds (set by each concrete face).
-    task_class: ClassVar[type[Task]]
+    #: The batched task class this face builds (set by each concrete face), called
+    #: as ``task_class(n_swarms, config=config, **kw)``.
+    task_class: ClassVar[Callable[..., Task]]
     #: Whether the face carries the swarm axis (VectorEnv, AgentVecEnv).
     _batched: ClassVar[bool] = False
 

@@ -9,7 +9,7 @@ reference estimators are ``swarm_envs.estimation.observer_policy(env, method=...
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -150,7 +150,7 @@ class FieldEstimationEnv(gym.Env):
     * v0: initial version (`config=` since 0.2, same dynamics).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         "render_modes": list(RENDER_MODES),
         "render_fps": 10,
     }

@@ -152,7 +152,7 @@ class GraphCoverageEnv(TaskEnv):
 
     task_class = GraphCoverageTask
     task: GraphCoverageTask
-    metadata: ClassVar[dict[str, Any]] = dict(_METADATA)
+    metadata: dict[str, Any] = dict(_METADATA)  # noqa: RUF012 (gymnasium's Env.metadata)
 
 
 class GraphCoverageVectorEnv(TaskVectorEnv):
@@ -188,7 +188,7 @@ class GraphCoverageVectorEnv(TaskVectorEnv):
 
     task_class = GraphCoverageTask
     task: GraphCoverageTask
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         **_METADATA,
         "autoreset_mode": TaskVectorEnv.metadata["autoreset_mode"],
     }

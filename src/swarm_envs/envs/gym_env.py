@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -37,7 +37,7 @@ class TaskEnv(TaskFace, gym.Env):
         **kw: Fields of the task's config.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
     }

@@ -176,7 +176,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
             and arr.dtype != object
             and (arr.shape == (n, m) or (m == 1 and arr.shape == (n,)))
         )
-        if not ok:
+        if not ok or arr is None:  # (arr is None implies not ok)
             for agent, v in zip(self.possible_agents, vals):
                 if not _is_numeric(v):
                     raise ValueError(

@@ -59,7 +59,7 @@ class TaskVectorEnv(TaskFace, VectorEnv):
         **kw: Fields of the task's config.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -167,12 +167,12 @@ class TaskVectorEnv(TaskFace, VectorEnv):
             self._autoreset[:] = False
             rewards = np.zeros(b)
             done = np.zeros(b, dtype=bool)
-            infos = t.infos()
+            infos: dict[str, Any] = t.infos()
         else:
             phys = t.check_actions(actions)
             t.step(self.np_random, phys)
             rewards = t.team_rewards().copy()
-            infos: dict[str, Any] = {}
+            infos = {}
             if mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
                 idx = np.flatnonzero(self._autoreset)
                 t.reset(self.np_random, idx)

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
@@ -130,7 +130,7 @@ class AnalyticLaw(BatchPolicy):
         raise NotImplementedError
 
     # ---------------------------------------------------------- batch policy
-    def __call__(self, obs: NDArray) -> NDArray[np.float32]:
+    def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Actions (n, m) for observations (n, k) (a single (k,) row is allowed)."""
         o, lead = self._batch(obs)
         parts = self.obs_layout.split(o)

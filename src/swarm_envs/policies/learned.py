@@ -17,13 +17,13 @@ from __future__ import annotations
 
 import copy
 import json
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.validate import ArgumentTypeError
 from swarm_envs.policies.base import BatchPolicy
@@ -32,7 +32,7 @@ from swarm_envs.tasks.base import task_of
 
 __all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
 
-_ACTIVATIONS = {
+_ACTIVATIONS: dict[str, Callable[[NDArray], NDArray]] = {
     "tanh": np.tanh,
     "relu": lambda x: np.maximum(x, 0.0),
     "identity": lambda x: x,
@@ -189,7 +189,7 @@ class MLPPolicy(BatchPolicy):
         out = h @ self.weights[-1] + self.biases[-1]
         return np.clip(out, -1.0, 1.0)
 
-    def __call__(self, obs: NDArray) -> NDArray[np.float32]:
+    def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
         o, lead = self._batch(obs)
         if self.features == "log" and "field" in self.observations:
@@ -245,7 +245,8 @@ class MLPPolicy(BatchPolicy):
             "n_layers": len(self.weights),
             "features": self.features,
         }
-        arrays: dict[str, NDArray] = {
+        # Any, not NDArray: numpy's stubs would match ``**arrays`` to ``allow_pickle``.
+        arrays: dict[str, Any] = {
             "action_low": self.action_low,
             "action_high": self.action_high,
             "meta": np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8),

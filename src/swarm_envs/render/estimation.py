@@ -42,7 +42,7 @@ def estimation_frame(env: Any) -> NDArray[np.uint8]:
     hist = grid.fractions(x[None])[0] / grid.cell_volume
     if env.dim == 1:
         fig = Figure(figsize=(6.0, 3.2), dpi=80)
-        FigureCanvasAgg(fig)
+        canvas = FigureCanvasAgg(fig)  # becomes fig.canvas
         ax = fig.add_subplot(1, 1, 1)
         edges = grid.edges(0)
         ax.stairs(env.target / grid.cell_volume, edges, color="k", lw=1.5, label="μ_F")
@@ -63,7 +63,7 @@ def estimation_frame(env: Any) -> NDArray[np.uint8]:
         if env.estimate is not None:
             panels.append(("estimate", env.estimate / grid.cell_volume))
         fig = Figure(figsize=(2.4 * len(panels), 2.6), dpi=80)
-        FigureCanvasAgg(fig)
+        canvas = FigureCanvasAgg(fig)  # becomes fig.canvas
         vmax = float(max(p.max() for _, p in panels))
         ext = (
             env.domain.low[0],
@@ -93,5 +93,5 @@ def estimation_frame(env: Any) -> NDArray[np.uint8]:
             ax.set_xticks([])
             ax.set_yticks([])
     fig.tight_layout()
-    fig.canvas.draw()
-    return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    canvas.draw()
+    return np.asarray(canvas.buffer_rgba())[..., :3].copy()

@@ -84,7 +84,9 @@ def render_graph(
     coo = graph.adjacency.tocoo()
     upper = coo.row < coo.col
     segs = np.stack([xy[coo.row[upper]], xy[coo.col[upper]]], axis=1)
-    ax.add_collection(LineCollection(segs, colors="0.75", linewidths=0.6, zorder=1))
+    ax.add_collection(
+        LineCollection(list(segs), colors="0.75", linewidths=0.6, zorder=1)
+    )
     peak = c.max() if c.size and c.max() > 0 else 1.0
     sizes = 6.0 + size * c / peak
     sc = ax.scatter(

@@ -104,6 +104,10 @@ class Task(abc.ABC):
     #: Attributes every face forwards to the task (``env.n_agents`` …).
     face_attributes: ClassVar[frozenset[str]] = frozenset({"n_agents"})
 
+    #: Whether the task records the distance history that rendered frames show
+    #: (the faces switch it on when they render).
+    record_history: bool = False
+
     config: TaskConfig
     n_swarms: int
     n_agents: int
@@ -165,7 +169,7 @@ class Task(abc.ABC):
     @property
     def time(self) -> NDArray[np.float64]:
         """Elapsed time of each swarm, steps · dt (B,)."""
-        return self.steps * self.dt
+        return np.multiply(self.steps, self.dt, dtype=np.float64)
 
     @property
     def clock(self) -> NDArray[np.float64]:
@@ -217,8 +221,8 @@ class Task(abc.ABC):
         """The shared reward of each swarm (B,)."""
 
     @abc.abstractmethod
-    def agent_rewards(self) -> NDArray[np.float32]:
-        """The per-row reward (B, R), float32."""
+    def agent_rewards(self) -> NDArray[np.floating[Any]]:
+        """The per-row reward (B, R), float32 (coverage) or float64 (graph)."""
 
     @property
     @abc.abstractmethod

@@ -40,7 +40,8 @@ def node_values(graph: Graph, field: Any, **kwargs: Any) -> NDArray[np.float64]:
                 "lattice or geometric graph); pass node values instead"
             )
         sf = as_field(field, domain=graph.box, **kwargs)
-        vals = sf.value(graph.positions)
+        # A graph with a box always has positions (Graph checks it).
+        vals = sf.value(_need_positions(graph, f"field preset {field!r}"))
     elif isinstance(field, ScalarField):
         if kwargs:
             raise ValueError(f"options {sorted(kwargs)} do not apply to a ScalarField")

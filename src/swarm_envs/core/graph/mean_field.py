@@ -26,6 +26,9 @@ class GraphMeanField:
         name: Label.
     """
 
+    #: The node rates r_i of a :meth:`diffusion` mean field (absent otherwise).
+    rates: NDArray[np.float64]
+
     def __init__(
         self, graph: Graph, generator: sp.spmatrix, name: str = "walk"
     ) -> None:
