@@ -55,7 +55,8 @@ class Layout:
         size: Number of columns.
         columns: ``{name: slice}`` into the last axis.
         labels: One label per column (``"drift[0]"`` …).
-        low, high: float32 bounds per column (−inf/inf where none was given).
+        low: float32 lower bound per column (−inf where none was given).
+        high: float32 upper bound per column (inf where none was given).
     """
 
     names: tuple[str, ...]

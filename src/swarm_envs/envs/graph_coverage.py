@@ -1,7 +1,7 @@
 """Graph coverage faces: a diffusive swarm random-walking on a graph (Remark 1).
 
 The generic faces of :mod:`swarm_envs.envs` over
-:class:`~swarm_envs.tasks.GraphCoverageTask`:
+:class:`~swarm_envs.tasks.graph_coverage.GraphCoverageTask`:
 
 * :class:`GraphCoverageEnv`: the whole swarm as one Gymnasium env
   (``swarm_envs/GraphCoverage-v0``);

@@ -1,7 +1,8 @@
 """Tasks: the simulators behind every face, and their configs.
 
-:class:`CoverageTask` (box coverage), :class:`GraphCoverageTask` (coverage on a
-graph) and the field-estimation task follow one protocol (:class:`Task`, see
+:class:`CoverageTask` (box coverage),
+:class:`~swarm_envs.tasks.graph_coverage.GraphCoverageTask` (coverage on a graph)
+and the field-estimation task follow one protocol (:class:`Task`, see
 :mod:`swarm_envs.tasks.base`); their settings are frozen configs
 (:class:`CoverageConfig`, :class:`GraphCoverageConfig`,
 :class:`FieldEstimationConfig`).

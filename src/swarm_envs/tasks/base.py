@@ -15,24 +15,24 @@ on it the same way. A face owns the random generator and passes it to
 
 The protocol, in the order a face uses it:
 
-===========================  ==================================================
-``config``                   the frozen :class:`~swarm_envs.tasks.TaskConfig`
-``n_swarms``, ``n_agents``   B and N
-``n_rows``                   R, rows of one swarm's observation and action
-``obs_layout``               :class:`~swarm_envs.core.Layout` of an observation row
-``act_layout``               :class:`~swarm_envs.core.Layout` of an action row
+===============================  ======================================================
+``config``                       the frozen :class:`~swarm_envs.tasks.TaskConfig`
+``n_swarms``, ``n_agents``       B and N
+``n_rows``                       R, rows of one swarm's observation and action
+``obs_layout``                   :class:`~swarm_envs.core.layout.Layout` of an observation row
+``act_layout``                   :class:`~swarm_envs.core.layout.Layout` of an action row
 ``reset(rng, swarms, options)``  start swarms (all by default)
-``check_actions(a, ...)``    validate and clip (B, R, m) actions
-``step(rng, actions)``       advance every swarm by one step
-``observe()``                observations (B, R, k), float32
-``team_rewards()``           shared reward per swarm (B,)
-``agent_rewards()``          per-row reward (B, R), float32
-``distance``, ``floor``      distance to the target (B,), sampling floor
-``steps``, ``truncated``     steps taken (B,), whether each swarm is done (B,)
-``fractions``, ``clock``     the swarm's histogram on the metric cells, t/T
-``positions``, ``active``    copies of the swarms' state
-``info(b)``, ``infos()``     the info dict of swarm b, and as (B,) arrays
-===========================  ==================================================
+``check_actions(a, ...)``        validate and clip (B, R, m) actions
+``step(rng, actions)``           advance every swarm by one step
+``observe()``                    observations (B, R, k), float32
+``team_rewards()``               shared reward per swarm (B,)
+``agent_rewards()``              per-row reward (B, R), float32
+``distance``, ``floor``          distance to the target (B,), sampling floor
+``steps``, ``truncated``         steps taken (B,), whether each swarm is done (B,)
+``fractions``, ``clock``         the swarm's histogram on the metric cells, t/T
+``positions``, ``active``        copies of the swarms' state
+``info(b)``, ``infos()``         the info dict of swarm b, and as (B,) arrays
+===============================  ======================================================
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 :class:`CoverageTask` is the one simulator behind every coverage face (see
 :mod:`swarm_envs.tasks.base` for the protocol). It holds B independent swarms of N
 agents in a core :class:`~swarm_envs.core.Swarm`, the field, the actuation bounds,
-the observation/action :class:`~swarm_envs.core.Layout` and a
+the observation/action :class:`~swarm_envs.core.layout.Layout` and a
 :class:`~swarm_envs.core.CoverageMetric`. Observations of all agents of all swarms
 are one (B, N, k) float32 array and actions come in as one (B, N, m) array.
 
