@@ -5,7 +5,7 @@ PY     := $(VENV)/bin/python
 PIP    := $(PY) -m pip
 STAMP  := $(VENV)/.installed
 
-.PHONY: install demo test test-fast bench lint format clean
+.PHONY: install demo test test-fast bench lint format clean docs dist typecheck check-package
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -45,5 +45,25 @@ format: install
 	$(VENV)/bin/ruff format src tests benchmarks baselines
 	$(VENV)/bin/ruff check --fix src tests benchmarks baselines
 
+# The documentation site, offline, with warnings as errors and nitpicky references
+# (docs/_build/html/index.html). SWARM_ENVS_DOCS_EXECUTE=1 also executes the
+# notebooks at small size so that their figures appear.
+docs: install
+	$(TEST_ENV) $(PY) -m sphinx -b html -n -W --keep-going docs docs/_build/html
+
+# The sdist and wheel in dist/, checked as PyPI would check them.
+dist: install
+	rm -rf dist
+	$(PY) -m build --outdir dist .
+	$(PY) -m twine check --strict dist/*
+
+# The static type check of src/ (configured in pyproject.toml).
+typecheck: install
+	$(VENV)/bin/mypy
+
+# For `make test`: the type check (the wheel, the throwaway venv and the docs build
+# are tests/test_packaging.py, run by pytest).
+check-package: typecheck
+
 clean:
-	rm -rf $(VENV) build *.egg-info src/*.egg-info .pytest_cache runs
+	rm -rf $(VENV) build dist *.egg-info src/*.egg-info .pytest_cache runs docs/_build docs/_generated
