@@ -1,24 +1,160 @@
-"""Batched swarm state and the Euler–Maruyama step with exact reflection and switching.
+"""Batched swarm state and the step with held controls, exact reflection and switching.
 
 The state is B independent swarms of N agents in d dimensions: positions ``(B, N, d)``
 and active flags ``(B, N)``. One step of length dt applies, to active agents only,
 
-    X ← reflect(X + a dt + sqrt(2 dt) D Z),   Z ~ N(0, I)        (Itô, DESIGN.md §2)
+    X ← reflect(X + a dt + sqrt(2 dt) D Z),   Z ~ N(0, I)        (Itô)
 
 and then switches states: active → passive with probability 1 − exp(−H dt), passive →
 active with probability 1 − exp(−k dt). Everything is vectorised over agents and swarms.
+
+The controls (D, a, H) are held over the step: ``dt`` is the control period. With D
+and H held, the step is exact in law (the reflected free Gaussian step is the
+method-of-images transition density of reflected Brownian motion in a box, and the
+switching probabilities are those of the held rates), so splitting a step into
+``substeps`` changes nothing for them; it refines only the drift near the walls.
+What a held control costs is a bias of the stationary law, first order in dt, which
+``docs/defaults.md`` measures and from which the env defaults are chosen.
+
+Random streams. ``streams="single"`` (the default) draws everything from the
+generator passed to :meth:`Swarm.step`, in one stream, exactly as earlier versions
+did: trajectories are reproduced bit for bit. ``streams="chunked"`` cuts the B·N
+agents into chunks of ``chunk_size`` consecutive agents (a cut that depends on B, N
+and ``chunk_size`` only, never on the number of threads); each step draws three
+64-bit words per chunk from the passed generator and seeds chunk j's SFC64 stream
+with them (numpy's own SFC64 seeding recipe, about 2 µs a chunk). The chunks run on
+``threads`` worker threads (numpy releases the GIL in its random fills and ufuncs),
+each chunk's work stays in cache, and the same seed gives bit-identical
+trajectories with any number of threads. A single chunk draws from the passed
+generator directly. The chunked step also does less arithmetic (a mirror per wall
+instead of the general fold; the fold only for a move longer than the box) and
+times the switches within the step: an agent switching at τ (drawn from the held
+rate) moves only while it is active (for τ, or for dt − τ), where the single stream
+moves it the whole step and switches it afterwards. That cuts the reaction law's
+held-step bias by ~40 % at no extra cost (``docs/defaults.md``); one switch per agent
+and step is simulated (a second one has probability O(H k dt²)). No switching draw is made
+when no agent in a chunk can switch.
 """
 
 from __future__ import annotations
 
+import math
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box
 
-__all__ = ["Swarm", "check_rates"]
+__all__ = [
+    "DEFAULT_CHUNK",
+    "HOLD_BIAS_RATE",
+    "STREAMS",
+    "Swarm",
+    "check_rates",
+    "default_threads",
+    "stationary_dt",
+]
+
+#: Random-stream modes of :class:`Swarm`.
+STREAMS = ("single", "chunked")
+#: Agents per chunk in the chunked mode: ~200 kB of float32 work per chunk (in L2).
+DEFAULT_CHUNK = 1 << 14
+
+_POOLS: dict[int, ThreadPoolExecutor] = {}
+_POOLS_LOCK = threading.Lock()
+_SCRATCH = threading.local()
+
+
+def default_threads() -> int:
+    """CPU cores this process may run on (``os.sched_getaffinity``, else cpu_count)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+def _pool(threads: int) -> ThreadPoolExecutor:
+    """A process-wide worker pool per thread count (shared by all swarms)."""
+    with _POOLS_LOCK:
+        pool = _POOLS.get(threads)
+        if pool is None:
+            pool = ThreadPoolExecutor(threads, thread_name_prefix="swarm-step")
+            _POOLS[threads] = pool
+        return pool
+
+
+def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
+    """Per-thread work buffers (reused chunk after chunk, so they stay in cache)."""
+    key = (dtype, dim, size)
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None:
+        bufs = _SCRATCH.bufs = {}
+    if key not in bufs:
+        bufs[key] = (
+            np.empty(dim * size, dtype=dtype),  # noise, axis-major
+            np.empty(size, dtype=dtype),  # step scale
+            np.empty(size, dtype=dtype),  # drift / switch times
+            np.empty(size, dtype=bool),  # flips
+            np.empty(size, dtype=dtype),  # rates
+            np.empty(size, dtype=dtype),  # active share of the step
+        )
+    return bufs[key]
+
+
+#: Stationary TV bias of a held control per unit of dt·d_max²/L² (2-D case-1 field,
+#: diffusion law, TV on 8×8 cells: the largest of the three reference laws), measured
+#: by ``benchmarks/bench_bias.py`` (0.0194 at dt = 0.002, 0.0105 at 0.001, 0.0056 at
+#: 0.0005, d_max = L = 1).
+HOLD_BIAS_RATE = 9.7
+
+
+def stationary_dt(
+    floor: float,
+    d_max: float,
+    length: float = 1.0,
+    dt_max: float = 0.002,
+    bias_rate: float = HOLD_BIAS_RATE,
+    share: float = 0.9,
+) -> float:
+    """The longest control period whose stationary bias stays below the noise floor.
+
+    Holding D (and a, H) over a period dt shifts the stationary law of the laws by a
+    distance ≈ ``bias_rate`` · dt · d_max² / L² (first order in dt; the law of the
+    held step is D²Δ + (dt/2) D⁴Δ² + O(dt²)), while N agents sit at the sampling
+    floor ∝ N^−½ from their own law. Keeping the bias at ``share`` × floor keeps the
+    expected distance within 1.5× the floor (``docs/defaults.md``: 1.36× at
+    share 0.9 for the diffusion law).
+
+    Args:
+        floor: The sampling floor of the env's metric at its N (e.g. ``task.floor``).
+        d_max: Largest diffusion coefficient D.
+        length: Side L of the (smallest side of the) domain.
+        dt_max: Upper bound (the period chosen for convergence speed at small N).
+        bias_rate: Bias per unit dt·d_max²/L² (field and metric dependent).
+        share: Allowed bias as a share of the floor.
+
+    Returns:
+        dt = min(dt_max, share · floor · L² / (bias_rate · d_max²)).
+
+    Raises:
+        ValueError: On a non-positive argument.
+    """
+    for name, v in (
+        ("floor", floor),
+        ("d_max", d_max),
+        ("length", length),
+        ("dt_max", dt_max),
+        ("bias_rate", bias_rate),
+        ("share", share),
+    ):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be positive and finite, got {v!r}")
+    return float(min(dt_max, share * floor * length**2 / (bias_rate * d_max**2)))
 
 
 def check_rates(
@@ -57,19 +193,32 @@ def check_rates(
 
 @dataclass
 class Swarm:
-    """B swarms × N agents in a box, with active/passive flags.
+    """B swarms × N agents in a domain, with active/passive flags.
 
     Args:
-        domain: The box Ω.
+        domain: The domain Ω: a :class:`~swarm_envs.core.Box`, or any object with
+            ``dim``, ``contains(x)`` and either ``reflect(x, out=)`` or, when its
+            ``is_box`` attribute is False, ``reflect_segment(start, end, out=)``
+            (the end points of straight moves, reflected at the walls they cross).
         positions: Initial positions (B, N, d) or (N, d) (then B = 1).
         active: Initial flags (B, N); all active by default.
         dtype: Float dtype of the state. float32 halves the memory traffic and
             the cost of drawing normals; float64 is the default.
+        streams: ``"single"`` (one stream from the step's generator, the
+            trajectories of earlier versions bit for bit) or ``"chunked"``
+            (per-chunk streams, multi-threaded; see the module docstring).
+        threads: Worker threads of the chunked mode (default: the cores this
+            process may use). Trajectories do not depend on it.
+        chunk_size: Agents per chunk of the chunked mode. Trajectories depend on
+            it (and on B, N and the seed), so keep it fixed to reproduce a run.
 
     Attributes:
-        positions: (B, N, d) array, always inside the box.
+        positions: (B, N, d) array, always inside the domain.
         active: (B, N) bool array.
         time: Elapsed time.
+
+    Raises:
+        ValueError: On bad positions, flags, dtype, streams, threads or chunk_size.
     """
 
     domain: Box
@@ -83,9 +232,21 @@ class Swarm:
         positions: ArrayLike,
         active: ArrayLike | None = None,
         dtype: type = np.float64,
+        *,
+        streams: str = "single",
+        threads: int | None = None,
+        chunk_size: int = DEFAULT_CHUNK,
     ) -> None:
         if np.dtype(dtype) not in (np.dtype(np.float32), np.dtype(np.float64)):
             raise ValueError(f"dtype must be float32 or float64, got {dtype}")
+        if streams not in STREAMS:
+            raise ValueError(f"streams must be one of {STREAMS}, got {streams!r}")
+        if threads is None:
+            threads = default_threads()
+        if not isinstance(threads, int | np.integer) or threads < 1:
+            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
+        if not isinstance(chunk_size, int | np.integer) or chunk_size < 1:
+            raise ValueError(f"chunk_size must be an integer ≥ 1, got {chunk_size!r}")
         x = np.array(positions, dtype=dtype)
         if x.ndim == 2:
             x = x[None]
@@ -96,8 +257,10 @@ class Swarm:
             )
         if not np.isfinite(x).all():
             raise ValueError("positions contain NaN or inf")
-        if not domain.contains(x).all():
+        if not np.all(domain.contains(x)):
             raise ValueError(f"initial positions must lie in {domain}")
+        if streams == "chunked":
+            x = _axis_major(x)
         self.domain = domain
         self.positions = x
         if active is None:
@@ -108,10 +271,16 @@ class Swarm:
                 raise ValueError(f"active must have shape {x.shape[:2]}, got {a.shape}")
             self.active = a.astype(bool, copy=True)
         self.time = 0.0
-        # Noise is drawn axis-major, (d, B, N), so each axis is one contiguous block.
-        self._noise = np.empty((x.shape[2], *x.shape[:2]), dtype=x.dtype)
-        self._uniform = np.empty(x.shape[:2], dtype=x.dtype)
-        self._flip = np.empty(x.shape[:2], dtype=bool)
+        self.streams = streams
+        self.threads = int(threads)
+        self.chunk_size = int(chunk_size)
+        # Single stream: noise drawn axis-major, (d, B, N), one contiguous block
+        # per axis (allocated on first use).
+        self._noise: NDArray | None = None
+        self._uniform: NDArray | None = None
+        self._flip: NDArray | None = None
+        self._gens: list[np.random.Generator] = []
+        self._walls: tuple | None = None
 
     @property
     def n_swarms(self) -> int:
@@ -128,6 +297,14 @@ class Swarm:
         """D."""
         return self.positions.shape[2]
 
+    @property
+    def n_chunks(self) -> int:
+        """Chunks of the chunked mode (1 in the single-stream mode)."""
+        if self.streams == "single":
+            return 1
+        return max(1, math.ceil(self.n_swarms * self.n_agents / self.chunk_size))
+
+    # ------------------------------------------------------------------ step
     def step(
         self,
         rng: np.random.Generator,
@@ -137,12 +314,16 @@ class Swarm:
         switching: ArrayLike | None = None,
         k: float = 0.0,
         check: bool = True,
+        substeps: int = 1,
     ) -> None:
-        """Advance all swarms by one Euler–Maruyama step of length ``dt`` in place.
+        """Advance all swarms by one control period ``dt`` in place.
+
+        The controls are held over the period; it is integrated in ``substeps``
+        equal substeps (each a Gaussian step, the reflection and the switching).
 
         Args:
             rng: Generator for the noise (the env's ``np_random``).
-            dt: Step length, > 0.
+            dt: Step length (the control period), > 0.
             diffusion: D ≥ 0 per agent, broadcastable to (B, N). The displacement
                 is sqrt(2 dt)·D·Z, so D² is the diffusivity.
             drift: Velocity a per agent, broadcastable to (B, N, d), or None.
@@ -150,10 +331,11 @@ class Swarm:
             k: Passive→active rate, ≥ 0.
             check: Validate the inputs (NaN, sign, shape); turn off only in
                 trusted hot loops.
+            substeps: Integration substeps per period, ≥ 1.
 
         Raises:
-            ValueError: On a bad dt, k or control array (NaN/inf, negative rates,
-                wrong shapes).
+            ValueError: On a bad dt, k, substeps or control array (NaN/inf,
+                negative rates, wrong shapes).
         """
         bn = self.positions.shape[:2]
         if check:
@@ -161,12 +343,37 @@ class Swarm:
                 raise ValueError(f"dt must be positive and finite, got {dt!r}")
             if not (np.isfinite(k) and k >= 0):
                 raise ValueError(f"k must be ≥ 0 and finite, got {k!r}")
+            if not isinstance(substeps, int | np.integer) or substeps < 1:
+                raise ValueError(f"substeps must be an integer ≥ 1, got {substeps!r}")
             diffusion = check_rates(diffusion, bn, "diffusion")
             if drift is not None:
                 drift = check_rates(drift, self.positions.shape, "drift", lower=None)
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
+        if self.streams == "single":
+            h = dt / substeps
+            for _ in range(int(substeps)):
+                self._step_single(rng, h, diffusion, drift, switching, k)
+        else:
+            self._step_chunked(rng, dt, diffusion, drift, switching, k, int(substeps))
+        self.time += dt
+
+    # ------------------------------------------------------- single stream
+    def _step_single(
+        self,
+        rng: np.random.Generator,
+        dt: float,
+        diffusion: Any,
+        drift: Any,
+        switching: Any,
+        k: float,
+    ) -> None:
+        """One step from one stream: the draws and arithmetic of earlier versions."""
         x = self.positions
+        if self._noise is None:
+            self._noise = np.empty((x.shape[2], *x.shape[:2]), dtype=x.dtype)
+            self._uniform = np.empty(x.shape[:2], dtype=x.dtype)
+            self._flip = np.empty(x.shape[:2], dtype=bool)
         z = self._noise
         rng.standard_normal(dtype=z.dtype, out=z)
         scale = np.multiply(diffusion, np.sqrt(2.0 * dt), dtype=x.dtype)
@@ -176,6 +383,9 @@ class Swarm:
         v = None
         if drift is not None:
             v = np.multiply(drift, dt, dtype=x.dtype)
+        box = getattr(self.domain, "is_box", True)
+        if not box:
+            start = _starts(x, self.active, all_active)
         # Per-axis views: broadcasting a (B, N, 1) factor against (B, N, d) makes
         # numpy loop over d ≤ 3 elements at a time, several times slower.
         for a in range(self.dim):
@@ -187,7 +397,10 @@ class Swarm:
                 if not all_active:
                     va *= self.active
                 x[..., a] += va
-        self.domain.reflect(x, out=x)
+        if box:
+            self.domain.reflect(x, out=x)
+        else:
+            _reflect_moves(self.domain, x, start, self.active, all_active)
         if switching is not None or not all_active:
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
@@ -199,4 +412,265 @@ class Swarm:
                 p_on = -np.expm1(-k * dt)  # passive -> active
                 flip = np.less(u, np.where(self.active, p_off, p_on), out=self._flip)
             self.active ^= flip
-        self.time += dt
+
+    # ------------------------------------------------------- chunked streams
+    def _chunk_generators(self, rng: np.random.Generator, n: int) -> list:
+        """The per-chunk generators of this step (the passed one for one chunk).
+
+        Each chunk gets an SFC64 generator seeded the way numpy seeds SFC64 (three
+        64-bit words, counter 1, 12 discarded outputs), with the words drawn from
+        the passed generator: about 2 µs per chunk, where building a generator
+        from a SeedSequence costs 30–90 µs.
+        """
+        if n == 1:
+            return [rng]
+        while len(self._gens) < n:
+            self._gens.append(np.random.Generator(np.random.SFC64(0)))
+        words = rng.bit_generator.random_raw(3 * n).reshape(n, 3)
+        for w, g in zip(words, self._gens[:n]):
+            bg = g.bit_generator
+            bg.state = {
+                "bit_generator": "SFC64",
+                "state": {"state": np.array([w[0], w[1], w[2], 1], dtype=np.uint64)},
+                "has_uint32": 0,
+                "uinteger": 0,
+            }
+            bg.random_raw(12)
+        return self._gens[:n]
+
+    def _step_chunked(
+        self,
+        rng: np.random.Generator,
+        dt: float,
+        diffusion: Any,
+        drift: Any,
+        switching: Any,
+        k: float,
+        substeps: int,
+    ) -> None:
+        """One control period, chunk by chunk, each chunk with its own stream."""
+        if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
+            self.positions = _axis_major(self.positions)  # reassigned from outside
+        if not self.active.flags.c_contiguous:
+            self.active = np.ascontiguousarray(self.active)
+        b, n, d = self.positions.shape
+        total = b * n
+        size = self.chunk_size
+        n_chunks = max(1, math.ceil(total / size))
+        gens = self._chunk_generators(rng, n_chunks)
+        x = self.positions.transpose(2, 0, 1).reshape(d, total)  # a view
+        act = self.active.reshape(total)
+        dtype = x.dtype
+        diff = np.asarray(diffusion, dtype=dtype)
+        diff = diff.reshape(total) if diff.ndim else diff
+        if drift is not None:
+            drift = np.asarray(drift, dtype=dtype)
+            drift = np.broadcast_to(drift, self.positions.shape).reshape(total, d)
+        if switching is not None:
+            switching = np.asarray(switching, dtype=dtype)
+            switching = switching.reshape(total) if switching.ndim else switching
+        walls = self._walls
+        if walls is None or walls[0] is not self.domain or walls[1] != dtype:
+            walls = self._walls = (self.domain, dtype, _Walls(self.domain, dtype))
+        job = _ChunkJob(
+            walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
+        )
+        if self.threads == 1 or n_chunks == 1:
+            for j in range(n_chunks):
+                job(j)
+        else:
+            # list() re-raises a worker's exception here.
+            list(_pool(self.threads).map(job, range(n_chunks)))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_noise"] = state["_uniform"] = state["_flip"] = None
+        state["_gens"] = []
+        state["_walls"] = None
+        return state
+
+
+def _axis_major(x: NDArray) -> NDArray:
+    """A (B, N, d) copy of ``x`` stored axis by axis: each axis one contiguous block.
+
+    The chunked step works on contiguous per-axis runs of agents, and so do the
+    envs' per-axis cell lookups.
+    """
+    return np.ascontiguousarray(x.transpose(2, 0, 1)).transpose(1, 2, 0)
+
+
+def _starts(x: NDArray, active: NDArray, all_active: bool) -> NDArray:
+    """Start positions (M, d) of the agents that move (all, or the active ones)."""
+    d = x.shape[-1]
+    return np.array(x.reshape(-1, d)) if all_active else x[active]
+
+
+def _reflect_moves(
+    domain: Any, x: NDArray, start: NDArray, active: NDArray, all_active: bool
+) -> None:
+    """Replace the moved agents' end points by the domain's reflected ones."""
+    d = x.shape[-1]
+    end = np.array(x.reshape(-1, d)) if all_active else x[active]
+    end = domain.reflect_segment(start, end, out=end)
+    if all_active:
+        x[...] = end.reshape(x.shape)
+    else:
+        x[active] = end
+
+
+class _Walls:
+    """What the chunked step needs to know of the domain, computed once per swarm."""
+
+    def __init__(self, domain: Any, dtype: np.dtype) -> None:
+        self.domain = domain
+        self.box = isinstance(domain, Box)
+        self.segments = not getattr(domain, "is_box", True)
+        if self.box:
+            t = dtype.type
+            self.lo = [t(v) for v in domain.low]
+            self.two_lo = [t(2) * v for v in self.lo]
+            self.two_hi = [t(2) * t(v) for v in domain.high]
+
+
+class _ChunkJob:
+    """The step of one chunk of agents: draws, move, reflection, switching.
+
+    A callable object rather than a closure so that worker threads share nothing
+    mutable but their own rows of the state.
+    """
+
+    def __init__(
+        self,
+        walls: _Walls,
+        x: NDArray,
+        act: NDArray,
+        diffusion: NDArray,
+        drift: NDArray | None,
+        switching: NDArray | None,
+        k: float,
+        dt: float,
+        substeps: int,
+        size: int,
+        gens: list,
+    ) -> None:
+        self.walls, self.domain, self.x, self.act = walls, walls.domain, x, act
+        self.diffusion, self.drift, self.switching = diffusion, drift, switching
+        self.k, self.size, self.gens = k, size, gens
+        self.h = dt / substeps
+        self.substeps = substeps
+
+    def __call__(self, j: int) -> None:
+        i0 = j * self.size
+        i1 = min(i0 + self.size, self.x.shape[1])
+        m = i1 - i0
+        x = self.x[:, i0:i1]  # (d, m), each axis contiguous
+        act = self.act[i0:i1]
+        d = x.shape[0]
+        dtype = x.dtype
+        zbuf, sbuf, ebuf, fbuf, rbuf, wbuf = _scratch(dtype, d, self.size)
+        z = zbuf[: d * m].reshape(d, m)
+        s, e, flip, rate, wbuf = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m], wbuf[:m]
+        gen = self.gens[j]
+        diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
+        drift = None if self.drift is None else self.drift[i0:i1]
+        if drift is not None and not drift.any():  # e.g. a law without drift
+            drift = None
+        sw = self.switching
+        if sw is not None and sw.ndim:
+            sw = sw[i0:i1]
+        h = self.h
+        walls = self.walls
+        c = dtype.type(math.sqrt(2.0 * h))
+        for _ in range(self.substeps):
+            all_active = bool(act.all())
+            # Switching first: the rate at the start (H if active, k if passive).
+            if sw is None and all_active:
+                r = None
+            elif all_active:
+                r = sw
+            else:
+                r = rate
+                np.copyto(r, dtype.type(self.k))
+                np.copyto(r, 0 if sw is None else sw, where=act)
+            if r is not None and not r.any():  # no agent can switch: draw nothing
+                r = None
+            w = None
+            if r is not None:
+                # The switch time τ = −log(1 − U)/rate: a switch within the step
+                # when log(1 − U) > −rate·h, probability 1 − exp(−rate h). The agent
+                # then moves for the part of the step it is active (τ if it switches
+                # off, h − τ if it switches on), not for the whole step.
+                gen.random(dtype=dtype, out=e)
+                np.subtract(dtype.type(1), e, out=e)
+                np.log(e, out=e)
+                q = np.multiply(r, dtype.type(-h), out=s)
+                np.greater(e, q, out=flip)
+                w = wbuf
+                if all_active:
+                    w.fill(1)
+                else:
+                    np.copyto(w, act)
+                if flip.any():
+                    np.divide(e, q, out=e, where=flip)  # τ / h where switching
+                    if all_active:
+                        np.copyto(w, e, where=flip)
+                    else:
+                        np.copyto(w, e, where=flip & act)
+                        np.subtract(1, e, out=w, where=flip & ~act)
+                np.sqrt(w, out=q)
+            moving_all = all_active and w is None
+            gen.standard_normal(dtype=dtype, out=z)
+            if diff.ndim == 0 and moving_all:
+                z *= diff * c
+            else:
+                if w is None:
+                    np.multiply(diff, c, out=s)
+                    s *= act
+                else:
+                    s *= diff  # s holds sqrt(w)
+                    s *= c
+                z *= s
+            if drift is not None:
+                for a in range(d):
+                    np.multiply(drift[:, a], dtype.type(h), out=e)
+                    if w is not None:
+                        e *= w
+                    elif not all_active:
+                        e *= act
+                    z[a] += e
+            if walls.segments:
+                moved = act if w is None else (act | flip)
+                start = _starts(x.T, moved, moving_all)
+            x += z
+            if walls.segments:
+                _reflect_moves(self.domain, x.T, start, moved, moving_all)
+            elif walls.box:
+                self._reflect(x)
+            else:
+                self.domain.reflect(x.T, out=x.T)
+            if w is not None:
+                act ^= flip
+
+    def _reflect(self, x: NDArray) -> None:
+        """Reflect a chunk (d, m) into the box: a mirror per wall, else the exact fold.
+
+        Each mirror (about low, then about high) is a symmetry of the exact fold,
+        and leaves inside points untouched (no round-off), so when every point ends
+        inside the box the result is the fold; a point that crossed more than one
+        wall (a move longer than the box) sends the chunk to the exact fold.
+        """
+        w = self.walls
+        t = _scratch(x.dtype, x.shape[0], self.size)[0][: x.shape[1]]
+        for a in range(x.shape[0]):
+            v = x[a]
+            lo = w.lo[a]
+            if lo == 0:
+                np.abs(v, out=v)
+            else:
+                np.subtract(w.two_lo[a], v, out=t)
+                np.maximum(v, t, out=v)
+            np.subtract(w.two_hi[a], v, out=t)
+            np.minimum(v, t, out=v)
+            if v.min() < lo:  # a move longer than the box: the exact fold
+                self.domain.reflect(x.T, out=x.T)
+                return
