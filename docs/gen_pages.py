@@ -74,6 +74,17 @@ PAGES = (
         ("swarm_envs/FieldEstimation-",),
     ),
     EnvPage(
+        "field_identification",
+        "FieldIdentification",
+        (
+            (
+                "Gymnasium Env",
+                "swarm_envs.envs.field_identification:FieldIdentificationEnv",
+            ),
+        ),
+        ("swarm_envs/FieldIdentification-",),
+    ),
+    EnvPage(
         "agent_vec_env",
         "AgentVecEnv (Stable-Baselines3)",
         (("SB3 VecEnv", "swarm_envs.wrappers.agent_vec_env:AgentVecEnv"),),
@@ -211,10 +222,13 @@ def generate(out: Path) -> None:
     present = [p for p in CLIENT_PAGES if (ROOT / "docs" / f"{p}.md").exists()]
     toc = ["```{toctree}", ":maxdepth: 1", ":caption: Client integrations", ""]
     toc += [f"/{p}" for p in present] + ["```", ""]
-    inc = out / "clients_toc.inc"
-    text = "\n".join(toc) if present else ""
-    if not inc.exists() or inc.read_text() != text:
-        inc.write_text(text)
+    links = ["## Client integrations", ""]
+    links += [f"* {{doc}}`/{p}`" for p in present] + [""]
+    for name, lines in (("clients_toc.inc", toc), ("clients_links.inc", links)):
+        inc = out / name
+        text = "\n".join(lines) if present else ""
+        if not inc.exists() or inc.read_text() != text:
+            inc.write_text(text)
 
 
 if __name__ == "__main__":

@@ -83,6 +83,7 @@ def test_ids_are_the_expected_ones():
     assert IDS == [
         "swarm_envs/Coverage-v0",
         "swarm_envs/FieldEstimation-v0",
+        "swarm_envs/FieldIdentification-v0",
         "swarm_envs/GraphCoverage-v0",
     ]
 
@@ -135,12 +136,13 @@ def test_shipped_policies_are_small_package_data():
 
 # ----------------------------------------------------- wheel, sdist, venv
 def readme_snippets() -> str:
-    """The README's core, PettingZoo and Gymnasium snippets, in reading order."""
+    """The README's core, PettingZoo, config and Gymnasium snippets, in order."""
     text = (ROOT / "README.md").read_text()
     code = []
     for heading in (
         "### The simulator core",
         "### PettingZoo",
+        "### One config for every face",
         "### Gymnasium",
     ):
         start = text.index(heading)
@@ -259,6 +261,7 @@ def test_docs_build_with_warnings_as_errors(tmp_path):
         "_generated/envs/coverage",
         "_generated/envs/graph_coverage",
         "_generated/envs/field_estimation",
+        "_generated/envs/field_identification",
         "_generated/notebooks/01_coverage",
         "api/tasks",
     ):
