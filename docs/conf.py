@@ -57,9 +57,8 @@ nb_execution_mode = "force" if EXECUTE else "off"
 nb_execution_timeout = 300
 nb_execution_raise_on_error = True
 nb_merge_streams = True
-if EXECUTE:
+if EXECUTE:  # the kernels inherit it (figures: the kernel's inline backend)
     os.environ["SWARM_ENVS_SMALL"] = "1"
-    os.environ.setdefault("MPLBACKEND", "Agg")
 
 # --------------------------------------------------------------------- theme
 html_theme = "furo"

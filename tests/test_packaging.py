@@ -16,6 +16,7 @@ import os
 import re
 import subprocess
 import sys
+import tarfile
 import textwrap
 import warnings
 import zipfile
@@ -188,6 +189,10 @@ def test_sdist_and_wheel_pass_twine_check(dist):
     v = swarm_envs.__version__
     assert files == [f"swarm_envs-{v}-py3-none-any.whl", f"swarm_envs-{v}.tar.gz"]
     run([sys.executable, "-m", "twine", "check", "--strict", *map(str, dist.iterdir())])
+    with tarfile.open(dist / f"swarm_envs-{v}.tar.gz") as tar:
+        names = {n.split("/", 1)[-1] for n in tar.getnames()}
+    for f in ("CITATION.cff", "CHANGELOG.md", "LICENSE", "src/swarm_envs/py.typed"):
+        assert f in names, f"{f} is not in the sdist"
 
 
 @pytest.mark.slow
