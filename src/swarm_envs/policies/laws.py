@@ -8,13 +8,13 @@ active flag, ``"time"`` t/T) and the action concatenates the controls named in
 the order given — the layout of the coverage envs (see ``docs/science.md``). Controls a law does
 not use are zero.
 
-==========================  ====================  ==============  =======
-law                         D                     a               H
-==========================  ====================  ==============  =======
-:class:`DiffusionLaw`       c / sqrt(F)           0               0
-:class:`AdvectionDiffusionLaw`  sqrt(c1 / F + c2)  c2 ∇F / F      0
-:class:`ReactionLaw`        c1                    0               c2 F
-==========================  ====================  ==============  =======
+==============================  =================  =========  ====
+law                             D                  a          H
+==============================  =================  =========  ====
+:class:`DiffusionLaw`           c / sqrt(F)        0          0
+:class:`AdvectionDiffusionLaw`  sqrt(c1 / F + c2)  c2 ∇F / F  0
+:class:`ReactionLaw`            c1                 0          c2 F
+==============================  =================  =========  ====
 """
 
 from __future__ import annotations
