@@ -83,10 +83,20 @@ def test_changelog_has_the_current_version():
 def test_ids_are_the_expected_ones():
     assert IDS == [
         "swarm_envs/Coverage-v0",
+        "swarm_envs/Coverage-v1",
         "swarm_envs/FieldEstimation-v0",
         "swarm_envs/FieldIdentification-v0",
         "swarm_envs/GraphCoverage-v0",
+        "swarm_envs/GraphCoverage-v1",
     ]
+
+
+@pytest.mark.parametrize("env_id", [i for i in IDS if gym.spec(i).version > 0])
+def test_a_newer_version_is_registered_with_its_own_settings(env_id):
+    """A bumped id must pass what makes it differ (the registry's kwargs)."""
+    spec = gym.spec(env_id)
+    old = gym.spec(env_id.rsplit("-v", 1)[0] + "-v0")
+    assert spec.kwargs != old.kwargs, f"{env_id} is registered exactly as v0"
 
 
 def _entry_class(entry_point: str):

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from gymnasium.envs.registration import register, registry
 
 
 def register_envs() -> None:
     """Register the package's Gymnasium ids (idempotent)."""
-    specs = {
+    # Values are register()'s keywords (entry points, and kwargs for the versions).
+    specs: dict[str, dict[str, Any]] = {
         "swarm_envs/Coverage-v0": {
             "entry_point": "swarm_envs.envs.coverage:CoverageEnv",
             "vector_entry_point": "swarm_envs.envs.coverage:CoverageVectorEnv",
@@ -41,11 +44,7 @@ def register_envs() -> None:
     }
     for env_id, kw in specs.items():
         if env_id not in registry:
-            register(
-                id=env_id,
-                entry_point=kw["entry_point"],
-                vector_entry_point=kw.get("vector_entry_point"),
-            )
+            register(id=env_id, **kw)
     _register_pettingzoo()
 
 
