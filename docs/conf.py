@@ -138,13 +138,16 @@ def _resolve(app: Any, env: Any, node: Any, contnode: Any) -> Any:
       re-exported by a package, a short name in its own module): link to where it
       is documented.
     * An object outside swarm_envs (numpy, gymnasium, typing, …): there is no
-      offline inventory to link to, so show the name as code, without a warning.
+      offline inventory to link to, so show the name as code, without a warning;
+      the same for private names (``_x``), which the reference does not document.
     * Anything else (a swarm_envs name that does not exist or is documented
       nowhere, a typo): left unresolved, so the nitpicky build fails.
     """
     if node.get("refdomain") != "py":
         return None
     target = node["reftarget"].lstrip("~.")
+    if any(part.startswith("_") for part in target.split(".")):
+        return contnode  # private names are not documented: shown as code
     context = node.get("py:module") or ""
     if context and node.get("py:class"):
         context += ":" + node["py:class"]
@@ -154,8 +157,7 @@ def _resolve(app: Any, env: Any, node: Any, contnode: Any) -> Any:
             return contnode
         return None
     home = _home(obj)
-    private = any(part.startswith("_") for part in target.split("."))
-    if not home.startswith("swarm_envs") or private or isinstance(obj, TypeVar):
+    if not home.startswith("swarm_envs") or isinstance(obj, TypeVar):
         return contnode
     domain = env.get_domain("py")
     index = _documented(env)

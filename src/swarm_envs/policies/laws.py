@@ -212,9 +212,9 @@ class AnalyticLaw(BatchPolicy):
             "controls": base.controls,
         }
         bounds = {"d_max": base.d_max, "v_max": base.v_max, "h_max": base.h_max}
-        if not getattr(task.domain, "is_box", True):
+        if not getattr(base.domain, "is_box", True):
             # Bounds over the free space, where the agents are (not the whole box).
-            f_min, _, f_max = task.domain.check_field(task.field)
+            f_min, _, f_max = base.domain.check_field(base.field)
             bounds.update(f_min=f_min, f_max=f_max)
         law = cls.from_bounds(base.field, **bounds, **kwargs, **params)
         law.action_transform = normalizer_of(face)

@@ -33,8 +33,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_envs.core.domain import CellGrid
-from swarm_envs.core.domain_presets import as_domain
+from swarm_envs.core.domain import Box, CellGrid
+from swarm_envs.core.domain_presets import Domain, as_domain
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
@@ -176,6 +176,7 @@ class CoverageTask(Task):
 
     name: ClassVar[str] = "coverage"
     config_class: ClassVar[type] = CoverageConfig
+    config: CoverageConfig
     reset_options: ClassVar[tuple[str, ...]] = ("positions",)
     #: Attributes every face forwards (``env.field``, ``env.d_max`` …).
     face_attributes: ClassVar[frozenset[str]] = frozenset(
@@ -219,12 +220,12 @@ class CoverageTask(Task):
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
         self.n_agents = cfg.n_agents
         self.field, self._field_spec = build_field(cfg.field, cfg.dim)
-        self.domain = self.field.domain
+        self.domain: Domain = self.field.domain
         if cfg.domain is not None:
             self.domain = as_domain(
                 cfg.domain, self.field.domain, **dict(cfg.domain_options or {})
             )
-            if not self.domain.is_box:
+            if not isinstance(self.domain, Box):  # (only a Box has is_box True)
                 self.domain.check_field(self.field)  # F > 0 on the free space
         elif cfg.domain_options:
             raise ValueError("domain_options given without a domain")
@@ -249,7 +250,7 @@ class CoverageTask(Task):
             )
         grid = (
             CellGrid(self.domain, metric_grid)
-            if self.domain.is_box
+            if isinstance(self.domain, Box)  # (only a Box has is_box True)
             else self.domain.grid(metric_grid)
         )
         if grid.n_cells > 10**7:

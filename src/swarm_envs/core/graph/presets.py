@@ -110,7 +110,7 @@ def _free_cells_preset(
     from swarm_envs.core.domain_presets import as_domain
 
     dom = as_domain(domain, box or Box.unit(dim), **domain_options)
-    if getattr(dom, "is_box", False):
+    if isinstance(dom, Box):  # (only a Box has is_box True)
         return cell_grid_graph(CellGrid(dom, shape))
     return free_cell_graph(dom.grid(shape))
 
