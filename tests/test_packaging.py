@@ -108,7 +108,9 @@ def _entry_class(entry_point: str):
 def test_every_registered_id_passes_check_env(env_id):
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make(env_id)
+    with warnings.catch_warnings():  # an old version is out of date: expected
+        warnings.filterwarnings("ignore", "(?s).*is out of date", DeprecationWarning)
+        env = gym.make(env_id)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("error")  # any checker warning fails

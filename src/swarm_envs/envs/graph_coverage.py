@@ -186,6 +186,7 @@ class GraphCoverageVectorEnv(TaskVectorEnv):
     with the keyword arguments of :class:`GraphCoverageEnv` (or ``config=``).
 
     ## Version History
+    * v1: as :class:`GraphCoverageEnv` v1.
     * v0: Initial version (new in 0.2).
     """
 
