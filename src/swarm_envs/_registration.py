@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from gymnasium.envs.registration import register, registry
 
 
 def register_envs() -> None:
     """Register the package's Gymnasium ids (idempotent)."""
-    specs = {
+    # Values are register()'s keywords (entry points, and kwargs for the versions).
+    specs: dict[str, dict[str, Any]] = {
         "swarm_envs/Coverage-v0": {
             "entry_point": "swarm_envs.envs.coverage:CoverageEnv",
             "vector_entry_point": "swarm_envs.envs.coverage:CoverageVectorEnv",

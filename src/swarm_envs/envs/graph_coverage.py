@@ -1,7 +1,7 @@
 """Graph coverage faces: a diffusive swarm random-walking on a graph (Remark 1).
 
 The generic faces of :mod:`swarm_envs.envs` over
-:class:`~swarm_envs.tasks.GraphCoverageTask`:
+:class:`~swarm_envs.tasks.graph_coverage.GraphCoverageTask`:
 
 * :class:`GraphCoverageEnv`: the whole swarm as one Gymnasium env
   (``swarm_envs/GraphCoverage-v0``);
@@ -155,7 +155,7 @@ class GraphCoverageEnv(TaskEnv):
 
     task_class = GraphCoverageTask
     task: GraphCoverageTask
-    metadata: ClassVar[dict[str, Any]] = dict(_METADATA)
+    metadata: dict[str, Any] = dict(_METADATA)  # noqa: RUF012 (gymnasium's Env.metadata)
 
 
 class GraphCoverageVectorEnv(TaskVectorEnv):
@@ -186,12 +186,13 @@ class GraphCoverageVectorEnv(TaskVectorEnv):
     with the keyword arguments of :class:`GraphCoverageEnv` (or ``config=``).
 
     ## Version History
+    * v1: as :class:`GraphCoverageEnv` v1.
     * v0: Initial version (new in 0.2).
     """
 
     task_class = GraphCoverageTask
     task: GraphCoverageTask
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
         **_METADATA,
         "autoreset_mode": TaskVectorEnv.metadata["autoreset_mode"],
     }

@@ -8,13 +8,13 @@ active flag, ``"time"`` t/T) and the action concatenates the controls named in
 the order given — the layout of the coverage envs (see ``docs/science.md``). Controls a law does
 not use are zero.
 
-==========================  ====================  ==============  =======
-law                         D                     a               H
-==========================  ====================  ==============  =======
-:class:`DiffusionLaw`       c / sqrt(F)           0               0
-:class:`AdvectionDiffusionLaw`  sqrt(c1 / F + c2)  c2 ∇F / F      0
-:class:`ReactionLaw`        c1                    0               c2 F
-==========================  ====================  ==============  =======
+==============================  =================  =========  ====
+law                             D                  a          H
+==============================  =================  =========  ====
+:class:`DiffusionLaw`           c / sqrt(F)        0          0
+:class:`AdvectionDiffusionLaw`  sqrt(c1 / F + c2)  c2 ∇F / F  0
+:class:`ReactionLaw`            c1                 0          c2 F
+==============================  =================  =========  ====
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
@@ -140,7 +140,7 @@ class AnalyticLaw(BatchPolicy):
         raise NotImplementedError
 
     # ---------------------------------------------------------- batch policy
-    def __call__(self, obs: NDArray) -> NDArray[np.float32]:
+    def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Actions (n, m) for observations (n, k) (a single (k,) row is allowed)."""
         o, lead = self._batch(obs)
         parts = self.obs_layout.split(o)
@@ -212,9 +212,9 @@ class AnalyticLaw(BatchPolicy):
             "controls": base.controls,
         }
         bounds = {"d_max": base.d_max, "v_max": base.v_max, "h_max": base.h_max}
-        if not getattr(task.domain, "is_box", True):
+        if not getattr(base.domain, "is_box", True):
             # Bounds over the free space, where the agents are (not the whole box).
-            f_min, _, f_max = task.domain.check_field(task.field)
+            f_min, _, f_max = base.domain.check_field(base.field)
             bounds.update(f_min=f_min, f_max=f_max)
         law = cls.from_bounds(base.field, **bounds, **kwargs, **params)
         law.action_transform = normalizer_of(face)

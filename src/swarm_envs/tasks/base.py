@@ -15,24 +15,24 @@ on it the same way. A face owns the random generator and passes it to
 
 The protocol, in the order a face uses it:
 
-===========================  ==================================================
-``config``                   the frozen :class:`~swarm_envs.tasks.TaskConfig`
-``n_swarms``, ``n_agents``   B and N
-``n_rows``                   R, rows of one swarm's observation and action
-``obs_layout``               :class:`~swarm_envs.core.Layout` of an observation row
-``act_layout``               :class:`~swarm_envs.core.Layout` of an action row
+===============================  ======================================================
+``config``                       the frozen :class:`~swarm_envs.tasks.TaskConfig`
+``n_swarms``, ``n_agents``       B and N
+``n_rows``                       R, rows of one swarm's observation and action
+``obs_layout``                   :class:`~swarm_envs.core.layout.Layout` of an observation row
+``act_layout``                   :class:`~swarm_envs.core.layout.Layout` of an action row
 ``reset(rng, swarms, options)``  start swarms (all by default)
-``check_actions(a, ...)``    validate and clip (B, R, m) actions
-``step(rng, actions)``       advance every swarm by one step
-``observe()``                observations (B, R, k), float32
-``team_rewards()``           shared reward per swarm (B,)
-``agent_rewards()``          per-row reward (B, R), float32
-``distance``, ``floor``      distance to the target (B,), sampling floor
-``steps``, ``truncated``     steps taken (B,), whether each swarm is done (B,)
-``fractions``, ``clock``     the swarm's histogram on the metric cells, t/T
-``positions``, ``active``    copies of the swarms' state
-``info(b)``, ``infos()``     the info dict of swarm b, and as (B,) arrays
-===========================  ==================================================
+``check_actions(a, ...)``        validate and clip (B, R, m) actions
+``step(rng, actions)``           advance every swarm by one step
+``observe()``                    observations (B, R, k), float32
+``team_rewards()``               shared reward per swarm (B,)
+``agent_rewards()``              per-row reward (B, R), float32
+``distance``, ``floor``          distance to the target (B,), sampling floor
+``steps``, ``truncated``         steps taken (B,), whether each swarm is done (B,)
+``fractions``, ``clock``         the swarm's histogram on the metric cells, t/T
+``positions``, ``active``        copies of the swarms' state
+``info(b)``, ``infos()``         the info dict of swarm b, and as (B,) arrays
+===============================  ======================================================
 """
 
 from __future__ import annotations
@@ -111,6 +111,10 @@ class Task(abc.ABC):
     #: Attributes every face forwards to the task (``env.n_agents`` …).
     face_attributes: ClassVar[frozenset[str]] = frozenset({"n_agents"})
 
+    #: Whether the task records the distance history that rendered frames show
+    #: (the faces switch it on when they render).
+    record_history: bool = False
+
     config: TaskConfig
     n_swarms: int
     n_agents: int
@@ -172,7 +176,7 @@ class Task(abc.ABC):
     @property
     def time(self) -> NDArray[np.float64]:
         """Elapsed time of each swarm, steps · dt (B,)."""
-        return self.steps * self.dt
+        return np.multiply(self.steps, self.dt, dtype=np.float64)
 
     @property
     def clock(self) -> NDArray[np.float64]:
@@ -224,8 +228,8 @@ class Task(abc.ABC):
         """The shared reward of each swarm (B,)."""
 
     @abc.abstractmethod
-    def agent_rewards(self) -> NDArray[np.float32]:
-        """The per-row reward (B, R), float32."""
+    def agent_rewards(self) -> NDArray[np.floating[Any]]:
+        """The per-row reward (B, R), float32 (coverage) or float64 (graph)."""
 
     @property
     @abc.abstractmethod
