@@ -159,11 +159,9 @@ def make_agent_slot_env(
 
 
 def _default_n_agents() -> int:
-    import inspect
+    from swarm_envs.tasks.config import CoverageConfig
 
-    from swarm_envs.wrappers.agent_slot_vector_env import CoverageTask
-
-    return int(inspect.signature(CoverageTask).parameters["n_agents"].default)
+    return CoverageConfig().n_agents
 
 
 def make_multi_agent_env(config: Mapping[str, Any] | None = None) -> Any:

@@ -6,7 +6,7 @@ their walls are exactly the faces of blocked cells and their reflection is exact
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -233,7 +233,8 @@ def maze_domain(
     return dom
 
 
-DOMAIN_PRESETS = {
+#: The named presets: each takes its own keyword parameters (and ``low``/``high``).
+DOMAIN_PRESETS: dict[str, Callable[..., OccupancyDomain]] = {
     "rooms": rooms_domain,
     "obstacles": obstacles_domain,
     "maze": maze_domain,

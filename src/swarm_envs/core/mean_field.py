@@ -38,6 +38,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
+from swarm_envs.core.free_grid import FreeCellGrid
 
 __all__ = ["ControlFn", "MeanField"]
 
@@ -90,10 +91,11 @@ class MeanField:
                 raise ValueError(f"k must be > 0 with switching, got {k!r}")
         self.grid = grid
         self.k = float(k)
-        vol = getattr(grid, "volume_fraction", None)
-        if vol is not None:
-            grid.check_connected()
-            self._free: NDArray | None = grid.free_cells
+        # A grid over a domain with obstacles (a FreeCellGrid) knows the free space.
+        free_grid = grid if isinstance(grid, FreeCellGrid) else None
+        if free_grid is not None:
+            free_grid.check_connected()
+            self._free: NDArray | None = free_grid.free_cells
         else:
             self._free = None
         idx = np.arange(n).reshape(grid.shape)
@@ -112,8 +114,9 @@ class MeanField:
                 a = np.zeros(lo.size)
             r_up = d2[lo] / h**2 + a / (2 * h)  # rate lo -> hi
             r_dn = d2[hi] / h**2 - a / (2 * h)  # rate hi -> lo
-            if vol is not None:  # cut cells: open face share over free volume share
-                face = grid.face_fraction[ax].ravel()
+            if free_grid is not None:  # cut cells: open face share over free volume share
+                vol = free_grid.volume_fraction
+                face = free_grid.face_fraction[ax].ravel()
                 keep = face > 0
                 lo, hi, face = lo[keep], hi[keep], face[keep]
                 r_up = r_up[keep] * face / vol[lo]

@@ -34,6 +34,7 @@ from scipy.special import gammaln
 
 from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField
+from swarm_envs.core.free_grid import FreeCellGrid
 
 __all__ = [
     "METRICS",
@@ -241,7 +242,7 @@ class CoverageMetric:
         # free volume only (agents are never elsewhere), against μ_F on free space.
         self._cells: NDArray | None = None
         self._free_volume: NDArray | None = None
-        if getattr(grid, "volume_fraction", None) is not None:
+        if isinstance(grid, FreeCellGrid):
             masses = free_cell_masses(field, grid)
             cells = np.flatnonzero(masses > 0)
             if metric == "wasserstein" and grid.dim == 1:

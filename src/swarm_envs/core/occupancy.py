@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from typing import ClassVar
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import ArrayLike, DTypeLike, NDArray
 from scipy import ndimage
 
 from swarm_envs.core.domain import Box
@@ -35,7 +35,7 @@ __all__ = ["OccupancyDomain", "check_field_on", "dtype_margin"]
 _MAX_ITER = 10_000_000
 
 
-def dtype_margin(dtype: np.dtype, scale: float) -> float:
+def dtype_margin(dtype: DTypeLike, scale: float) -> float:
     """Distance kept from walls by clipped end points, so they round to free space.
 
     Sixteen units in the last place of ``dtype`` at the coordinates' magnitude: a
@@ -619,6 +619,7 @@ class OccupancyDomain:
                 nb += c
             open_ = self._pad_free[nb]
             if bounces is not None:
+                assert max_bounces is not None  # bounces are counted only with a cap
                 wall = ~open_
                 stop = wall & (bounces[idx] >= max_bounces)
                 bounces[idx[wall]] += 1

@@ -43,7 +43,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -55,6 +55,7 @@ __all__ = [
     "HOLD_BIAS_RATE",
     "STREAMS",
     "Swarm",
+    "SwarmDomain",
     "check_rates",
     "default_threads",
     "stationary_dt",
@@ -191,6 +192,26 @@ def check_rates(
     return arr
 
 
+class SwarmDomain(Protocol):
+    """What a :class:`Swarm` needs of any domain: ``dim`` and ``contains(x)``.
+
+    A Box, an OccupancyDomain, a PolygonDomain or an object like them. Besides
+    these, a domain has ``reflect(x, out=)`` or, when its ``is_box`` attribute is
+    False, ``reflect_segment(start, end, out=)`` (see :class:`Swarm`).
+    """
+
+    @property
+    def dim(self) -> int: ...
+
+    def contains(self, x: ArrayLike) -> NDArray[np.bool_]: ...
+
+
+class _ReflectingDomain(SwarmDomain, Protocol):
+    """A domain whose ``is_box`` is True (or absent): it reflects points in place."""
+
+    def reflect(self, x: NDArray, out: NDArray | None = None) -> NDArray: ...
+
+
 @dataclass
 class Swarm:
     """B swarms × N agents in a domain, with active/passive flags.
@@ -221,14 +242,14 @@ class Swarm:
         ValueError: On bad positions, flags, dtype, streams, threads or chunk_size.
     """
 
-    domain: Box
+    domain: SwarmDomain
     positions: NDArray
     active: NDArray[np.bool_]
     time: float = 0.0
 
     def __init__(
         self,
-        domain: Box,
+        domain: SwarmDomain,
         positions: ArrayLike,
         active: ArrayLike | None = None,
         dtype: type = np.float64,
@@ -247,7 +268,7 @@ class Swarm:
             raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
         if not isinstance(chunk_size, int | np.integer) or chunk_size < 1:
             raise ValueError(f"chunk_size must be an integer ≥ 1, got {chunk_size!r}")
-        x = np.array(positions, dtype=dtype)
+        x: NDArray = np.array(positions, dtype=dtype)
         if x.ndim == 2:
             x = x[None]
         if x.ndim != 3 or x.shape[-1] != domain.dim:
@@ -397,14 +418,15 @@ class Swarm:
                 if not all_active:
                     va *= self.active
                 x[..., a] += va
-        if box:
-            self.domain.reflect(x, out=x)
+        if box:  # (a domain with is_box True has reflect)
+            cast(_ReflectingDomain, self.domain).reflect(x, out=x)
         else:
             _reflect_moves(self.domain, x, start, self.active, all_active)
         if switching is not None or not all_active:
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
             u = self._uniform
+            assert u is not None  # allocated with self._noise
             rng.random(dtype=u.dtype, out=u)
             if all_active:
                 flip = np.less(u, p_off, out=self._flip)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -75,7 +76,8 @@ def as_region(observed: Box | ArrayLike, domain: Box) -> Box:
         region = observed
     else:
         try:
-            lo, hi = observed  # type: ignore[misc]
+            # Not a Box: a (low, high) pair, or the except below reports it.
+            lo, hi = cast("Sequence[ArrayLike]", observed)
         except (TypeError, ValueError):
             raise ValueError(
                 f"observed must be a Box or a (low, high) pair, got {observed!r}"
@@ -569,7 +571,10 @@ def simulate_counts(
     rec = CountRecord(
         cells, times, counts, int(n_agents), float(t1), float(diffusivity)
     )
-    return (rec, x1) if return_swarm else rec
+    if return_swarm:
+        assert x1 is not None  # copied above when return_swarm
+        return rec, x1
+    return rec
 
 
 # ====================================================== exact data, errors

@@ -51,7 +51,7 @@ _TINY = 1e-17
 
 def neumann_eigenvalues(n_modes: int, length: float) -> NDArray[np.float64]:
     """Eigenvalues (nπ/L)², n = 0 … n_modes − 1, of −Δ with Neumann walls."""
-    return (np.arange(n_modes) * np.pi / length) ** 2
+    return np.asarray((np.arange(n_modes) * np.pi / length) ** 2, dtype=np.float64)
 
 
 def cosine_cell_integrals(

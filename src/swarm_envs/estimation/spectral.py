@@ -100,7 +100,7 @@ def cosine_basis(grid: CellGrid) -> NDArray[np.float64]:
     """
     out = _dct_matrix(grid.shape[0])
     for n in grid.shape[1:]:
-        out = np.kron(out, _dct_matrix(n))
+        out = np.asarray(np.kron(out, _dct_matrix(n)), dtype=np.float64)
     return out
 
 
@@ -391,9 +391,12 @@ class SpectralEstimator:
         return {"res2": res2, "norm2": norm2, "dof": dof, "q": q, "evidence": evid}
 
     def choose_lambda(
-        self, fractions: ArrayLike, n_agents: int | None = None, rule: str | None = None
+        self,
+        fractions: ArrayLike,
+        n_agents: int | None = None,
+        rule: str | float | None = None,
     ) -> tuple[float, dict[str, Any]]:
-        """λ by a rule (the estimator's own by default).
+        """λ by a rule, or a fixed λ (the estimator's own by default).
 
         Returns:
             (λ, details) with the rule's curve on a log grid of λ.
@@ -670,6 +673,7 @@ class SpectralEstimator:
             out += 2.0 * acc.sum(1)
             hm_all = np.einsum("akj,kj->a", h, m)
             return (out - hm_all**2) / n_agents
+        assert self._lags is not None  # the callers check it
         for lag in range(1, k):  # snapshot lags, not agents
             hm = h[:, : k - lag] * m[None, : k - lag]
             ht = h[:, lag:] @ self._lags[lag - 1]  # Σ_i h[i] T[i, j]

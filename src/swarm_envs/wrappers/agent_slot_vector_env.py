@@ -18,10 +18,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
-try:  # the task's home after the tasks/ refactor; its old module before it
-    from swarm_envs.tasks import CoverageTask
-except ImportError:  # pragma: no cover - depends on the package version
-    from swarm_envs.envs.coverage import CoverageTask
+from swarm_envs.tasks import CoverageTask
+from swarm_envs.tasks.config import CoverageConfig
 
 __all__ = ["AgentSlotVectorEnv"]
 
@@ -98,7 +96,7 @@ class AgentSlotVectorEnv(VectorEnv):
     * v0: Initial version.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {
+    metadata: dict[str, Any] = {
         "render_modes": list(_RENDER_MODES),
         "render_fps": 30,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -108,7 +106,8 @@ class AgentSlotVectorEnv(VectorEnv):
         self,
         n_swarms: int = 1,
         *,
-        reward: str = "difference",
+        config: CoverageConfig | dict[str, Any] | None = None,
+        reward: str | None = None,
         slot_infos: bool = True,
         render_mode: str | None = None,
         **task_kwargs: Any,
@@ -122,7 +121,12 @@ class AgentSlotVectorEnv(VectorEnv):
             raise TypeError(f"slot_infos must be a bool, got {slot_infos!r}")
         self.render_mode = render_mode
         self.slot_infos = slot_infos
-        self.task = CoverageTask(n_swarms, reward=reward, **task_kwargs)
+        # The difference reward unless the config or the keywords say otherwise.
+        if reward is not None:
+            task_kwargs["reward"] = reward
+        elif config is None:
+            task_kwargs["reward"] = "difference"
+        self.task = CoverageTask(n_swarms, config=config, **task_kwargs)
         t = self.task
         self.n_swarms = t.n_swarms
         self.num_envs = t.n_swarms * t.n_agents
