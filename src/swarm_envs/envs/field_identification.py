@@ -6,7 +6,7 @@ Registered as ``swarm_envs/FieldIdentification-v0``. The reference estimator is
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -92,7 +92,10 @@ class FieldIdentificationEnv(gym.Env):
     * v0: initial version.
     """
 
-    metadata: dict[str, Any] = {"render_modes": [], "render_fps": 10}
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's Env.metadata)
+        "render_modes": [],
+        "render_fps": 10,
+    }
 
     def __init__(
         self,

@@ -9,7 +9,7 @@ swarms are stepped as one batch of the coverage task; no per-agent Python object
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -96,7 +96,7 @@ class AgentSlotVectorEnv(VectorEnv):
     * v0: Initial version.
     """
 
-    metadata: dict[str, Any] = {
+    metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's VectorEnv.metadata)
         "render_modes": list(_RENDER_MODES),
         "render_fps": 30,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
@@ -308,6 +308,7 @@ class AgentSlotVectorEnv(VectorEnv):
                 f"actions must have shape {self._act_shape} (layout "
                 f"{list(t.controls)}), got {a.shape}"
             )
+        rewards: NDArray[np.float32]
         if self._autoreset.all():
             t.reset(self.np_random)
             self._autoreset[:] = False
@@ -346,7 +347,9 @@ class AgentSlotVectorEnv(VectorEnv):
             self._renderer = self.task.make_renderer(
                 self.render_mode, self.metadata["render_fps"]
             )
-        return (self.task.render_frame(self._renderer, 0),)
+        frame = self.task.render_frame(self._renderer, 0)
+        assert frame is not None  # rgb_array, the only render mode, draws a frame
+        return (frame,)
 
     def close_extras(self, **kwargs: Any) -> None:
         """Close the renderer if any (``close()`` may be called twice)."""
