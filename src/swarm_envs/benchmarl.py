@@ -223,11 +223,11 @@ class SwarmTaskClass(TaskClass):
         grad = None
         if "gradient" in base.task.observations:
             names = tuple(base.task.observations)
+            dim = int(getattr(base.task, "dim", 1))  # (a task with a gradient has it)
             j = sum(
-                base.task.dim if n == "gradient" else 1
-                for n in names[: names.index("gradient")]
+                dim if n == "gradient" else 1 for n in names[: names.index("gradient")]
             )
-            grad = slice(j, j + base.task.dim)
+            grad = slice(j, j + dim)
         return [LogField(col, centre, half, grad)]
 
     @staticmethod

@@ -233,13 +233,19 @@ class SwarmTorchEnv(EnvBase):
         """Swarms to reset from the ``"_reset"`` entries (None: all of them)."""
         if tensordict is None:
             return None
-        mask = None
+        mask: NDArray[np.bool_] | None = None
         root = tensordict.get("_reset", None)
         if root is not None:
-            mask = self._to_numpy(root).reshape(self.batch_size[0], -1).any(-1)
+            mask = np.asarray(
+                self._to_numpy(root).reshape(self.batch_size[0], -1).any(-1),
+                dtype=np.bool_,
+            )
         grp = tensordict.get((self.group, "_reset"), None)
         if grp is not None:
-            g = self._to_numpy(grp).reshape(self.batch_size[0], -1).any(-1)
+            g = np.asarray(
+                self._to_numpy(grp).reshape(self.batch_size[0], -1).any(-1),
+                dtype=np.bool_,
+            )
             mask = g if mask is None else mask | g
         return mask
 

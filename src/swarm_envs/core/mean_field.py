@@ -114,9 +114,8 @@ class MeanField:
                 a = np.zeros(lo.size)
             r_up = d2[lo] / h**2 + a / (2 * h)  # rate lo -> hi
             r_dn = d2[hi] / h**2 - a / (2 * h)  # rate hi -> lo
-            if (
-                free_grid is not None
-            ):  # cut cells: open face share over free volume share
+            if free_grid is not None:
+                # Cut cells: open face share over free volume share.
                 vol = free_grid.volume_fraction
                 face = free_grid.face_fraction[ax].ravel()
                 keep = face > 0

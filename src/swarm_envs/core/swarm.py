@@ -201,15 +201,21 @@ class SwarmDomain(Protocol):
     """
 
     @property
-    def dim(self) -> int: ...
+    def dim(self) -> int:
+        """The dimension d."""
+        ...
 
-    def contains(self, x: ArrayLike) -> NDArray[np.bool_]: ...
+    def contains(self, x: ArrayLike) -> NDArray[np.bool_]:
+        """Whether each point of x (..., d) lies in the domain."""
+        ...
 
 
 class _ReflectingDomain(SwarmDomain, Protocol):
     """A domain whose ``is_box`` is True (or absent): it reflects points in place."""
 
-    def reflect(self, x: NDArray, out: NDArray | None = None) -> NDArray: ...
+    def reflect(self, x: NDArray, out: NDArray | None = None) -> NDArray:
+        """Points x (..., d) reflected into the domain (in place with ``out=x``)."""
+        ...
 
 
 @dataclass

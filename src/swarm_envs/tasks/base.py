@@ -20,6 +20,7 @@ The protocol, in the order a face uses it:
 ``n_swarms``, ``n_agents``       B and N
 ``n_rows``                       R, rows of one swarm's observation and action
 ``obs_layout``                   :class:`~swarm_envs.core.layout.Layout` of an observation row
+``observations``                 names of the observed quantities, in column order
 ``act_layout``                   :class:`~swarm_envs.core.layout.Layout` of an action row
 ``reset(rng, swarms, options)``  start swarms (all by default)
 ``check_actions(a, ...)``        validate and clip (B, R, m) actions
@@ -119,6 +120,8 @@ class Task(abc.ABC):
     n_swarms: int
     n_agents: int
     obs_layout: Layout
+    #: Names of the observed quantities, in the order of ``obs_layout``'s columns.
+    observations: tuple[str, ...]
     act_layout: Layout
     steps: NDArray[np.int64]
     distance: NDArray[np.float64]

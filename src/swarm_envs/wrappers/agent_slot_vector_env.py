@@ -101,6 +101,9 @@ class AgentSlotVectorEnv(VectorEnv):
         "render_fps": 30,
         "autoreset_mode": AutoresetMode.NEXT_STEP,
     }
+    # One agent slot's spaces: Boxes (set in __init__).
+    single_observation_space: spaces.Box
+    single_action_space: spaces.Box
 
     def __init__(
         self,
