@@ -27,8 +27,10 @@ demo: install
 # a 3030×50 QR 100× slower under -n 2).
 TEST_ENV := OPENBLAS_NUM_THREADS=1 OMP_NUM_THREADS=1 MKL_NUM_THREADS=1
 
-# The whole suite, then the RLlib path in its own venv (ray pins an older gymnasium).
+# The type check, the whole suite (wheel, docs build and notebooks included), then the
+# RLlib path in its own venv (ray pins an older gymnasium).
 test: install install-rllib
+	$(VENV)/bin/mypy
 	$(TEST_ENV) $(PY) -m pytest -q -n 2 --durations=15
 	$(TEST_ENV) $(RLLIB_PY) -m pytest -q tests_rllib -p no:cacheprovider --durations=5
 
