@@ -15,6 +15,15 @@ git-ignored ``runs/<run_name>/``. ``progress.csv`` there has SB3's per-rollout
 statistics; ``eval.csv`` has the learning curve: the deterministic policy's final
 distance to μ_F (and its area under the curve) on fresh swarms at regular intervals,
 comparable across reward choices (the rewards themselves are not).
+
+A setting with a ``fields`` entry trains on a stream of seeded random fields
+(``swarm_envs.wrappers.sb3.RandomFieldVecEnv``: ``n_fields`` at once, new ones every
+episode, seeds in ``train_seeds``) and selects/evaluates on ``validation_seeds``;
+the benchmark's held-out fields (``swarm-envs benchmark --fields random:K``, seeds
+from 10000) are never seen. For example::
+
+    nice -n 10 .venv/bin/python baselines/train_ppo.py --setting diffusion_random_fields \
+        --export src/swarm_envs/policies/weights/diffusion_random_fields.npz
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import yaml
 from stable_baselines3 import PPO
@@ -36,9 +46,16 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecNormalize
 
-from swarm_envs.benchmark import rollout
+from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, rollout
+from swarm_envs.core.fields import random_field
+from swarm_envs.envs.coverage import CoverageVectorEnv
 from swarm_envs.wrappers import AgentVecEnv
-from swarm_envs.wrappers.sb3 import LogFeatures, build_policy, export_policy
+from swarm_envs.wrappers.sb3 import (
+    LogFeatures,
+    RandomFieldVecEnv,
+    build_policy,
+    export_policy,
+)
 
 HERE = Path(__file__).resolve().parent
 
@@ -220,7 +237,27 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     run.mkdir(parents=True, exist_ok=True)
 
     # --- the env: B swarms × N agents as B·N SB3 slots, normalised actions ---
-    venv = AgentVecEnv(n_swarms, **env_kwargs)
+    fields = hp.pop("fields", None)
+    # Evaluation settings that differ from training's (e.g. full-length episodes).
+    eval_env: dict[str, Any] = dict(hp.pop("eval_env", {}))
+    eval_fields: list[Any] = [env_kwargs.get("field", "case1")]
+    if fields:
+        lo, hi = fields["train_seeds"]
+        val = [int(v) for v in fields["validation_seeds"]]
+        if hi > HELD_OUT_FIELD_SEED or any(v >= HELD_OUT_FIELD_SEED for v in val):
+            raise SystemExit(f"field seeds ≥ {HELD_OUT_FIELD_SEED} are held out")
+        if any(lo <= v < hi for v in val):
+            raise SystemExit("validation_seeds overlap train_seeds")
+        venv: Any = RandomFieldVecEnv(
+            int(fields["n_fields"]),
+            n_swarms,
+            field_seeds=range(int(lo), int(hi)),
+            seed=args.seed,
+            **env_kwargs,
+        )
+        eval_fields = [random_field(seed=v) for v in val]
+    else:
+        venv = AgentVecEnv(n_swarms, **env_kwargs)
     venv.seed(args.seed)
     inner = LogFeatures(venv) if features == "log" else venv
     env = (
@@ -252,15 +289,52 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for k, v in env_kwargs.items()
         if k not in ("reward", "init", "init_std", "metric_grid")
     }
+    eval_kwargs.update(eval_env)
+
+    # Probe observations (a fresh swarm on the first evaluation field): the SB3
+    # model's deterministic actions on them are stored with each exported policy,
+    # so a test can check the numpy policy reproduces its training-time actions.
+    probe_env = CoverageVectorEnv(
+        1, **{**eval_kwargs, "field": eval_fields[0], "n_agents": 64}
+    )
+    probe_obs, _ = probe_env.reset(seed=12_345)
+    probe_obs = probe_obs[0]
+
+    def sb3_actions(m: PPO, obs: np.ndarray) -> np.ndarray:
+        o = inner._tf(obs) if features == "log" else obs.astype(np.float32)
+        if normalize_obs:
+            o = env.normalize_obs(o)
+        u, _ = m.predict(o, deterministic=True)
+        return venv.physical_actions(np.clip(u, -1.0, 1.0))
 
     def evaluate(m: PPO) -> tuple[float, float, float, float, Any]:
         pol = build_policy(
             m, env if normalize_obs else None, venv, args.setting, {}, {}, features
         )
-        curve, ev = rollout(pol, eval_kwargs, args.eval_swarms, 10_000 + args.seed)
-        auc = float((0.5 * (curve[1:] + curve[:-1]) * ev.dt).sum(0).mean())
-        late = float(curve[-max(1, len(curve) // 5) :].mean())  # last 20 % of steps
-        return float(curve[-1].mean()), auc, float(ev.floor), late, pol
+        pol.info = {
+            "probe": {
+                "obs": probe_obs.tolist(),
+                "actions": sb3_actions(m, probe_obs).tolist(),
+            }
+        }
+        finals, aucs, floors, lates = [], [], [], []
+        for f in eval_fields:  # one field, or the validation fields
+            curve, ev = rollout(
+                pol, {**eval_kwargs, "field": f}, args.eval_swarms, 10_000 + args.seed
+            )
+            aucs.append(float((0.5 * (curve[1:] + curve[:-1]) * ev.dt).sum(0).mean()))
+            # Late distance: the last 20 % of steps, in floors when over many fields.
+            scale = float(ev.floor) if len(eval_fields) > 1 else 1.0
+            lates.append(float(curve[-max(1, len(curve) // 5) :].mean()) / scale)
+            finals.append(float(curve[-1].mean()))
+            floors.append(float(ev.floor))
+        return (
+            float(np.mean(finals)),
+            float(np.mean(aucs)),
+            float(np.mean(floors)),
+            float(np.mean(lates)),
+            pol,
+        )
 
     every = args.eval_every or max(total // 24, 1)
     callback = ProgressCallback(total, args.progress, every, evaluate, log_std_schedule)
@@ -270,18 +344,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if normalize_obs:
         env.save(str(run / "vecnormalize.pkl"))
 
-    full_kwargs = {
-        "n_agents": venv.n_agents,
-        "field": env_kwargs.get("field", "case1"),
-        "controls": list(venv.controls),
-        "observations": list(venv.observations),
-        "d_max": venv.d_max,
-        "v_max": venv.v_max,
-        "h_max": venv.h_max,
-        "k": venv.k,
-        "dt": venv.dt,
-        "max_steps": venv.max_steps,
-    }
+    # The training env's settings (CoverageConfig.to_dict()); over random fields the
+    # field is recorded as the family's preset name and the seeds in info["fields"].
+    full_kwargs = venv.task.config.to_dict()
+    if fields:
+        full_kwargs["field"] = "random"
     info = {
         "script": "baselines/train_ppo.py",
         "command": "baselines/train_ppo.py "
@@ -294,6 +361,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "wall_s": round(wall, 1),
         "hyperparams": table[args.setting],
     }
+    if fields:
+        info["fields"] = {
+            "family": "random:SEED (swarm_envs.core.fields.random_field)",
+            "n_fields": int(fields["n_fields"]),
+            "train_seeds": [int(lo), int(hi)],
+            "validation_seeds": val,
+            "held_out_from": HELD_OUT_FIELD_SEED,
+            "fields_seen": len(venv.fields_seen),
+            "distinct_fields_seen": len(set(venv.fields_seen)),
+        }
     with open(run / "eval.csv", "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=list(callback.rows[0]))
         w.writeheader()
@@ -319,7 +396,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     if args.export:
         best = callback.best[1]
-        best.env_kwargs, best.info, best.name = full_kwargs, info, args.setting
+        best.env_kwargs, best.name = full_kwargs, args.setting
+        best.info = {**info, "probe": best.info["probe"]}
         Path(args.export).parent.mkdir(parents=True, exist_ok=True)
         best.save(args.export)
     env.close()

@@ -98,3 +98,47 @@ all_controls:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.5
+
+# The diffusion-only policy trained on many fields: can it learn the law itself
+# (D = c/√F with c = d_max·√min F) rather than a lookup table of one field? Fields are
+# drawn from the seeded random family (random:SEED, √(max F·min F) = 1, contrast 4–40, modes
+# 2–4 per axis); 4 at once, new ones every episode. Seeds 10000+ are the
+# benchmark's held-out fields and never used here. Short training episodes (300
+# steps) and 1000 agents per field buy field diversity within a small budget;
+# evaluation (eval_env) runs the benchmark's 600 steps with 3000 agents.
+diffusion_random_fields:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    metric_grid: 16
+    n_agents: 1000
+    max_steps: 300
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 4_000_000
+  normalize_obs: true
+  features: log
+  log_std_schedule: [-1.0, -3.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
+  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
+  # agent-steps, the law's 0.053): larger steps.
+  learning_rate: 3.0e-3
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -1.0

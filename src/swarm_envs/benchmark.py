@@ -7,6 +7,12 @@ swarms), the time to first reach 1.2× the sampling floor, and the area under th
 distance curve; for the analytic laws also the mean-field spectral gap and the
 stationary distance of the mean field (the reaction law's bias), under the same bounds.
 
+Over many fields (``run_field_benchmark``, ``swarm-envs benchmark --fields random:K``)
+every policy runs on each of K held-out seeded random fields (see
+:func:`swarm_envs.core.fields.random_field`); the result is a table per field and an
+aggregate: per policy, the ratio of its final distance and of its time to 1.2× the
+floor to those of its reference analytic law on the same field and swarms.
+
 Run ``swarm-envs benchmark --help`` for the options.
 """
 
@@ -23,6 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from swarm_envs.core import as_field
+from swarm_envs.core.fields import parse_random_spec
 from swarm_envs.policies import (
     AdvectionDiffusionLaw,
     DiffusionLaw,
@@ -32,7 +39,19 @@ from swarm_envs.policies import (
     load_policy,
 )
 
-__all__ = ["BenchmarkResult", "default_policies", "run_benchmark"]
+__all__ = [
+    "BenchmarkResult",
+    "FieldBenchmark",
+    "default_policies",
+    "field_specs",
+    "reference_law",
+    "run_benchmark",
+    "run_field_benchmark",
+]
+
+#: First seed of the held-out random fields (``--field-seed``'s default). Training on
+#: random fields uses seeds below it (see ``baselines/hyperparams/ppo.yml``).
+HELD_OUT_FIELD_SEED = 10_000
 
 ANALYTIC = {
     "diffusion law": (DiffusionLaw, ("diffusion",), ("field",)),
@@ -175,6 +194,7 @@ def run_benchmark(
     out: str | Path | None = "results/benchmark",
     figure: bool = True,
     verbose: bool = True,
+    analysis: bool = True,
 ) -> list[BenchmarkResult]:
     """Run the benchmark and write ``benchmark.csv``, ``curves.csv`` and figures.
 
@@ -187,6 +207,8 @@ def run_benchmark(
         out: Output folder (None: write nothing).
         figure: Also write ``benchmark.png`` and ``snapshots.png``.
         verbose: Print the table.
+        analysis: Compute the analytic laws' mean-field spectral gap and stationary
+            distance (the slow part on a new field).
 
     Returns:
         One :class:`BenchmarkResult` per policy.
@@ -208,7 +230,7 @@ def run_benchmark(
         first = np.where(reached, hit.argmax(0), -1)
         t_floor = float(np.mean(first[reached]) * dt) if reached.any() else float("nan")
         auc = ((curve[1:] + curve[:-1]) * 0.5 * dt).sum(0)
-        gap, stat = _analysis(name, kw)
+        gap, stat = _analysis(name, kw) if analysis else (float("nan"),) * 2
         res = BenchmarkResult(
             policy=name,
             final_mean=float(curve[-1].mean()),
@@ -330,3 +352,249 @@ def _write(
     fig.tight_layout()
     fig.savefig(out / "snapshots.png", dpi=80)
     plt.close(fig)
+
+
+# ============================================================ over many fields
+def field_specs(
+    fields: str | Sequence[str], field_seed: int = HELD_OUT_FIELD_SEED
+) -> list[str]:
+    """Field names of a multi-field benchmark.
+
+    Args:
+        fields: ``"random:K"`` (K random fields, seeds ``field_seed`` … +K−1), or a
+            comma-separated string / sequence of field names (presets or
+            ``"random:SEED"``).
+        field_seed: First seed of ``"random:K"`` (the held-out range by default).
+
+    Raises:
+        ValueError: K < 1, a negative ``field_seed``, or an empty list.
+    """
+    if isinstance(field_seed, bool) or not isinstance(field_seed, int | np.integer):
+        raise TypeError(f"field_seed must be an integer ≥ 0, got {field_seed!r}")
+    if field_seed < 0:
+        raise ValueError(f"field_seed must be an integer ≥ 0, got {field_seed}")
+    if isinstance(fields, str):
+        if fields.startswith("random:") and "," not in fields:
+            k = parse_random_spec(fields)
+            assert k is not None
+            if k < 1:
+                raise ValueError(f"fields 'random:K' needs K ≥ 1, got {fields!r}")
+            return [f"random:{field_seed + i}" for i in range(k)]
+        names = [f.strip() for f in fields.split(",") if f.strip()]
+    else:
+        names = [str(f) for f in fields]
+    if not names:
+        raise ValueError("fields must name at least one field")
+    for n in names:
+        as_field(n)  # fail early on an unknown name
+    return names
+
+
+def reference_law(controls: Sequence[str]) -> str:
+    """The analytic law a policy with these controls is compared with.
+
+    Drift → the advection–diffusion law; switching without drift → the reaction
+    law; diffusion alone → the diffusion law.
+    """
+    if "drift" in controls:
+        return "advection–diffusion law"
+    if "switching" in controls:
+        return "reaction law"
+    return "diffusion law"
+
+
+def _controls_of(name: str) -> tuple[str, ...]:
+    if name in ANALYTIC:
+        return ANALYTIC[name][1]
+    if name.startswith("learned:"):
+        return load_policy(name.split(":", 1)[1]).controls
+    if name.endswith(".npz"):
+        return MLPPolicy.load(name).controls
+    if name == "constant diffusion":
+        return ("diffusion",)
+    return ("diffusion", "drift", "switching")
+
+
+@dataclass
+class FieldBenchmark:
+    """The results of a benchmark over several fields.
+
+    Attributes:
+        fields: The field names, in order.
+        results: ``results[field][policy]`` is that policy's :class:`BenchmarkResult`.
+        references: The reference analytic law of each non-analytic policy.
+    """
+
+    fields: list[str]
+    results: dict[str, dict[str, BenchmarkResult]]
+    references: dict[str, str]
+
+    def ratios(self, policy: str) -> dict[str, NDArray]:
+        """Per field: final-distance and time-to-1.2×-floor ratios to the reference.
+
+        A time is inf where the 1.2× floor was never reached by some swarm (the mean
+        over swarms then would hide it), so a ratio is inf where only the reference
+        got there on every swarm and nan where neither did.
+        """
+        ref = self.references[policy]
+        fin, tim = [], []
+        for f in self.fields:
+            a, b = self.results[f][policy], self.results[f][ref]
+            fin.append(a.final_mean / b.final_mean)
+            ta = a.time_to_floor if a.reached == a.swarms else np.inf
+            tb = b.time_to_floor if b.reached == b.swarms else np.inf
+            tim.append(np.nan if np.isinf(ta) and np.isinf(tb) else ta / tb)
+        return {"final": np.array(fin), "time": np.array(tim)}
+
+    def aggregate(self) -> list[dict[str, Any]]:
+        """One row per non-analytic policy: its ratios summarised over the fields."""
+        rows = []
+        for pol, ref in self.references.items():
+            r = self.ratios(pol)
+            fin, tim = r["final"], r["time"]
+            finite = np.isfinite(tim)
+            rows.append(
+                {
+                    "policy": pol,
+                    "reference": ref,
+                    "fields": len(self.fields),
+                    "final_ratio_mean": float(fin.mean()),
+                    "final_ratio_max": float(fin.max()),
+                    "within_1.1": int((fin <= 1.1).sum()),
+                    "time_ratio_mean": float(tim[finite].mean())
+                    if finite.any()
+                    else float("nan"),
+                    "time_ratio_max": float(tim[finite].max())
+                    if finite.any()
+                    else float("nan"),
+                    "time_compared": int(finite.sum()),
+                    "faster": int((tim[finite] < 1).sum()),
+                    # fields where the reference reached 1.2× floor and it never did
+                    "never": int(np.isposinf(tim).sum()),
+                }
+            )
+        return rows
+
+    def format(self) -> str:
+        """Markdown: the table per field, then the aggregate."""
+        lines = []
+        for f in self.fields:
+            res = list(self.results[f].values())
+            r0 = res[0]
+            lines += [
+                f"### field {f} (sampling floor {r0.floor:.4f})",
+                "",
+                "| policy | final distance | × floor | time to 1.2× floor |",
+                "|---|---|---|---|",
+            ]
+            for r in res:
+                tf = (
+                    f"{r.time_to_floor:.3f} ({r.reached}/{r.swarms})"
+                    if r.reached
+                    else f"never (0/{r.swarms})"
+                )
+                lines.append(
+                    f"| {r.policy} | {r.final_mean:.4f} ± {r.final_sd:.4f} | "
+                    f"{r.final_mean / r.floor:.2f} | {tf} |"
+                )
+            lines.append("")
+        lines += [
+            f"### aggregate over {len(self.fields)} fields (ratio to the reference law "
+            "on the same field and swarms)",
+            "",
+            "| policy | reference | final ratio mean | final ratio max | fields ≤ 1.1× "
+            "| time ratio mean | time ratio max | faster (of compared) | never reached "
+            "(law did) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for a in self.aggregate():
+            lines.append(
+                f"| {a['policy']} | {a['reference']} | {a['final_ratio_mean']:.3f} | "
+                f"{a['final_ratio_max']:.3f} | {a['within_1.1']}/{a['fields']} | "
+                f"{a['time_ratio_mean']:.3f} | {a['time_ratio_max']:.3f} | "
+                f"{a['faster']}/{a['time_compared']} | {a['never']} |"
+            )
+        return "\n".join(lines)
+
+
+def run_field_benchmark(
+    policies: Sequence[str] | None = None,
+    fields: str | Sequence[str] = "random:16",
+    field_seed: int = HELD_OUT_FIELD_SEED,
+    seeds: int = 8,
+    seed: int = 0,
+    env_kwargs: dict[str, Any] | None = None,
+    out: str | Path | None = "results/benchmark_fields",
+    verbose: bool = True,
+) -> FieldBenchmark:
+    """Benchmark policies on each of several fields; tables per field and aggregate.
+
+    Every policy meets the same swarms (batch seed ``seed``) on every field. The
+    reference analytic law of each other policy (:func:`reference_law`) is added
+    when missing. Writes ``fields.csv`` (one row per field and policy) and
+    ``aggregate.csv`` under ``out``.
+
+    Args:
+        policies: Names (see :func:`default_policies`); all by default.
+        fields: ``"random:K"`` or field names (see :func:`field_specs`).
+        field_seed: First seed of ``"random:K"``.
+        seeds: Swarms per policy and field.
+        seed: Batch seed (the tables are reproducible for fixed seeds).
+        env_kwargs: Coverage env keywords shared by every run (``field`` is set per
+            field and must not be given).
+        out: Output folder (None: write nothing).
+        verbose: Print the tables.
+
+    Returns:
+        The :class:`FieldBenchmark`.
+    """
+    env_kwargs = dict(env_kwargs or {})
+    if "field" in env_kwargs:
+        raise ValueError(
+            "env_kwargs must not set 'field' in a multi-field benchmark: use fields="
+        )
+    names = field_specs(fields, field_seed)
+    pols = list(policies) if policies else default_policies()
+    refs = {p: reference_law(_controls_of(p)) for p in pols if p not in ANALYTIC}
+    for ref in dict.fromkeys(refs.values()):
+        if ref not in pols:
+            pols.append(ref)
+    results: dict[str, dict[str, BenchmarkResult]] = {}
+    for name in names:
+        spec: Any = name
+        if parse_random_spec(name) is not None:
+            # The env config takes preset names or ScalarFields: build this one.
+            spec = as_field(name, dim=env_kwargs.get("dim"))
+        res = run_benchmark(
+            pols,
+            seeds=seeds,
+            seed=seed,
+            env_kwargs={**env_kwargs, "field": spec},
+            out=None,
+            verbose=False,
+            analysis=False,
+        )
+        results[name] = {r.policy: r for r in res}
+    fb = FieldBenchmark(names, results, refs)
+    if verbose:
+        print(
+            f"Coverage benchmark over {len(names)} fields: {seeds} swarms per policy "
+            f"and field (batch seed {seed}), settings {env_kwargs or 'defaults'}\n"
+        )
+        print(fb.format())
+    if out is not None:
+        out = Path(out)
+        out.mkdir(parents=True, exist_ok=True)
+        with open(out / "fields.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["field", *next(iter(results[names[0]].values())).row()])
+            for f in names:
+                for r in results[f].values():
+                    w.writerow([f, *r.row().values()])
+        agg = fb.aggregate()
+        if agg:
+            with open(out / "aggregate.csv", "w", newline="") as fh:
+                w = csv.DictWriter(fh, fieldnames=list(agg[0]))
+                w.writeheader()
+                w.writerows(agg)
+    return fb

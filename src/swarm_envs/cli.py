@@ -246,6 +246,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--seed", type=int, default=0, help="batch seed")
     p.add_argument("--out", default="results/benchmark")
     p.add_argument("--no-figure", action="store_true")
+    p.add_argument(
+        "--fields",
+        default=None,
+        help="benchmark over several fields: 'random:K' (K held-out seeded random "
+        "fields, seeds from --field-seed) or comma-separated field names (presets, "
+        "random:SEED); a table per field and the learned/analytic aggregate",
+    )
+    p.add_argument(
+        "--field-seed",
+        type=int,
+        default=None,
+        help="first seed of --fields random:K (default 10000, the held-out range)",
+    )
     p = sub.add_parser(
         "coverage", help="the paper's coverage run on the simulator core (Fig. 1)"
     )
@@ -263,9 +276,29 @@ def main(argv: Sequence[str] | None = None) -> int:
             seed=args.seed,
             out=args.out,
         )
+    elif args.cmd == "benchmark" and args.fields is not None:
+        from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, run_field_benchmark
+
+        kw = env_kwargs_from_args(args)
+        if "field" in kw:
+            ap.error("--field and --fields exclude each other")
+        run_field_benchmark(
+            args.policies,
+            fields=args.fields,
+            field_seed=HELD_OUT_FIELD_SEED
+            if args.field_seed is None
+            else args.field_seed,
+            seeds=args.seeds,
+            seed=args.seed,
+            env_kwargs=kw,
+            out=args.out,
+        )
+        print(f"\nwrote {args.out}/fields.csv, aggregate.csv")
     elif args.cmd == "benchmark":
         from swarm_envs.benchmark import run_benchmark
 
+        if args.field_seed is not None:
+            ap.error("--field-seed needs --fields random:K")
         run_benchmark(
             args.policies,
             seeds=args.seeds,

@@ -29,6 +29,8 @@ __all__ = [
     "gaussian_mixture_field",
     "preset_names",
     "quadratic_field",
+    "random_field",
+    "random_field_params",
     "sin_field",
 ]
 
@@ -445,6 +447,89 @@ def case2_field(
     )
 
 
+#: Range of the contrast max F / min F (drawn log-uniformly) and of the highest mode
+#: number per axis of :func:`random_field` when they are not given.
+RANDOM_CONTRAST = (4.0, 40.0)
+RANDOM_MODES = (2, 4)
+
+
+def random_field_params(seed: int) -> tuple[float, int]:
+    """The (contrast, modes) that :func:`random_field` draws for ``seed``.
+
+    Raises:
+        TypeError: If ``seed`` is not an integer.
+        ValueError: If ``seed`` is negative.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise TypeError(f"seed must be a non-negative integer, got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"seed must be a non-negative integer, got {seed}")
+    # A stream of its own (spawn key 1) so that random:S and case2(seed=S) differ.
+    rng = np.random.default_rng([int(seed), 1])
+    lo, hi = RANDOM_CONTRAST
+    contrast = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    modes = int(rng.integers(RANDOM_MODES[0], RANDOM_MODES[1] + 1))
+    return contrast, modes
+
+
+def random_field(
+    domain: Box | None = None,
+    seed: int = 0,
+    contrast: float | None = None,
+    modes: int | None = None,
+) -> ScalarField:
+    """One member of the seeded family of random smooth fields (``"random:SEED"``).
+
+    The family behind generalisation benchmarks and training on many fields: the
+    :func:`case2_field` construction (log F a random sum of Neumann cosine modes,
+    centred so that √(max F · min F) = 1) with its contrast and shape drawn from the seed too, so that seeds
+    differ in contrast (max F / min F log-uniform in ``RANDOM_CONTRAST``), in
+    smoothness (highest mode per axis uniform in ``RANDOM_MODES``) and in the
+    placement of peaks and valleys. The same seed gives the same field on every
+    machine (numpy's PCG64 streams are stable).
+
+    Args:
+        domain: The box (unit square by default).
+        seed: Non-negative integer seed.
+        contrast: Override the drawn contrast (> 1).
+        modes: Override the drawn highest mode number (≥ 1).
+
+    Raises:
+        TypeError: If ``seed`` or ``modes`` is not an integer.
+        ValueError: If ``seed`` < 0, ``contrast`` ≤ 1 or ``modes`` < 1.
+    """
+    c0, m0 = random_field_params(seed)
+    contrast = c0 if contrast is None else float(contrast)
+    if modes is None:
+        modes = m0
+    elif isinstance(modes, bool) or not isinstance(modes, int | np.integer):
+        raise TypeError(f"modes must be an integer ≥ 1, got {modes!r}")
+    if modes < 1:
+        raise ValueError(f"modes must be an integer ≥ 1, got {modes}")
+    if not contrast > 1:
+        raise ValueError(f"contrast must be > 1, got {contrast}")
+    sub = int(np.random.default_rng([int(seed), 2]).integers(2**31))
+    f = case2_field(domain, seed=sub, modes=int(modes), contrast=contrast)
+    f.name = f"random:{int(seed)}"
+    return f
+
+
+def parse_random_spec(spec: str) -> int | None:
+    """The seed of a ``"random:SEED"`` field name, or None for any other name.
+
+    Raises:
+        ValueError: If ``spec`` starts with ``random:`` but SEED is not an integer ≥ 0.
+    """
+    if not spec.startswith("random:"):
+        return None
+    tail = spec[len("random:") :]
+    if not tail.isdigit():
+        raise ValueError(
+            f"field {spec!r}: expected 'random:SEED' with SEED an integer ≥ 0"
+        )
+    return int(tail)
+
+
 def sin_field(domain: Box | None = None, eps: float = 0.01) -> ScalarField:
     """F = c (Π sin(π u_i) + eps), the paper's 1-D estimation field in any dimension.
 
@@ -574,6 +659,7 @@ sin_field = _stamp("sin", sin_field)
 quadratic_field = _stamp("quadratic", quadratic_field)
 gaussian_mixture_field = _stamp("gaussian_mixture", gaussian_mixture_field)
 constant_field = _stamp("constant", constant_field)
+random_field = _stamp("random", random_field)
 
 _PRESETS: dict[str, Callable[..., ScalarField]] = {
     "case1": case1_field,
@@ -582,6 +668,7 @@ _PRESETS: dict[str, Callable[..., ScalarField]] = {
     "quadratic": quadratic_field,
     "gaussian_mixture": gaussian_mixture_field,
     "constant": constant_field,
+    "random": random_field,
 }
 
 
@@ -600,7 +687,8 @@ def as_field(
 
     Args:
         spec: ``"case1"``, ``"case2"``, ``"sin"``, ``"quadratic"``,
-            ``"gaussian_mixture"``, ``"constant"``; or a ``ScalarField`` (returned
+            ``"gaussian_mixture"``, ``"constant"``, ``"random"`` (keyword ``seed``)
+            or ``"random:SEED"`` (see :func:`random_field`); or a ``ScalarField`` (returned
             as is after checking its domain); or an array of node values
             (see :class:`GriddedField`); or a callable F(x) for x of shape (..., d).
         domain: The box; the unit box of dimension ``dim`` if omitted.
@@ -632,6 +720,9 @@ def as_field(
             raise ValueError(f"options {sorted(kwargs)} do not apply to a ScalarField")
         return spec
     if isinstance(spec, str):
+        seed = parse_random_spec(spec)
+        if seed is not None:
+            return random_field(domain, seed=seed, **kwargs)
         if spec not in _PRESETS:
             raise ValueError(f"unknown field preset {spec!r}; known: {preset_names()}")
         return _PRESETS[spec](domain, **kwargs)

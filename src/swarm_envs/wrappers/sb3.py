@@ -5,11 +5,14 @@ Training-time halves of what the shipped numpy policies do at inference:
 :func:`~swarm_envs.policies.learned.log_features` that :class:`MLPPolicy` applies
 with ``features="log"``), and :func:`build_policy` / :func:`export_policy` turn a
 trained SB3 PPO policy into an :class:`~swarm_envs.policies.MLPPolicy` (``.npz``).
-Needs the ``baselines`` extra (stable-baselines3, torch).
+:class:`RandomFieldVecEnv` trains one policy on a stream of seeded random fields
+(several at once, a fresh draw every episode), so that it learns a law of the field
+rather than a lookup table of one. Needs the ``baselines`` extra (stable-baselines3, torch).
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,12 +20,37 @@ import gymnasium as gym
 import numpy as np
 import torch
 from stable_baselines3 import PPO
-from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from swarm_envs.core.domain import Box
+from swarm_envs.core.fields import random_field
 from swarm_envs.policies.learned import MLPPolicy, log_features, log_features_column
 from swarm_envs.tasks.base import task_of
 
-__all__ = ["LogFeatures", "build_policy", "export_policy", "mlp_from_sb3"]
+__all__ = [
+    "LogFeatures",
+    "RandomFieldVecEnv",
+    "build_policy",
+    "export_policy",
+    "mlp_from_sb3",
+]
+
+#: Attributes forwarded to the first sub-env (layout and bounds are the same in all).
+_FORWARD = (
+    "controls",
+    "observations",
+    "dim",
+    "n_agents",
+    "d_max",
+    "v_max",
+    "h_max",
+    "k",
+    "dt",
+    "max_steps",
+    "normalize_actions",
+    "physical_actions",
+)
 
 
 class LogFeatures(VecEnvWrapper):
@@ -73,6 +101,161 @@ class LogFeatures(VecEnvWrapper):
             if "terminal_observation" in info:
                 info["terminal_observation"] = self._tf(info["terminal_observation"])
         return self._tf(obs), rew, done, infos
+
+
+class RandomFieldVecEnv(VecEnv):
+    """Parameter-shared training over a stream of seeded random fields.
+
+    ``n_fields`` :class:`~swarm_envs.wrappers.AgentVecEnv` s, each on its own
+    :func:`~swarm_envs.core.fields.random_field`, are stacked into one SB3 VecEnv
+    (slots field-major: the ``n_swarms · n_agents`` slots of field 0, then field
+    1, …). All episodes end together (same ``max_steps``); then every sub-env is
+    rebuilt on the next seeds of ``field_seeds`` (shuffled by ``seed``, cycled
+    when exhausted) and reset, so each rollout mixes several fields and each
+    episode brings new ones. Keep held-out seeds out of ``field_seeds``.
+
+    The observation space is the union of the first fields' spaces; later fields
+    may step outside it (SB3 does not clip observations; train with normalised
+    observations). Layout attributes (``controls``, ``observations``, ``dim``,
+    ``n_agents``, bounds, ``normalize_actions``) come from the sub-envs, and
+    ``task`` is the current first sub-env's task (for :func:`task_of`).
+
+    Args:
+        n_fields: Fields stepped at once (≥ 1).
+        n_swarms: Swarms per field.
+        field_seeds: Seeds of the training fields (non-empty, each ≥ 0).
+        seed: Seeds the field order and the swarms' generators.
+        **kw: :class:`~swarm_envs.CoverageConfig` keywords except ``field``.
+
+    Raises:
+        ValueError: ``n_fields`` < 1, empty ``field_seeds`` or a ``field`` keyword.
+    """
+
+    def __init__(
+        self,
+        n_fields: int,
+        n_swarms: int = 1,
+        field_seeds: Sequence[int] = range(0, 5000),
+        seed: int = 0,
+        **kw: Any,
+    ) -> None:
+        if isinstance(n_fields, bool) or not isinstance(n_fields, int | np.integer):
+            raise TypeError(f"n_fields must be an integer ≥ 1, got {n_fields!r}")
+        if n_fields < 1:
+            raise ValueError(f"n_fields must be an integer ≥ 1, got {n_fields}")
+        if "field" in kw:
+            raise ValueError("RandomFieldVecEnv draws its own fields: drop 'field'")
+        seeds = np.asarray(list(field_seeds), dtype=np.int64)
+        if seeds.size == 0 or np.any(seeds < 0):
+            raise ValueError("field_seeds must be a non-empty list of integers ≥ 0")
+        self.n_fields, self.n_swarms_per_field = int(n_fields), int(n_swarms)
+        self._kw = kw
+        self._rng = np.random.default_rng(seed)
+        self._order = self._rng.permutation(seeds)
+        self._next = 0
+        #: Seeds of every field used so far, in order (the training record).
+        self.fields_seen: list[int] = []
+        self.envs = [self._build() for _ in range(self.n_fields)]
+        #: The first sub-env's task (same layout and bounds as every other).
+        self.task = self.envs[0].task
+        self._slots = self.envs[0].num_envs
+        lo = np.min([e.observation_space.low for e in self.envs], axis=0)
+        hi = np.max([e.observation_space.high for e in self.envs], axis=0)
+        super().__init__(
+            self._slots * self.n_fields,
+            gym.spaces.Box(lo, hi, dtype=np.float32),
+            self.envs[0].action_space,
+        )
+        self._actions: np.ndarray | None = None
+
+    def _build(self) -> Any:
+        from swarm_envs.wrappers.agent_vec_env import AgentVecEnv
+
+        if self._next == len(self._order):
+            self._order, self._next = self._rng.permutation(self._order), 0
+        s = int(self._order[self._next])
+        self._next += 1
+        self.fields_seen.append(s)
+        dim = self._kw.get("dim")
+        env = AgentVecEnv(
+            self.n_swarms_per_field,
+            field=random_field(Box.unit(2 if dim is None else dim), seed=s),
+            **self._kw,
+        )
+        env.seed(int(self._rng.integers(2**31)))
+        return env
+
+    def __getattr__(self, name: str) -> Any:
+        if name in _FORWARD and "envs" in self.__dict__:
+            return getattr(self.envs[0], name)
+        raise AttributeError(name)
+
+    @property
+    def field_seeds_now(self) -> list[int]:
+        """Seeds of the fields of the current episode."""
+        return self.fields_seen[-self.n_fields :]
+
+    def reset(self) -> np.ndarray:
+        """Reset every sub-env (on its current field)."""
+        return np.concatenate([e.reset() for e in self.envs])
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Store the slots' actions (num_envs, m)."""
+        self._actions = np.asarray(actions)
+
+    def step_wait(self) -> VecEnvStepReturn:
+        """Step every sub-env; at an episode end, move them to new fields."""
+        if self._actions is None:
+            raise RuntimeError("step_wait() called before step_async()")
+        a, self._actions = self._actions, None
+        if a.shape[0] != self.num_envs:
+            raise ValueError(f"actions must have {self.num_envs} rows, got {a.shape}")
+        obs, rew, done, infos = [], [], [], []
+        for i, e in enumerate(self.envs):
+            e.step_async(a[i * self._slots : (i + 1) * self._slots])
+            o, r, d, inf = e.step_wait()
+            if d.all():  # episode over: this slot block continues on a new field
+                e.close()
+                e = self.envs[i] = self._build()
+                o = e.reset()
+                self.task = self.envs[0].task
+            obs.append(o)
+            rew.append(r)
+            done.append(d)
+            infos += inf
+        return np.concatenate(obs), np.concatenate(rew), np.concatenate(done), infos
+
+    def close(self) -> None:
+        """Close every sub-env."""
+        for e in self.envs:
+            e.close()
+
+    def get_attr(self, attr_name: str, indices: Any = None) -> list[Any]:
+        """An attribute of the first sub-env, once per requested slot."""
+        n = len(list(self._get_indices(indices)))
+        return [getattr(self.envs[0], attr_name)] * n
+
+    def set_attr(self, attr_name: str, value: Any, indices: Any = None) -> None:
+        """Set an attribute on every sub-env."""
+        for e in self.envs:
+            setattr(e, attr_name, value)
+
+    def env_method(
+        self, method_name: str, *args: Any, indices: Any = None, **kwargs: Any
+    ) -> list[Any]:
+        """Call a method of every sub-env; the first one's result per slot."""
+        res = [getattr(e, method_name)(*args, **kwargs) for e in self.envs]
+        return [res[0]] * len(list(self._get_indices(indices)))
+
+    def env_is_wrapped(self, wrapper_class: type, indices: Any = None) -> list[bool]:
+        """No slot is a wrapped gymnasium env."""
+        return [False] * len(list(self._get_indices(indices)))
+
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:
+        """Reseed the sub-envs' swarm generators (fields keep their order)."""
+        for i, e in enumerate(self.envs):
+            e.seed(None if seed is None else int(seed) + i)
+        return [seed]
 
 
 def mlp_from_sb3(model: PPO) -> tuple[list[np.ndarray], list[np.ndarray], str]:
