@@ -4,7 +4,10 @@
 # log_std_schedule ([start, end] of the exploration log std, annealed linearly) /
 # lr_schedule ("linear": decay to 0) / features ("log": the network sees log F and
 # ∇F/F, the same transform ships inside the numpy policy) / action_bias_init (start
-# named controls at a normalised value, e.g. switching: -1 is H = 0).
+# named controls at a normalised value, e.g. switching: -1 is H = 0) / fields
+# (train over seeded random fields: n_fields at once, train_seeds [lo, hi),
+# validation_seeds for checkpoint selection; seeds ≥ 10000 are held out) / eval_env
+# (env keywords of the evaluations that differ from training's).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
