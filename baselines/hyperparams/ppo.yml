@@ -129,7 +129,10 @@ diffusion_random_fields:
   total_timesteps: 4_000_000
   normalize_obs: true
   features: log
-  log_std_schedule: [-1.0, -3.0]
+  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
+  # narrow noise was what limited each update (validation distance at 2 M
+  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
+  log_std_schedule: [-0.5, -2.0]
   n_steps: 32
   batch_size: 8000
   n_epochs: 8
@@ -144,4 +147,4 @@ diffusion_random_fields:
   clip_range: 0.2
   policy_kwargs:
     net_arch: [32, 32]
-    log_std_init: -1.0
+    log_std_init: -0.5
