@@ -469,7 +469,8 @@ class FieldBenchmark:
                     else float("nan"),
                     "time_compared": int(finite.sum()),
                     "faster": int((tim[finite] < 1).sum()),
-                    # fields where the reference reached 1.2× floor and it never did
+                    # fields where every swarm of the reference reached 1.2× floor
+                    # and some swarm of this policy did not
                     "never": int(np.isposinf(tim).sum()),
                 }
             )
@@ -503,8 +504,8 @@ class FieldBenchmark:
             "on the same field and swarms)",
             "",
             "| policy | reference | final ratio mean | final ratio max | fields ≤ 1.1× "
-            "| time ratio mean | time ratio max | faster (of compared) | never reached "
-            "(law did) |",
+            "| time ratio mean | time ratio max | faster (of compared) | not reached by "
+            "every swarm (the law's were) |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for a in self.aggregate():
