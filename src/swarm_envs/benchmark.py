@@ -367,7 +367,9 @@ def field_specs(
         field_seed: First seed of ``"random:K"`` (the held-out range by default).
 
     Raises:
-        ValueError: K < 1, a negative ``field_seed``, or an empty list.
+        TypeError: ``field_seed`` is not an integer.
+        ValueError: K < 1, a negative ``field_seed``, an empty list or an unknown
+            field name.
     """
     if isinstance(field_seed, bool) or not isinstance(field_seed, int | np.integer):
         raise TypeError(f"field_seed must be an integer ≥ 0, got {field_seed!r}")

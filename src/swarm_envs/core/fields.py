@@ -464,7 +464,8 @@ def random_field_params(seed: int) -> tuple[float, int]:
         raise TypeError(f"seed must be a non-negative integer, got {seed!r}")
     if seed < 0:
         raise ValueError(f"seed must be a non-negative integer, got {seed}")
-    # A stream of its own (spawn key 1) so that random:S and case2(seed=S) differ.
+    # Streams of their own (seed sequences [S, 1] and [S, 2]), so that random:S and
+    # case2(seed=S) differ.
     rng = np.random.default_rng([int(seed), 1])
     lo, hi = RANDOM_CONTRAST
     contrast = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
@@ -482,9 +483,9 @@ def random_field(
 
     The family behind generalisation benchmarks and training on many fields: the
     :func:`case2_field` construction (log F a random sum of Neumann cosine modes,
-    centred so that √(max F · min F) = 1) with its contrast and shape drawn from the seed too, so that seeds
-    differ in contrast (max F / min F log-uniform in ``RANDOM_CONTRAST``), in
-    smoothness (highest mode per axis uniform in ``RANDOM_MODES``) and in the
+    centred so that √(max F · min F) = 1) with its contrast and shape drawn from
+    the seed too, so that seeds differ in contrast (max F / min F log-uniform in
+    ``RANDOM_CONTRAST``), in smoothness (highest mode per axis uniform in ``RANDOM_MODES``) and in the
     placement of peaks and valleys. The same seed gives the same field on every
     machine (numpy's PCG64 streams are stable).
 
@@ -518,7 +519,8 @@ def parse_random_spec(spec: str) -> int | None:
     """The seed of a ``"random:SEED"`` field name, or None for any other name.
 
     Raises:
-        ValueError: If ``spec`` starts with ``random:`` but SEED is not an integer ≥ 0.
+        ValueError: If ``spec`` starts with ``random:`` and SEED is not an integer
+            ≥ 0.
     """
     if not spec.startswith("random:"):
         return None
@@ -688,8 +690,8 @@ def as_field(
     Args:
         spec: ``"case1"``, ``"case2"``, ``"sin"``, ``"quadratic"``,
             ``"gaussian_mixture"``, ``"constant"``, ``"random"`` (keyword ``seed``)
-            or ``"random:SEED"`` (see :func:`random_field`); or a ``ScalarField`` (returned
-            as is after checking its domain); or an array of node values
+            or ``"random:SEED"`` (see :func:`random_field`); or a ``ScalarField``
+            (returned as is after checking its domain); or an array of node values
             (see :class:`GriddedField`); or a callable F(x) for x of shape (..., d).
         domain: The box; the unit box of dimension ``dim`` if omitted.
         dim: Dimension when ``domain`` is omitted (inferred from an array's ndim,
