@@ -4,7 +4,10 @@
 # log_std_schedule ([start, end] of the exploration log std, annealed linearly) /
 # lr_schedule ("linear": decay to 0) / features ("log": the network sees log F and
 # ∇F/F, the same transform ships inside the numpy policy) / action_bias_init (start
-# named controls at a normalised value, e.g. switching: -1 is H = 0).
+# named controls at a normalised value, e.g. switching: -1 is H = 0) / fields
+# (train over seeded random fields: n_fields at once, train_seeds [lo, hi),
+# validation_seeds for checkpoint selection; seeds ≥ 10000 are held out) / eval_env
+# (env keywords of the evaluations that differ from training's).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -98,3 +101,50 @@ all_controls:
   policy_kwargs:
     net_arch: [64, 64]
     log_std_init: -1.5
+
+# The diffusion-only policy trained on many fields: can it learn the law itself
+# (D = c/√F with c = d_max·√min F) rather than a lookup table of one field? Fields are
+# drawn from the seeded random family (random:SEED, √(max F·min F) = 1, contrast 4–40, modes
+# 2–4 per axis); 4 at once, new ones every episode. Seeds 10000+ are the
+# benchmark's held-out fields and never used here. Short training episodes (300
+# steps) and 1000 agents per field buy field diversity within a small budget;
+# evaluation (eval_env) runs the benchmark's 600 steps with 3000 agents.
+diffusion_random_fields:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    metric_grid: 16
+    n_agents: 1000
+    max_steps: 300
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 4_000_000
+  normalize_obs: true
+  features: log
+  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
+  # narrow noise was what limited each update (validation distance at 2 M
+  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
+  log_std_schedule: [-0.5, -2.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
+  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
+  # agent-steps, the law's 0.053): larger steps.
+  learning_rate: 3.0e-3
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -0.5
