@@ -38,6 +38,7 @@ from swarm_envs.policies import (
     available_policies,
     load_policy,
 )
+from swarm_envs.policies.laws import AnalyticLaw
 
 __all__ = [
     "BenchmarkResult",
@@ -53,7 +54,7 @@ __all__ = [
 #: random fields uses seeds below it (see ``baselines/hyperparams/ppo.yml``).
 HELD_OUT_FIELD_SEED = 10_000
 
-ANALYTIC = {
+ANALYTIC: dict[str, tuple[type[AnalyticLaw], tuple[str, ...], tuple[str, ...]]] = {
     "diffusion law": (DiffusionLaw, ("diffusion",), ("field",)),
     "advection–diffusion law": (
         AdvectionDiffusionLaw,
@@ -301,10 +302,10 @@ def _write(
             w.writerow(r.row())
     if times is not None:
         with open(out / "curves.csv", "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["time", *(r.policy for r in results)])
+            cw = csv.writer(fh)
+            cw.writerow(["time", *(r.policy for r in results)])
             for i, t in enumerate(times):
-                w.writerow([f"{t:.6g}", *(f"{r.curve[i]:.6g}" for r in results)])
+                cw.writerow([f"{t:.6g}", *(f"{r.curve[i]:.6g}" for r in results)])
     if not figure or times is None:
         return
     try:
@@ -597,7 +598,7 @@ def run_field_benchmark(
         agg = fb.aggregate()
         if agg:
             with open(out / "aggregate.csv", "w", newline="") as fh:
-                w = csv.DictWriter(fh, fieldnames=list(agg[0]))
-                w.writeheader()
-                w.writerows(agg)
+                aw = csv.DictWriter(fh, fieldnames=list(agg[0]))
+                aw.writeheader()
+                aw.writerows(agg)
     return fb

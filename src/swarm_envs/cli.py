@@ -122,7 +122,7 @@ def run_coverage(
         fx = table.value(swarm.positions)
         swarm.step(rng, dt, law.c / np.sqrt(fx), check=False)
     out = Path(out)
-    fig_path = out / f"fig1_{f.name}.png"
+    fig_path: Path | None = out / f"fig1_{f.name}.png"
     try:
         from swarm_envs.render.plots import density_snapshots
 

@@ -87,6 +87,14 @@ def _check_dim(value: Any) -> int | None:
 def _check_field_spec(value: Any, name: str = "field") -> Any:
     """A preset name, a ScalarField, a callable or a finite numeric array."""
     if isinstance(value, str):
+        if value.startswith("random:"):  # a seeded random field, "random:SEED"
+            seed = value.split(":", 1)[1]
+            if not seed.isdigit():
+                raise ValueError(
+                    f"{name} {value!r}: a random field is 'random:SEED' with an "
+                    "integer SEED ≥ 0"
+                )
+            return value
         check_choice(f"{name} preset", value, preset_names())
         return value
     if isinstance(value, ScalarField) or callable(value):

@@ -66,6 +66,7 @@ class LogFeatures(VecEnvWrapper):
             venv.observation_space.high.astype(np.float64),
         )
         obs_names, dim = venv.observations, venv.dim
+        self._obs_names, self._dim = tuple(obs_names), int(dim)
         f_col = log_features_column(obs_names, dim)
         new_lo, new_hi = (
             log_features(lo, obs_names, dim),
@@ -85,8 +86,8 @@ class LogFeatures(VecEnvWrapper):
         )
         super().__init__(venv, observation_space=space)
 
-    def _tf(self, obs: np.ndarray) -> np.ndarray:
-        return log_features(obs, self.venv.observations, self.venv.dim).astype(
+    def _tf(self, obs: Any) -> np.ndarray:
+        return log_features(np.asarray(obs), self._obs_names, self._dim).astype(
             np.float32
         )
 
@@ -273,6 +274,8 @@ def mlp_from_sb3(model: PPO) -> tuple[list[np.ndarray], list[np.ndarray], str]:
         else:
             acts.add(type(layer).__name__.lower())
     head = pol.action_net
+    if not isinstance(head, torch.nn.Linear):
+        raise ValueError(f"the action head must be a Linear layer, got {type(head)}")
     weights.append(head.weight.detach().cpu().numpy().T.copy())
     biases.append(head.bias.detach().cpu().numpy().copy())
     if len(acts) > 1:
@@ -295,8 +298,11 @@ def build_policy(
     mean = std = None
     clip = 10.0
     if vecnormalize is not None:
-        mean = vecnormalize.obs_rms.mean.astype(np.float64)
-        std = np.sqrt(vecnormalize.obs_rms.var + vecnormalize.epsilon)
+        rms = vecnormalize.obs_rms
+        if isinstance(rms, dict):
+            raise ValueError("dict observation spaces are not supported by the export")
+        mean = rms.mean.astype(np.float64)
+        std = np.sqrt(rms.var + vecnormalize.epsilon)
         clip = float(vecnormalize.clip_obs)
     task, _ = task_of(swarm_env)
     low = task.act_layout.low.astype(np.float64)
