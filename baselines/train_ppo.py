@@ -49,6 +49,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, rollout
 from swarm_envs.core.fields import random_field
 from swarm_envs.envs.coverage import CoverageVectorEnv
+from swarm_envs.tasks.config import CoverageConfig
 from swarm_envs.wrappers import AgentVecEnv
 from swarm_envs.wrappers.sb3 import (
     LogFeatures,
@@ -212,6 +213,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         raise SystemExit(f"unknown setting {args.setting!r}; known: {sorted(table)}")
     hp = dict(table[args.setting])
     env_kwargs: dict[str, Any] = dict(hp.pop("env", {}))
+    # The YAML's env section is a CoverageConfig: a misspelt key fails here, by name.
+    CoverageConfig.from_dict(env_kwargs)
     n_swarms = args.n_swarms or hp.pop("n_swarms", 1)
     hp.pop("n_swarms", None)
     total = args.total_timesteps or int(hp.pop("total_timesteps"))
