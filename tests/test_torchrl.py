@@ -322,3 +322,35 @@ def test_graph_trajectories_equal_gymnasium_vector_env():
 def test_import_swarm_envs_needs_no_torch():
     code = "import sys, swarm_envs; assert 'torch' not in sys.modules, 'torch'"
     assert subprocess.run([sys.executable, "-c", code]).returncode == 0
+
+
+def test_torchrl_gym_env_single_swarm_passes_the_spec_check():
+    """TorchRL's GymEnv over the single-swarm face (it retries without `frameskip`)."""
+    from torchrl.envs import GymEnv
+    from torchrl.envs.utils import check_env_specs
+
+    env = GymEnv("swarm_envs/Coverage-v0", n_agents=30, max_steps=5)
+    check_env_specs(env)
+
+
+def test_torchrl_gym_wrapper_zero_fill_quirk_is_documented():
+    """TorchRL's Gym wrappers over a batched env zero-fill the final observation of
+    swarms that did not end, below the field feature's lower bound (min F), so their
+    spec check fails. The bound stays as it is; the documented path is the native
+    ``swarm_envs.torchrl.make_env(num_envs=B)`` (docs/clients.md). If TorchRL stops
+    zero-filling, this test fails and the workaround note can go.
+    """
+    import gymnasium as gym
+    from torchrl.envs import GymWrapper
+    from torchrl.envs.utils import check_env_specs
+
+    vec = gym.make_vec(
+        "swarm_envs/Coverage-v0",
+        num_envs=2,
+        n_agents=30,
+        max_steps=5,
+        autoreset_mode="same_step",
+    )
+    assert vec.autoreset_mode.name == "SAME_STEP"
+    with pytest.raises(AssertionError, match="spec check failed"):
+        check_env_specs(GymWrapper(vec))

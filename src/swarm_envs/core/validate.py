@@ -124,7 +124,12 @@ def check_keys(name: str, given: Iterable[str], known: Iterable[str]) -> None:
     bad = [k for k in given if k not in known]
     if bad:
         hints = "".join(_suggest(k, known) for k in bad[:1])
-        raise ArgumentTypeError(f"unknown {name} {bad}{hints}; known: {sorted(known)}")
+        # Python's own wording first: libraries (TorchRL's GymEnv, for one) retry
+        # without an optional keyword when they read "unexpected keyword argument".
+        raise ArgumentTypeError(
+            f"unexpected keyword argument {bad[0]!r}: unknown {name} {bad}{hints}; "
+            f"known: {sorted(known)}"
+        )
 
 
 def _suggest(value: Any, choices: Iterable[str]) -> str:
