@@ -138,11 +138,11 @@ def test_shipped_policies_are_small_package_data():
 
     weights = resources.files("swarm_envs.policies") / "weights"
     files = [p for p in weights.iterdir() if p.name.endswith(".npz")]
-    assert sorted(p.name for p in files) == [
-        "all_controls.npz",
-        "diffusion_field.npz",
-        "diffusion_switching.npz",
-    ]
+    from swarm_envs.policies import available_policies
+
+    names = available_policies()
+    assert {"all_controls", "diffusion_field", "diffusion_switching"} <= set(names)
+    assert sorted(p.name for p in files) == sorted(f"{n}.npz" for n in names)
     for p in files:
         assert len(p.read_bytes()) < MAX_POLICY_BYTES, p.name
 
@@ -213,8 +213,12 @@ def test_wheel_holds_the_policies_and_the_type_marker(dist):
     with zipfile.ZipFile(whl) as z:
         sizes = {i.filename: i.file_size for i in z.infolist()}
     assert "swarm_envs/py.typed" in sizes
+    from swarm_envs.policies import available_policies
+
     npz = {k: s for k, s in sizes.items() if k.endswith(".npz")}
-    assert len(npz) == 3
+    assert sorted(npz) == sorted(
+        f"swarm_envs/policies/weights/{n}.npz" for n in available_policies()
+    )
     assert all(s < MAX_POLICY_BYTES for s in npz.values()), npz
     assert not any(k.startswith(("tests/", "docs/", "baselines/")) for k in sizes)
 
