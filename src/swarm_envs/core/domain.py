@@ -18,7 +18,7 @@ from typing import ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Box", "CellGrid"]
+__all__ = ["Box", "BoxBounded", "CellGrid"]
 
 
 def _as_bounds(low: ArrayLike, high: ArrayLike) -> tuple[NDArray, NDArray]:
@@ -366,3 +366,41 @@ class CellGrid:
     def to_array(self, values: NDArray) -> NDArray:
         """Reshape a trailing ``n_cells`` axis into the grid's shape."""
         return np.asarray(values).reshape(*np.shape(values)[:-1], *self.shape)
+
+
+class BoxBounded:
+    """Base of the domains with walls: the bounding-box properties, read from ``box``.
+
+    Subclasses (occupancy arrays, polygons) set ``self.box`` (the :class:`Box` they
+    lie in) and provide the free-space methods (``contains``, ``reflect_segment``,
+    sampling, ``grid``).
+    """
+
+    box: Box
+    #: Only a :class:`Box` reflects by folding; these reflect along the path.
+    is_box: ClassVar[bool] = False
+
+    @property
+    def bounding_box(self) -> Box:
+        """The box the domain lies in."""
+        return self.box
+
+    @property
+    def dim(self) -> int:
+        """Spatial dimension d."""
+        return self.box.dim
+
+    @property
+    def low(self) -> NDArray[np.float64]:
+        """Lower corner of the bounding box."""
+        return self.box.low
+
+    @property
+    def high(self) -> NDArray[np.float64]:
+        """Upper corner of the bounding box."""
+        return self.box.high
+
+    @property
+    def lengths(self) -> NDArray[np.float64]:
+        """Side lengths of the bounding box."""
+        return self.box.lengths

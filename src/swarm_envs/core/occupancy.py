@@ -19,13 +19,12 @@ from __future__ import annotations
 
 import itertools
 from collections.abc import Sequence
-from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, DTypeLike, NDArray
 from scipy import ndimage
 
-from swarm_envs.core.domain import Box
+from swarm_envs.core.domain import Box, BoxBounded
 from swarm_envs.core.free_grid import FreeCellGrid, describe_pieces, free_fractions
 
 __all__ = ["OccupancyDomain", "check_field_on", "dtype_margin"]
@@ -197,7 +196,7 @@ def _cell_rectangles(
     return out_lo, out_hi
 
 
-class OccupancyDomain:
+class OccupancyDomain(BoxBounded):
     """The free cells of a boolean occupancy array over a box, with reflecting walls.
 
     Args:
@@ -220,8 +219,6 @@ class OccupancyDomain:
         >>> bool(dom.contains(np.array([0.55, 0.3])))
         False
     """
-
-    is_box: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -309,31 +306,6 @@ class OccupancyDomain:
         self._center.setflags(write=False)
 
     # ----------------------------------------------------------- properties
-    @property
-    def bounding_box(self) -> Box:
-        """The box the occupancy array covers."""
-        return self.box
-
-    @property
-    def dim(self) -> int:
-        """Spatial dimension d."""
-        return self.box.dim
-
-    @property
-    def low(self) -> NDArray[np.float64]:
-        """Lower corner of the bounding box."""
-        return self.box.low
-
-    @property
-    def high(self) -> NDArray[np.float64]:
-        """Upper corner of the bounding box."""
-        return self.box.high
-
-    @property
-    def lengths(self) -> NDArray[np.float64]:
-        """Side lengths of the bounding box."""
-        return self.box.lengths
-
     @property
     def cell_size(self) -> NDArray[np.float64]:
         """Widths of the occupancy cells per axis."""

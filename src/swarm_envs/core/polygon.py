@@ -16,12 +16,11 @@ raster; the area itself is exact (shoelace formula).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_envs.core.domain import Box
+from swarm_envs.core.domain import Box, BoxBounded
 from swarm_envs.core.free_grid import FreeCellGrid, free_fractions
 from swarm_envs.core.occupancy import _rejection_gaussian, check_field_on
 
@@ -59,7 +58,7 @@ def _cross(ax: NDArray, ay: NDArray, bx: NDArray, by: NDArray) -> NDArray:
     return ax * by - ay * bx
 
 
-class PolygonDomain:
+class PolygonDomain(BoxBounded):
     """A polygon with polygonal holes in the plane, with reflecting edges.
 
     Args:
@@ -82,9 +81,6 @@ class PolygonDomain:
         >>> round(dom.volume, 6)
         0.96
     """
-
-    is_box: ClassVar[bool] = False
-    dim: ClassVar[int] = 2
 
     def __init__(
         self,
@@ -251,26 +247,6 @@ class PolygonDomain:
         return c
 
     # ---------------------------------------------------------- properties
-    @property
-    def bounding_box(self) -> Box:
-        """The bounding box of the outer boundary."""
-        return self.box
-
-    @property
-    def low(self) -> NDArray[np.float64]:
-        """Lower corner of the bounding box."""
-        return self.box.low
-
-    @property
-    def high(self) -> NDArray[np.float64]:
-        """Upper corner of the bounding box."""
-        return self.box.high
-
-    @property
-    def lengths(self) -> NDArray[np.float64]:
-        """Side lengths of the bounding box."""
-        return self.box.lengths
-
     @property
     def volume(self) -> float:
         """Exact area of the free space (outer minus holes)."""
