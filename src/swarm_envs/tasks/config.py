@@ -164,8 +164,16 @@ class TaskConfig:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def make(cls: type[C], config: C | Mapping[str, Any] | None = None, **kw: Any) -> C:
+    def make(
+        cls: type[C],
+        config: C | Mapping[str, Any] | None = None,
+        version: int = 0,
+        **kw: Any,
+    ) -> C:
         """A config from ``config=`` and/or keywords (keywords override it).
+
+        Without ``config`` the keywords apply to the defaults of the env id
+        ``version`` (:meth:`defaults`).
 
         Raises:
             TypeError: On a misspelt keyword (with the closest name) or a
@@ -173,7 +181,7 @@ class TaskConfig:
         """
         check_keys(f"{cls.__name__} keyword(s)", kw, cls.names())
         if config is None:
-            return cls(**kw)
+            return cls.defaults(version).replace(**kw) if kw else cls.defaults(version)
         if isinstance(config, Mapping):
             return cls.from_dict({**config, **kw})
         if not isinstance(config, cls):

@@ -213,9 +213,7 @@ class CoverageTask(Task):
         version: int = 0,
         **kw: Any,
     ) -> None:
-        if config is None:
-            config = CoverageConfig.defaults(version)
-        cfg = CoverageConfig.make(config, **kw)
+        cfg = CoverageConfig.make(config, version, **kw)
         self.version = version
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
         self.n_agents = cfg.n_agents

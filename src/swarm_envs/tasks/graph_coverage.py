@@ -82,9 +82,7 @@ class GraphCoverageTask(Task):
         version: int = 0,
         **kw: Any,
     ) -> None:
-        if config is None:
-            config = GraphCoverageConfig.defaults(version)
-        cfg = GraphCoverageConfig.make(config, **kw)
+        cfg = GraphCoverageConfig.make(config, version, **kw)
         self.version = version
         self.config = cfg
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
