@@ -296,6 +296,3 @@ class AgentVecEnv(TaskFace, VecEnv):
 
     def __repr__(self) -> str:
         return f"AgentVecEnv(n_swarms={self.n_swarms}, {self.task.describe()})"
-
-    def __getattr__(self, name: str) -> Any:
-        return TaskFace.__getattr__(self, name)
