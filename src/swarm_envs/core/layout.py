@@ -98,15 +98,6 @@ class Layout:
         """Number of columns."""
         return len(self.labels)
 
-    def width(self, name: str) -> int:
-        """Columns of one name."""
-        sl = self.columns[name]
-        return sl.stop - sl.start
-
-    def with_bounds(self, bounds: Mapping[str, tuple[float, float]]) -> Layout:
-        """The same layout with these bounds."""
-        return Layout(self.names, self.dim, self.known, dict(bounds), self.kind)
-
     # ---------------------------------------------------------- split/join
     def split(self, x: ArrayLike) -> dict[str, NDArray]:
         """Named parts of ``(..., size)`` rows: vector names (..., d), others (...)."""

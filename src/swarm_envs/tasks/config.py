@@ -21,7 +21,7 @@ a callable is kept as that object.
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
@@ -50,7 +50,6 @@ __all__ = [
     "FieldEstimationConfig",
     "GraphCoverageConfig",
     "TaskConfig",
-    "field_doc",
 ]
 
 C = TypeVar("C", bound="TaskConfig")
@@ -64,14 +63,6 @@ MAX_AGENTS = 10**8
 def _doc(text: str, **kw: Any) -> Any:
     """A dataclass field with help text (the CLI's option help)."""
     return dataclasses.field(metadata={"doc": text}, **kw)
-
-
-def field_doc(cls: type[TaskConfig], name: str) -> str:
-    """The help text of one config field."""
-    for f in dataclasses.fields(cls):
-        if f.name == name:
-            return str(f.metadata.get("doc", ""))
-    raise KeyError(name)
 
 
 def _check_dim(value: Any) -> int | None:
@@ -535,17 +526,3 @@ class FieldEstimationConfig(TaskConfig):
                     "observed must be a pair (low, high) — numbers in 1-D, points in "
                     f"2-D — got {len(pair)} entries: {obs!r}"
                 )
-
-
-#: Config class of each task name.
-CONFIGS: dict[str, type[TaskConfig]] = {
-    c.task: c for c in (CoverageConfig, GraphCoverageConfig, FieldEstimationConfig)
-}
-
-
-def config_class(task: str) -> type[TaskConfig]:
-    """The config class of a task name."""
-    return CONFIGS[check_choice("task", task, list(CONFIGS))]
-
-
-ConfigFactory = Callable[..., TaskConfig]
