@@ -125,8 +125,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
 
     # --------------------------------------------------------------- episode
     def _infos(self) -> dict[str, dict[str, Any]]:
-        info = self.task.info(0)
-        info.pop("agent_rewards", None)
+        info = self.task.info(0, agent_rewards=False)
         # One dict per agent: SuperSuit writes each agent's final observation into it.
         return {a: dict(info) for a in self.agents}
 

@@ -250,8 +250,12 @@ class Task(abc.ABC):
         """A copy of the active flags (B, N)."""
 
     @abc.abstractmethod
-    def info(self, swarm: int = 0) -> dict[str, Any]:
-        """The info dict of one swarm (``distance``, ``floor``, ``step``, ``time``)."""
+    def info(self, swarm: int = 0, agent_rewards: bool = True) -> dict[str, Any]:
+        """The info dict of one swarm (``distance``, ``floor``, ``step``, ``time``).
+
+        With a per-row reward it also holds ``agent_rewards`` (R,), unless
+        ``agent_rewards`` is False (the PettingZoo face hands them out as rewards).
+        """
 
     def infos(self) -> dict[str, Any]:
         """The info of every swarm as (B,) arrays, with Gymnasium's ``_key`` masks."""

@@ -639,7 +639,7 @@ class CoverageTask(Task):
         return -(((self._fractions - p) ** 2) / p).sum(-1)
 
     # ------------------------------------------------------------------ misc
-    def info(self, swarm: int = 0) -> dict[str, Any]:
+    def info(self, swarm: int = 0, agent_rewards: bool = True) -> dict[str, Any]:
         """The info of one swarm: distance, floor, step, time (and agent rewards)."""
         info: dict[str, Any] = {
             "distance": float(self.distance[swarm]),
@@ -647,7 +647,7 @@ class CoverageTask(Task):
             "step": int(self.steps[swarm]),
             "time": float(self.time[swarm]),
         }
-        if self.agent_reward_mode:
+        if agent_rewards and self.agent_reward_mode:
             info["agent_rewards"] = self.agent_rewards()[swarm]
         return info
 

@@ -285,7 +285,7 @@ class GraphCoverageTask(Task):
             return self._prev_distance - self.distance
         return -self.distance
 
-    def info(self, swarm: int = 0) -> dict[str, Any]:
+    def info(self, swarm: int = 0, agent_rewards: bool = True) -> dict[str, Any]:
         """The info: distance, floor, step, time and jumps of the last step."""
         info: dict[str, Any] = {
             "distance": float(self.distance[swarm]),
@@ -294,7 +294,7 @@ class GraphCoverageTask(Task):
             "time": float(self.time[swarm]),
             "jumps": int(self.swarm.last_jumps),
         }
-        if self.reward == "difference":
+        if agent_rewards and self.reward == "difference":
             info["agent_rewards"] = self.agent_rewards()[swarm].astype(np.float32)
         return info
 
