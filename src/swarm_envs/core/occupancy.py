@@ -110,25 +110,17 @@ def _sat_count(
 ) -> NDArray:
     """Blocked cells in the boxes [lo, hi) (per axis, cell units) from a padded SAT."""
     d = len(lo)
-    total: NDArray | None = None
+    ends = [(lo[a] * strides[a], hi[a] * strides[a]) for a in range(d)]
+    total = np.zeros(lo[0].shape, dtype=sat.dtype)
     for corner in range(1 << d):  # inclusion–exclusion over the 2^d corners
-        flat: NDArray | None = None
-        sign = 1
-        for a in range(d):
-            if corner >> a & 1:
-                term = hi[a] * strides[a]
-            else:
-                term = lo[a] * strides[a]
-                sign = -sign
-            flat = term if flat is None else flat + term
-        val = sat[flat]
-        if total is None:
-            total = val if sign > 0 else -val
-        elif sign > 0:
-            total = total + val
+        flat = ends[0][corner & 1].copy()
+        for a in range(1, d):
+            flat += ends[a][corner >> a & 1]
+        val = np.take(sat, flat)
+        if (d - bin(corner).count("1")) % 2 == 0:  # an even number of low ends
+            total += val
         else:
-            total = total - val
-    assert total is not None
+            total -= val
     return total
 
 
@@ -295,6 +287,10 @@ class OccupancyDomain(BoxBounded):
             self._pad_lo.append(lo_a)
             self._pad_hi.append(hi_a)
         self._pad_of_cell = pflat
+        # The same free flag as 0/1 numbers, and 2 where a padded cell is blocked, so
+        # the reflection loop selects with arithmetic instead of ``np.where``.
+        self._pad_open_i = self._pad_free.astype(np.intp)
+        self._pad_closed2 = np.where(self._pad_free, 0.0, 2.0)
         self._free_cells = np.flatnonzero(self._free_flat)
         c = self._cell_centre(np.argwhere(occ))
         mid = box.center
@@ -453,50 +449,78 @@ class OccupancyDomain(BoxBounded):
         d = self.dim
         s = x0.reshape(-1, d)
         e = out.reshape(-1, d)  # a view for contiguous out; copied back otherwise
-        m = s.shape[0]
-        outside = np.zeros(m, dtype=bool)
-        start_flat = np.zeros(m, dtype=np.intp)
+        slow, start_flat = self._meets_walls(s, e)
+        if slow.size:
+            p = np.stack([np.take(s[:, a], slow) for a in range(d)], -1)
+            p = p.astype(np.float64, copy=False)
+            r = np.stack([np.take(e[:, a], slow) for a in range(d)], -1) - p
+            res = self._march(p, r, np.take(start_flat, slow), max_bounces, out.dtype)
+            for a in range(d):  # axes, not agents
+                col = e[:, a]
+                col[slow] = res[:, a]
+            if not np.shares_memory(e, out):
+                out[...] = e.reshape(out.shape)
+        return out
+
+    def _meets_walls(self, s: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
+        """Which straight steps s → e (m, d) may meet a wall, and their start cells.
+
+        Stage 1: the end is within the start cell's clear Chebyshev square (one
+        gather). Stage 2, for the rest: no blocked cell in the bounding box of the
+        step (a summed-area table). Both use the cell lookup of :meth:`contains`, so
+        a step they pass ends in a free cell in the state's own dtype.
+
+        Returns:
+            ``(slow, start_flat)``: indices of the steps that need the exact path,
+            and the flat occupancy cell of every start.
+        """
+        d = self.dim
+        outside: NDArray | None = None
+        start_flat: NDArray | None = None
         jump: NDArray | None = None
-        i0s_list, i1s_list = [], []
+        i0s, i1s = [], []
         for a in range(d):  # loop over axes (≤ 3), not agents
             n_a = int(self._n[a])
             t0 = self._scaled(s[:, a], a)
             t1 = self._scaled(e[:, a], a)
-            outside |= t1 < 0
-            outside |= t1 > n_a
+            off = np.less(t1, 0)
+            off |= np.greater(t1, n_a)
+            if outside is None:
+                outside = off
+            else:
+                outside |= off
             i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
             i1 = t1.astype(np.int32)
             np.clip(i0, 0, n_a - 1, out=i0)
             np.clip(i1, 0, n_a - 1, out=i1)
-            i0s = i0 * np.int32(self._cell_strides[a])
-            start_flat += i0s
-            i1 -= i0
-            np.abs(i1, out=i1)
-            jump = i1 if jump is None else np.maximum(jump, i1, out=jump)
-            i0s_list.append(i0)
-            i1s_list.append(t1)
-        # Stage 1: the end is within the start cell's clear square (all free).
-        assert jump is not None
-        unsure = np.flatnonzero(outside | (jump > self._clear[start_flat]))
-        # Stage 2 (the rest): no blocked cell in the bounding box of the step.
+            flat = i0 * np.int32(self._cell_strides[a])
+            if start_flat is None:
+                start_flat = flat
+            else:
+                start_flat += flat
+            step = np.subtract(i1, i0)
+            np.abs(step, out=step)
+            if jump is None:
+                jump = step
+            else:
+                np.maximum(jump, step, out=jump)
+            i0s.append(i0)
+            i1s.append(i1)
+        assert outside is not None and start_flat is not None and jump is not None
+        unsure_mask = np.greater(jump, np.take(self._clear, start_flat))
+        unsure_mask |= outside
+        unsure = np.flatnonzero(unsure_mask)
         lo, hi = [], []
         for a in range(d):
-            i0 = i0s_list[a][unsure]
-            i1 = i1s_list[a][unsure].astype(np.int32)
-            np.clip(i1, 0, int(self._n[a]) - 1, out=i1)
+            i0 = np.take(i0s[a], unsure)
+            i1 = np.take(i1s[a], unsure)
             lo.append(np.minimum(i0, i1))
-            mx = np.maximum(i0, i1)
-            mx += 1
-            hi.append(mx)
-        blocked = _sat_count(self._sat, self._sat_strides, lo, hi)
-        slow = unsure[outside[unsure] | (blocked != 0)]
-        if slow.size:
-            p = s[slow].astype(np.float64)
-            r = e[slow].astype(np.float64) - p
-            e[slow] = self._march(p, r, start_flat[slow], max_bounces, out.dtype)
-            if not np.shares_memory(e, out):
-                out[...] = e.reshape(out.shape)
-        return out
+            top = np.maximum(i0, i1)
+            top += 1
+            hi.append(top)
+        keep = np.not_equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
+        keep |= np.take(outside, unsure)
+        return np.take(unsure, np.flatnonzero(keep)), start_flat
 
     def _march(
         self,
@@ -512,6 +536,12 @@ class OccupancyDomain(BoxBounded):
         units, and compacted as paths finish. Each path keeps its direction r and
         the fraction ``s`` of it still to go, so a step of fraction t is
         ``u += t r``, ``s −= t``, and a bounce flips one component of r.
+
+        Choices between two values per agent (the face a path moves towards, the
+        axis it hits, the cell beyond, the flip) are made with arithmetic on 0/1
+        factors rather than ``np.where``: every product is by exactly 0 or 1, so the
+        numbers are those of the selection, and it is several times faster on
+        unpredictable masks. In-place operations keep temporaries few.
         """
         d = self.dim
         if not self._free_flat[cell].all():
@@ -521,13 +551,16 @@ class OccupancyDomain(BoxBounded):
                 f"x = {bad.tolist()} is in a blocked cell"
             )
         m = p.shape[0]
-        res = np.empty((m, d))
+        res = np.empty((d, m))
         idx = np.arange(m)
-        u = [(p[:, a] - self.low[a]) * self._inv_h[a] + 1.0 for a in range(d)]
-        # Zero components would give 0/0 crossing times; a tiny positive one never
-        # reaches a face (and never underflows, since r is never rescaled).
-        v = []
+        u, v = [], []
         for a in range(d):
+            ua = p[:, a] - self.low[a]
+            ua *= self._inv_h[a]
+            ua += 1.0
+            u.append(ua)
+            # Zero components would give 0/0 crossing times; a tiny positive one
+            # never reaches a face (and never underflows: r is never rescaled).
             va = r[:, a] * self._inv_h[a]
             va[va == 0] = 1e-300
             v.append(va)
@@ -537,80 +570,145 @@ class OccupancyDomain(BoxBounded):
         mc = [dtype_margin(dtype, self._scale) * self._inv_h[a] for a in range(d)]
         strides = self._pad_strides
         for _ in range(_MAX_ITER):
-            if idx.size == 0:
-                return res
-            lo = [t[kk] for t in self._pad_lo]
-            hi = [t[kk] for t in self._pad_hi]
-            bnd, tt = [], []
+            lo = [np.take(t, kk) for t in self._pad_lo]
+            hi = [np.take(t, kk) for t in self._pad_hi]
+            bnd, tt, pos = [], [], []
             for a in range(d):
-                b = np.where(v[a] > 0, hi[a], lo[a])
+                pa = np.greater(v[a], 0).astype(np.float64)  # moving up: 1
+                ba = np.subtract(hi[a], lo[a])
+                ba *= pa
+                ba += lo[a]  # the face it moves towards
+                ta = np.subtract(ba, u[a])
                 with np.errstate(over="ignore"):
-                    ta = b - u[a]
                     ta /= v[a]
-                bnd.append(b)
+                bnd.append(ba)
                 tt.append(ta)
-            if d == 1:
-                ax = np.zeros(idx.size, dtype=np.intp)
-                t = tt[0]
-            elif d == 2:
-                ax = (tt[1] < tt[0]).view(np.int8).astype(np.intp)
-                t = np.minimum(tt[0], tt[1])
-            else:
-                tm = np.stack(tt)
-                ax = np.argmin(tm, axis=0)
-                t = np.min(tm, axis=0)
-            done = t >= frac
+                pos.append(pa)
+            t = tt[0] if d == 1 else np.minimum(tt[0], tt[1])
+            if d == 3:
+                np.minimum(t, tt[2], out=t)
+            done = np.greater_equal(t, frac)
             if done.any():
                 fin = np.flatnonzero(done)
-                for a in range(d):
-                    end = u[a][fin] + frac[fin] * v[a][fin]
-                    np.clip(end, lo[a][fin] + mc[a], hi[a][fin] - mc[a], out=end)
-                    res[idx[fin], a] = self.low[a] + (end - 1.0) * self._h[a]
-                go = np.flatnonzero(~done)
-                idx, kk, ax, t, frac = idx[go], kk[go], ax[go], t[go], frac[go]
-                u = [x[go] for x in u]
-                v = [x[go] for x in v]
-                lo = [x[go] for x in lo]
-                hi = [x[go] for x in hi]
-                bnd = [x[go] for x in bnd]
-                if idx.size == 0:
-                    return res
+                self._finish(res, fin, idx, u, v, frac, lo, hi, mc)
+                if fin.size == idx.size:
+                    return res.T
+                go = np.flatnonzero(np.logical_not(done, out=done))
+                idx, kk, t, frac = (np.take(z, go) for z in (idx, kk, t, frac))
+                u, v, lo, hi, bnd, pos, tt = (
+                    [np.take(z, go) for z in group]
+                    for group in (u, v, lo, hi, bnd, pos, tt)
+                )
+            # The axis hit first (the lowest one on ties), as 0/1 per axis.
+            hits: list[NDArray | None]
+            if d == 1:
+                hits = [None]
+            elif d == 2:
+                h0 = np.less_equal(tt[0], tt[1]).astype(np.float64)
+                hits = [h0, np.subtract(1.0, h0)]
+            else:
+                b0 = np.less_equal(tt[0], tt[1])
+                b0 &= np.less_equal(tt[0], tt[2])
+                b1 = np.less(tt[1], tt[0])
+                b1 &= np.less_equal(tt[1], tt[2])
+                h0, h1 = b0.astype(np.float64), b1.astype(np.float64)
+                h2 = np.subtract(1.0, h0)
+                h2 -= h1
+                hits = [h0, h1, h2]
             frac -= t
-            nb = np.zeros(idx.size, dtype=np.intp)
-            hit = [ax == a for a in range(d)]
+            nb: NDArray | None = None
             for a in range(d):
-                ua = u[a] + t * v[a]
-                ua = np.where(hit[a], bnd[a], ua)  # on the face exactly
+                ua = np.multiply(v[a], t)
+                ua += u[a]
+                ha, ba = hits[a], bnd[a]
+                if ha is None:
+                    ua = ba
+                else:  # on the face exactly on the hit axis
+                    df = np.subtract(ba, ua)
+                    df *= ha
+                    ua += df
                 u[a] = ua
                 # The cell beyond the face on the hit axis; elsewhere the cell the
                 # point is in, kept inside the current box.
-                inner = np.minimum(np.maximum(ua, lo[a]), hi[a] - 0.5)
-                across = np.where(v[a] > 0, bnd[a], bnd[a] - 0.5)
-                c = np.where(hit[a], across, inner).astype(np.intp)
-                c *= strides[a]
-                nb += c
-            open_ = self._pad_free[nb]
+                hi[a] -= 0.5
+                inner = np.minimum(ua, hi[a])
+                np.maximum(inner, lo[a], out=inner)
+                c = np.add(ba, pos[a])
+                c -= 0.5  # b if moving up (cell b), b − ½ if down (cell b − 1)
+                if ha is not None:
+                    c -= inner
+                    c *= ha
+                    c += inner
+                ci = c.astype(np.intp)
+                ci *= strides[a]
+                if nb is None:
+                    nb = ci
+                else:
+                    nb += ci
+            assert nb is not None
             if bounces is not None:
                 assert max_bounces is not None  # bounces are counted only with a cap
-                wall = ~open_
+                wall = ~self._pad_free[nb]
                 stop = wall & (bounces[idx] >= max_bounces)
                 bounces[idx[wall]] += 1
                 if stop.any():
                     fin = np.flatnonzero(stop)
                     for a in range(d):
-                        end = np.clip(u[a][fin], lo[a][fin] + mc[a], hi[a][fin] - mc[a])
-                        res[idx[fin], a] = self.low[a] + (end - 1.0) * self._h[a]
+                        hi[a] += 0.5
+                    zero = np.zeros(idx.size)
+                    self._finish(res, fin, idx, u, v, zero, lo, hi, mc)
                     keep = np.flatnonzero(~stop)
                     idx, kk, nb, frac = idx[keep], kk[keep], nb[keep], frac[keep]
-                    open_ = open_[keep]
-                    hit = [x[keep] for x in hit]
+                    hits = [None if x is None else x[keep] for x in hits]
                     u = [x[keep] for x in u]
                     v = [x[keep] for x in v]
+                    if idx.size == 0:
+                        return res.T
+            closed2 = np.take(self._pad_closed2, nb)  # 2 at a wall, 0 at a door
             for a in range(d):
-                flip = hit[a] & ~open_
-                v[a] = np.where(flip, -v[a], v[a])
-            kk = np.where(open_, nb, kk)
+                ha = hits[a]
+                f = closed2 if ha is None else np.multiply(ha, closed2)
+                np.subtract(1.0, f, out=f)  # −1 flips the hit component at a wall
+                v[a] *= f
+            step = np.take(self._pad_open_i, nb)  # into the next box through a door
+            nb -= kk
+            nb *= step
+            kk += nb
         raise RuntimeError("reflection did not finish (bounce guard reached)")
+
+    def _finish(
+        self,
+        res: NDArray,
+        fin: NDArray,
+        idx: NDArray,
+        u: list[NDArray],
+        v: list[NDArray],
+        frac: NDArray,
+        lo: list[NDArray],
+        hi: list[NDArray],
+        mc: list[float],
+    ) -> None:
+        """Write the ends u + frac v of paths ``fin`` into ``res`` (d, m).
+
+        Each end is kept ``mc`` (a few units in the last place) inside its box, so it
+        stays free when stored in the state's dtype.
+        """
+        ff = np.take(frac, fin)
+        rows = np.take(idx, fin)
+        for a in range(self.dim):
+            end = np.take(v[a], fin)
+            end *= ff
+            end += np.take(u[a], fin)
+            top = np.take(hi[a], fin)
+            top -= mc[a]
+            bottom = np.take(lo[a], fin)
+            bottom += mc[a]
+            np.minimum(end, top, out=end)
+            np.maximum(end, bottom, out=end)
+            end -= 1.0
+            end *= self._h[a]
+            end += self.low[a]
+            res[a][rows] = end
 
     # ------------------------------------------------------------- sampling
     def sample_uniform(
