@@ -25,6 +25,14 @@ mid-x, finite volumes on the occupancy's own 64² cells), for free diffusion (D 
 and for the diffusion law D = c/√F on the clipped case-1 field with c = √min F (so
 D ≤ 1), with the time to shrink the distance to μ_F by e³ (3/gap).
 
+``--estimation`` prints instead the relative L² error of the spectral estimator of μ_F
+(on the free space) against the box: sin field, 16² reconstruction cells, O = (0.7, 1)²
+with cells of 0.05, N = 100 000 i.i.d. from μ_F at T1, d = 0.1 for one time unit,
+51 snapshots, phase-2 steps of 1e-3 on the domains; on ``rooms_domain(0.25, 32)``
+and ``obstacles_domain(6, 0.08, seed=1, 32)`` (whose O is free); mean ± std over
+``--seeds`` record seeds, and the same counts estimated with the box's cosine
+series (the wrong model there).
+
 ``--figure PATH`` draws the README's figure instead: 3000 agents under the diffusion
 law (d_max = 1, dt = 0.002, exact reflection) on the two-room plan (door 0.125,
 started in the left room) and on the obstacle field (started at the centre) after
@@ -104,6 +112,53 @@ def gap_table(resolution: int = 64) -> None:
         print(f"| {w:.4f} | {free:.4f} | {law:.4f} | {3 / law:.1f} |")
 
 
+def estimation_table(seeds: int) -> None:
+    """Estimation error on domains against the box (see the module docstring)."""
+    from swarm_envs.core import CellGrid
+    from swarm_envs.estimation.data import estimation_error, simulate_counts
+    from swarm_envs.estimation.spectral import SpectralEstimator
+
+    field = as_field("sin", dim=2)
+    box = Box.unit(2)
+    cases = [
+        ("box", None),
+        ("rooms (door 0.25)", rooms_domain(0.25, resolution=32)),
+        ("obstacles (6 discs)", obstacles_domain(6, 0.08, seed=1, resolution=32)),
+    ]
+    print("| domain | rel. L² error (finite volumes) | same counts, box model |")
+    print("|---|---|---|")
+    for name, dom in cases:
+        grid = CellGrid(box, 16) if dom is None else dom.grid(16)
+        fv, wrong = [], []
+        for seed in range(seeds):
+            rec = simulate_counts(
+                field,
+                n_agents=100_000,
+                observed=((0.7, 0.7), (1.0, 1.0)),
+                cell_width=0.05,
+                t1=0.0,
+                t2=1.0,
+                diffusivity=0.1,
+                dt=1e-3,
+                n_snapshots=50,
+                init="stationary",
+                rng=seed,
+                domain=dom,
+            )
+            for model, out in ((dom, fv), (None, wrong)):
+                est = SpectralEstimator(
+                    CellGrid(box, 16), rec.cells, rec.taus, 0.1, domain=model
+                )
+                p = est.fit(rec.fractions, n_agents=rec.n_agents).probabilities
+                if dom is not None:
+                    p = np.where(grid.free, p, 0.0)
+                out.append(estimation_error(p / p.sum(), field, grid, relative=True))
+        print(
+            f"| {name} | {np.mean(fv):.3f} ± {np.std(fv):.3f} | "
+            f"{np.mean(wrong):.3f} ± {np.std(wrong):.3f} |"
+        )
+
+
 def figure(path: str) -> None:
     """The README figure (see the module docstring)."""
     import matplotlib
@@ -162,7 +217,12 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=7)
     ap.add_argument("--gap-table", action="store_true")
     ap.add_argument("--figure", metavar="PATH")
+    ap.add_argument("--estimation", action="store_true")
+    ap.add_argument("--seeds", type=int, default=3)
     args = ap.parse_args()
+    if args.estimation:
+        estimation_table(args.seeds)
+        return
     if args.figure:
         figure(args.figure)
         return

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -42,10 +42,12 @@ __all__ = [
     "LawTable",
     "ObservedCells",
     "as_region",
+    "check_observed_free",
     "converge",
     "disperse",
     "estimation_error",
     "expected_fractions",
+    "observed_free_fraction",
     "phase1_gain",
     "sample_density",
     "simulate_counts",
@@ -200,6 +202,55 @@ class ObservedCells:
         return c.reshape(*lead, self.n_cells + 1)[..., : self.n_cells]
 
 
+def observed_free_fraction(domain: object, cells: ObservedCells) -> NDArray[np.float64]:
+    """Share of each observed cell that lies in the free space of ``domain`` (C order).
+
+    Exact for occupancy domains (overlap with the occupancy cells); for other domains
+    with walls, the share of a lattice of 16 points per axis in each cell.
+    """
+    if getattr(domain, "is_box", True):
+        return np.ones(cells.n_cells)
+    free = getattr(domain, "free", None)
+    if isinstance(free, np.ndarray) and free.ndim == cells.dim:
+        from swarm_envs.core.free_grid import overlap_matrix
+
+        out = free.astype(np.float64)
+        box = cells.domain
+        for a in range(cells.dim):  # axes, not cells
+            occ = np.linspace(box.low[a], box.high[a], free.shape[a] + 1)
+            w = overlap_matrix(cells.edges(a), occ)
+            out = np.moveaxis(np.tensordot(w, out, axes=([1], [a])), 0, a)
+        return np.clip(out.ravel(), 0.0, 1.0)
+    k = 16
+    offs = (np.arange(k) + 0.5) / k
+    lattice = np.stack(np.meshgrid(*[offs] * cells.dim, indexing="ij"), -1)
+    lattice = lattice.reshape(-1, cells.dim) * cells.widths
+    corners = CellGrid(cells.region, cells.shape).centers() - 0.5 * cells.widths
+    pts = corners[:, None, :] + lattice[None]
+    inside = domain.contains(pts.reshape(-1, cells.dim))  # type: ignore[attr-defined]
+    return inside.reshape(cells.n_cells, -1).mean(1)
+
+
+def check_observed_free(domain: object, cells: ObservedCells) -> None:
+    """Raise ``ValueError`` unless every observed cell lies in the free space.
+
+    The observer counts agents in its cells; a cell that overlaps an obstacle or a
+    wall would count a region the heat model of the free space does not average.
+    """
+    frac = observed_free_fraction(domain, cells)
+    bad = np.flatnonzero(frac < 1.0 - 1e-9)
+    if bad.size:
+        i = int(bad[0])
+        lo = CellGrid(cells.region, cells.shape).centers()[i] - 0.5 * cells.widths
+        raise ValueError(
+            f"observed cells must lie in the free space of {domain!r}, but "
+            f"{bad.size} of {cells.n_cells} do not: e.g. cell {i} at "
+            f"[{np.round(lo, 4).tolist()}, {np.round(lo + cells.widths, 4).tolist()}] "
+            f"is {100 * frac[i]:.1f} % free; choose an observed region O "
+            "(observed=...) away from walls and obstacles"
+        )
+
+
 @dataclass
 class CountRecord:
     """What the observer saw: fractions of the swarm in each observed cell over time.
@@ -347,6 +398,7 @@ def sample_density(
     rng: np.random.Generator,
     shape: Sequence[int] | int,
     resolution: int | None = None,
+    domain: object = None,
 ) -> NDArray[np.float64]:
     """I.i.d. samples of μ_F: a fine cell drawn by its mass, then a uniform point in it.
 
@@ -356,14 +408,25 @@ def sample_density(
         shape: Leading shape, e.g. (B, N).
         resolution: Cells per axis of the sampling grid (8192 in 1-D, 512 in 2-D,
             64 in 3-D by default); within a cell the density is taken as constant.
+        domain: A domain with walls inside the field's box: μ_F on its free space
+            (a cell by its free mass, then a uniform point of its free part, by
+            rejection within the cell). None: the box.
 
     Returns:
         Positions of shape (*shape, d).
     """
     shape = (shape,) if isinstance(shape, int | np.integer) else tuple(shape)
     res = resolution or {1: 8192, 2: 512, 3: 64}[field.dim]
-    grid = CellGrid(field.domain, res)
-    p = field.cell_masses(grid)
+    walled = not getattr(domain, "is_box", True)
+    if walled:
+        from swarm_envs.core.metrics import free_cell_masses
+
+        res = resolution or {1: 2048, 2: 256, 3: 32}[field.dim]
+        grid = domain.grid(res)  # type: ignore[attr-defined]
+        p = free_cell_masses(field, grid)
+    else:
+        grid = CellGrid(field.domain, res)
+        p = field.cell_masses(grid)
     cdf = np.cumsum(p)
     cdf /= cdf[-1]
     n = int(np.prod(shape))
@@ -371,6 +434,17 @@ def sample_density(
     multi = np.stack(np.unravel_index(cell, grid.shape), axis=-1)
     u = rng.random((n, field.dim))
     x = field.domain.low + (multi + u) * grid.spacing
+    if walled:  # redraw points of partly blocked cells that fell outside the free part
+        for _ in range(10_000):
+            bad = np.flatnonzero(~domain.contains(x))  # type: ignore[attr-defined]
+            if bad.size == 0:
+                break
+            x[bad] = (
+                field.domain.low
+                + (multi[bad] + rng.random((bad.size, field.dim))) * grid.spacing
+            )
+        else:
+            raise RuntimeError("sampling μ_F on the free space did not finish")
     return x.reshape(*shape, field.dim)
 
 
@@ -415,6 +489,7 @@ def converge(
     init_std: float = 0.1,
     gain: float | None = None,
     law: LawTable | None = None,
+    domain: object = None,
 ) -> Swarm:
     """Phase 1: B swarms run the diffusion law D = c / sqrt(F) from t = 0 to T1.
 
@@ -436,6 +511,8 @@ def converge(
         gain: c of the law; :func:`phase1_gain` by default.
         law: A prebuilt :class:`LawTable` (overrides ``gain``), to reuse across
             calls.
+        domain: A domain with walls inside the field's box (agents start in and
+            reflect at its free space); None: the box.
 
     Returns:
         The swarm at T1 (positions (B, N, d)).
@@ -453,10 +530,10 @@ def converge(
         raise ValueError(f"dt must be > 0 and finite, got {dt!r}")
     if init not in INIT_CONDITIONS:
         raise ValueError(f"init must be one of {INIT_CONDITIONS}, got {init!r}")
-    box = field.domain
+    box: Any = field.domain if domain is None else domain
     shape = (int(n_trials), int(n_agents))
     if init == "stationary":
-        return Swarm(box, sample_density(field, rng, shape))
+        return Swarm(box, sample_density(field, rng, shape, domain=box))
     if init == "gaussian":
         x0 = box.sample_gaussian(rng, shape, std=init_std * box.lengths)
     else:
@@ -479,11 +556,15 @@ def disperse(
     taus: ArrayLike,
     diffusivity: float,
     cells: ObservedCells,
+    max_step: float | None = None,
 ) -> NDArray[np.int64]:
     """Phase 2: constant diffusivity d, observing the cells at each τ (relative times).
 
     Each interval between snapshots is one exact step (reflected Brownian motion in
     a box is the fold of free Brownian motion). The swarm is advanced in place.
+    On a domain with walls one long reflected step is exact only in the uniform
+    law, not for reflected Brownian motion, so there each interval is cut into
+    equal steps of at most ``max_step``.
 
     Args:
         swarm: The swarm at T1.
@@ -491,6 +572,7 @@ def disperse(
         taus: Snapshot times after T1, ascending, ≥ 0 (τ = 0 observes the swarm at T1).
         diffusivity: d > 0.
         cells: The observed partition.
+        max_step: Longest step on a domain with walls (required there).
 
     Returns:
         Counts (B, K, n_cells).
@@ -501,11 +583,22 @@ def disperse(
     if not (np.isfinite(diffusivity) and diffusivity > 0):
         raise ValueError(f"diffusivity must be > 0, got {diffusivity!r}")
     d_const = math.sqrt(diffusivity)
+    walled = not getattr(swarm.domain, "is_box", True)
+    if walled and not (max_step is not None and np.isfinite(max_step) and max_step > 0):
+        raise ValueError(
+            f"phase 2 on {swarm.domain!r} needs max_step > 0 (one long reflected "
+            f"step is not reflected Brownian motion there), got {max_step!r}"
+        )
     out = np.empty((swarm.n_swarms, ts.size, cells.n_cells), dtype=np.int64)
     t = 0.0
     for k, tau in enumerate(ts):  # snapshots, not agents
         if tau > t:
-            swarm.step(rng, tau - t, d_const, check=False)
+            n_sub = 1
+            if walled:
+                assert max_step is not None  # checked above
+                n_sub = max(1, math.ceil((tau - t) / max_step - 1e-9))
+            for _ in range(n_sub):  # time steps, each over all agents
+                swarm.step(rng, (tau - t) / n_sub, d_const, check=False)
             t = tau
         out[:, k] = cells.counts(swarm.positions)
     return out
@@ -527,6 +620,7 @@ def simulate_counts(
     gain: float | None = None,
     rng: np.random.Generator | int | None = None,
     return_swarm: bool = False,
+    domain: object = None,
 ) -> CountRecord | tuple[CountRecord, NDArray]:
     """The whole count record (times × cells) of one or more estimation trials.
 
@@ -552,6 +646,9 @@ def simulate_counts(
         rng: Generator or seed.
         return_swarm: Also return the positions at T1 ((B, N, d) or (N, d)), e.g.
             for an oracle histogram.
+        domain: A domain with walls inside the field's box (the observed cells
+            must lie in its free space; phase 2 then takes steps of at most
+            ``dt``); None: the box.
 
     Returns:
         The :class:`CountRecord` (and the positions at T1 if asked).
@@ -560,11 +657,14 @@ def simulate_counts(
         raise ValueError(f"field must be a ScalarField, got {type(field).__name__}")
     gen = rng if isinstance(rng, np.random.Generator) else np.random.default_rng(rng)
     cells = ObservedCells(field.domain, observed, cell_width)
+    check_observed_free(domain, cells)
     times = snapshot_times(t1, t2, n_snapshots)
     b = 1 if n_trials is None else n_trials
-    swarm = converge(field, n_agents, t1, dt, gen, b, init, init_std, gain)
+    swarm = converge(
+        field, n_agents, t1, dt, gen, b, init, init_std, gain, domain=domain
+    )
     x1 = swarm.positions.copy() if return_swarm else None
-    counts = disperse(swarm, gen, times - t1, diffusivity, cells)
+    counts = disperse(swarm, gen, times - t1, diffusivity, cells, max_step=dt)
     if n_trials is None:
         counts = counts[0]
         x1 = None if x1 is None else x1[0]
@@ -622,6 +722,9 @@ def estimation_error(
     """L² distance on Ω between an estimated and the true μ_F, both as cell densities.
 
     ‖p̂/|c| − p/|c|‖_{L²(Ω)} = sqrt(Σ_j (p̂_j − p_j)² / |c|), with p_j = μ_F(c_j).
+    On a grid over a domain with walls (a ``FreeCellGrid``) μ_F is that of the free
+    space and |c| each cell's free volume: sqrt(Σ_j (p̂_j − p_j)² / V_j) over the cells
+    with free volume.
 
     Args:
         estimate: Estimated cell probabilities (n_cells,).
@@ -633,11 +736,26 @@ def estimation_error(
         The error.
     """
     p_hat = _check_estimate(estimate, grid)
+    vol = getattr(grid, "free_volume", None)  # a grid over a domain with walls
     if isinstance(field, ScalarField):
-        p = field.cell_masses(grid)
+        if vol is None:
+            p = field.cell_masses(grid)
+        else:
+            from swarm_envs.core.metrics import free_cell_masses
+
+            p = free_cell_masses(field, grid)
     else:
         p = _check_estimate(field, grid)
-    err = float(np.sqrt(((p_hat - p) ** 2).sum() / grid.cell_volume))
+    if vol is None:
+        err = float(np.sqrt(((p_hat - p) ** 2).sum() / grid.cell_volume))
+        if relative:
+            err /= float(np.sqrt((p**2).sum() / grid.cell_volume))
+        return err
+    # On the free space: densities p/V on the cells with free volume V.
+    free = vol > 0
+    if np.any(p_hat[~free] != 0):
+        raise ValueError("the estimate puts mass on cells without free space")
+    err = float(np.sqrt(((p_hat[free] - p[free]) ** 2 / vol[free]).sum()))
     if relative:
-        err /= float(np.sqrt((p**2).sum() / grid.cell_volume))
+        err /= float(np.sqrt((p[free] ** 2 / vol[free]).sum()))
     return err

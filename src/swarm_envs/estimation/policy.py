@@ -132,7 +132,9 @@ def observer_policy(
         env: A ``FieldEstimationEnv`` (wrappers are looked through via ``unwrapped``).
         method: ``"spectral"`` (fast; H² smoothness prior, λ by the evidence, error
             bars in ``policy.std``) or ``"adjoint"`` (paper-faithful; 1-D; λ = 0.1
-            in the ``"sum"`` reading of the paper's objective unless given).
+            in the ``"sum"`` reading of the paper's objective unless given). On
+            an env with a ``domain=`` with walls the spectral estimator gets that
+            domain; the adjoint one raises.
         **kwargs: Passed to :class:`SpectralEstimator` or :class:`AdjointEstimator`.
 
     Returns:
@@ -145,13 +147,23 @@ def observer_policy(
                 f"env has no attribute {attr!r}: not a FieldEstimation env"
             )
     taus = np.asarray(base.times) - base.t1
+    domain = getattr(base, "domain", None)
+    walled = not getattr(domain, "is_box", True)
     if method == "spectral":
+        if walled:
+            kwargs.setdefault("domain", domain)
         if kwargs.get("scaling") == "counts":
             kwargs.setdefault("n_agents", base.n_agents)
         est: SpectralEstimator | AdjointEstimator = SpectralEstimator(
             base.grid, base.cells, taus, base.diffusivity, **kwargs
         )
     elif method == "adjoint":
+        if walled:
+            raise ValueError(
+                f"the adjoint estimator works on boxes only; on {domain!r} use "
+                "method='spectral' (its heat semigroup comes from finite volumes "
+                "on the free cells)"
+            )
         if kwargs.get("scaling") == "counts":
             kwargs.setdefault("n_agents", base.n_agents)
         est = AdjointEstimator(base.grid, base.cells, taus, base.diffusivity, **kwargs)

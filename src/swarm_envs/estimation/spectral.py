@@ -56,7 +56,8 @@ import scipy.optimize as so
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
-from swarm_envs.estimation.data import ObservedCells
+from swarm_envs.estimation.data import ObservedCells, check_observed_free
+from swarm_envs.estimation.domain_heat import DomainHeat, default_fv_shape
 from swarm_envs.estimation.heat import (
     cosine_cell_integrals,
     heat_forward_matrix,
@@ -241,8 +242,18 @@ class SpectralEstimator:
         scaling: str = "integral",
         n_agents: int | None = None,
         std_inflation: float = 1.0,
+        domain: Any = None,
+        fv_shape: int | tuple[int, ...] | None = None,
     ) -> None:
         self.taus = check_setup(grid, cells, taus, diffusivity)
+        # A domain with walls: the semigroup from finite volumes on its free cells
+        # (see the module docstring); a Box or None: the cosine series.
+        self.domain = None if getattr(domain, "is_box", True) else domain
+        model = None
+        if self.domain is not None:
+            model = _DomainModel(
+                self.domain, grid, cells, self.taus, diffusivity, fv_shape
+            )
         if prior not in PRIORS:
             raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
         if prior != "l2" and constraint != "simplex":
@@ -257,7 +268,10 @@ class SpectralEstimator:
         self.std_inflation = float(std_inflation)
         self.lam = check_lambda(lam)
         if lam_bounds is None:  # (1e-8, 1e2) relative to the prior's mode weights
-            w_all = prior_weights(grid, prior) if prior in PRIORS else np.ones(1)
+            if model is not None:
+                w_all = model.prior_weights(prior)
+            else:
+                w_all = prior_weights(grid, prior) if prior in PRIORS else np.ones(1)
             w_pos = w_all[w_all > 0]
             lam_bounds = (1e-8 / float(w_pos.max()), 1e2 / float(w_pos.min()))
         lo, hi = (float(v) for v in lam_bounds)
@@ -278,20 +292,30 @@ class SpectralEstimator:
         self.cells = cells
         self.diffusivity = float(diffusivity)
         t0 = time.perf_counter()
-        self.forward = heat_forward_matrix(
-            grid, cells.all_edges(), self.taus, diffusivity
-        )
-        n = grid.n_cells
-        self._vol_c = grid.cell_volume
+        #: Cells of the grid that are unknowns (those with free volume on a domain
+        #: with walls; None: all of them).
+        self.active: NDArray[np.intp] | None = None
+        self._vol_c: Any
+        if model is None:
+            self.forward = heat_forward_matrix(
+                grid, cells.all_edges(), self.taus, diffusivity
+            )
+            n = grid.n_cells
+            self._vol_c = grid.cell_volume
+        else:
+            self.forward = model.forward
+            self.active = model.active
+            n = model.active.size
+            self._vol_c = model.volume  # free volume of each unknown cell
         self._vol_o = cells.cell_volume
         alpha, beta = scaling_weights(
-            scaling, self.taus, self._vol_o, self._vol_c, n_agents
+            scaling, self.taus, self._vol_o, grid.cell_volume, n_agents
         )
         self.n_agents = None if n_agents is None else int(n_agents)
         # Any reading is the integral one with rescaled rows and λ: rows sqrt(α_k),
         # and λ β Σu² = (λ β / |c|) ‖s‖² with s = sqrt(|c|) u.
         self.weights = alpha
-        self._lam_factor = beta / self._vol_c
+        self._lam_factor = beta / grid.cell_volume
         self._row_scale = np.broadcast_to(
             np.sqrt(alpha)[:, None], (self.taus.size, cells.n_cells)
         )
@@ -299,22 +323,27 @@ class SpectralEstimator:
         a = (self.forward * self._row_scale[:, :, None]).reshape(-1, n)
         self.matrix = a
         self._q, self._r = np.linalg.qr(a / np.sqrt(self._vol_c))
-        self._e = np.full(n, np.sqrt(self._vol_c))  # mass row in s: e·s = 1
-        self._omega = n * self._vol_c  # |Ω|
+        self._e = np.broadcast_to(np.sqrt(self._vol_c), (n,)).copy()  # e·s = mass
+        self._omega = (  # |Ω| (of the free space)
+            n * self._vol_c if model is None else float(np.sum(self._vol_c))
+        )
         # The penalty is ‖L s‖² with L = diag(sqrt(w)) Φᵀ (Φ the cosine modes; for
         # the L² prior L = I). Mode 0 is the constant, ∝ e: the mass row fixes it.
         if prior == "l2":
             self._penalty_root = np.eye(n)
         else:
-            w = prior_weights(grid, prior)
-            self._penalty_root = np.sqrt(w)[:, None] * cosine_basis(grid).T
+            if model is None:
+                w, modes = prior_weights(grid, prior), cosine_basis(grid)
+            else:  # the eigenmodes of the Neumann Laplacian on the free cells
+                w, modes = model.prior_weights(prior), model.modes
+            self._penalty_root = np.sqrt(w)[:, None] * modes.T
         if constraint == "simplex":
             self._s0 = self._e / self._omega  # uniform density: min norm, mass 1
             if prior == "l2":
                 basis = np.linalg.qr(self._e[:, None], mode="complete")[0]
                 z = basis[:, 1:]  # orthonormal complement of e
             else:  # whitened coordinates: s = s0 + Z z with penalty ‖z‖²
-                z = cosine_basis(grid)[:, 1:] / np.sqrt(w[1:])
+                z = modes[:, 1:] / np.sqrt(w[1:])
         else:
             self._s0 = np.zeros(n)
             z = np.eye(n)
@@ -329,15 +358,19 @@ class SpectralEstimator:
         if gaps.size and np.allclose(gaps, gaps[0], rtol=1e-9, atol=0.0):
             obs_grid = CellGrid(cells.region, cells.shape)
             lag_taus = gaps[0] * np.arange(1, self.taus.size)
-            self._lags = np.stack(
-                [observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)]
-            )[0]
+            if model is None:
+                self._lags = np.stack(
+                    [observed_transfer(obs_grid, grid.box, lag_taus, diffusivity)]
+                )[0]
+            else:
+                self._lags = model.observed_transfer(lag_taus)
         # In 1-D the same sums run over the cosine modes of T_ℓ = Σ_n ρ_n^ℓ c_n c_nᵀ
         # / |ω| (ρ_n = exp(−d μ_n Δτ)), which turns the K² lag sum into K
         # recursions per mode.
         self._modal: tuple[NDArray, NDArray] | None = None
         if (
             self._lags is not None
+            and model is None
             and grid.dim == 1
             and 4 * self._lags.shape[0] < self.taus.size * cells.n_cells
         ):
@@ -493,7 +526,7 @@ class SpectralEstimator:
         is then the mean v_i over the resolved directions (s_i² τ² ≥ v_i) over τ².
         """
         lam_w = lam_white * self._lam_factor
-        pilot = self.solve_from_vector(b, lam_white)
+        pilot = self._solve(b, lam_white)
         dirs = (self._q @ self._u).T  # (r, m): the singular directions in b
         v = self._count_noise(dirs, pilot, n_agents)
         v = np.maximum(v, 1e-300)
@@ -536,7 +569,33 @@ class SpectralEstimator:
         self, b: NDArray[np.float64], lam: float, normalise: bool = True
     ) -> NDArray[np.float64]:
         """:meth:`solve` for a weighted data vector b (:meth:`data_vector`)."""
-        n = self.grid.n_cells
+        return self._expand(self._solve(b, lam, normalise))
+
+    def _expand(self, values: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Values on the unknown cells → the whole grid (0 on cells without free space)."""
+        if self.active is None:
+            return values
+        out = np.zeros(self.grid.n_cells)
+        out[self.active] = values
+        return out
+
+    def _restrict(self, values: ArrayLike) -> NDArray[np.float64]:
+        """Values on the whole grid (or already on the unknowns) → the unknowns."""
+        v = np.asarray(values, dtype=np.float64)
+        if self.active is not None and v.shape == (self.grid.n_cells,):
+            return v[self.active]
+        return v
+
+    def _mass(self, u: NDArray[np.float64]) -> float:
+        if self.active is None:
+            return float(u.sum() * self._vol_c)
+        return float((u * self._vol_c).sum())
+
+    def _solve(
+        self, b: NDArray[np.float64], lam: float, normalise: bool = True
+    ) -> NDArray[np.float64]:
+        """:meth:`solve_from_vector` on the unknown cells only."""
+        n = self._r.shape[1]
         qb = self._q.T @ b
         pen = np.sqrt(lam * self._lam_factor) * self._penalty_root
         if self.constraint == "simplex":
@@ -550,7 +609,7 @@ class SpectralEstimator:
         u = s / np.sqrt(self._vol_c)
         if not normalise and self.constraint == "nonnegative":
             return u
-        mass = float(u.sum() * self._vol_c)
+        mass = self._mass(u)
         if not mass > 0:  # only u = 0 (no data mass at all): the uniform guess
             return np.full(n, 1.0 / self._omega)
         return u / mass
@@ -573,24 +632,24 @@ class SpectralEstimator:
         """
         t0 = time.perf_counter()
         lam_v, info = self.choose_lambda(fractions, n_agents, lam)
-        u_min = self.solve(fractions, lam_v, normalise=False)
-        mass = float(u_min.sum() * self._vol_c)
-        u = u_min / mass if mass > 0 else np.full(u_min.size, 1.0 / self._omega)
         b = self.data_vector(fractions)
+        u_min = self._solve(b, lam_v, normalise=False)
+        mass = self._mass(u_min)
+        u = u_min / mass if mass > 0 else np.full(u_min.size, 1.0 / self._omega)
         r = self.matrix @ u_min - b
         std, sigma2 = self.posterior_std(b, lam_v, u, n_agents, info.get("prior_var"))
         info["seconds"] = time.perf_counter() - t0
         info["mass_before_normalising"] = mass
         info["noise_variance"] = sigma2
         return EstimationResult(
-            probabilities=u * self._vol_c,
-            density=u,
+            probabilities=self._expand(u * self._vol_c),
+            density=self._expand(u),
             lam=lam_v,
             misfit=float(r @ r),
             penalty=self.penalty(u_min),
             method=self.method,
             info=info,
-            std=std,
+            std=self._expand(std),
         )
 
     def posterior_std(
@@ -631,7 +690,7 @@ class SpectralEstimator:
         if density is None or n_agents is None or self._lags is None:
             noise = (self._zv**2 * (s2 / (s2 + lam_eff) ** 2)).sum(1) * sigma2
         else:
-            noise = self._agent_noise(lam_eff, density, int(n_agents))
+            noise = self._agent_noise(lam_eff, self._restrict(density), int(n_agents))
         var = (bias + noise) * self._vol_c
         return self.std_inflation * np.sqrt(var), sigma2
 
@@ -683,11 +742,82 @@ class SpectralEstimator:
 
     def penalty(self, density: ArrayLike) -> float:
         """The penalty term (without λ) of a density, in the estimator's reading."""
-        s = np.asarray(density, dtype=np.float64) * np.sqrt(self._vol_c)
+        s = self._restrict(density) * np.sqrt(self._vol_c)
         return float(self._lam_factor * ((self._penalty_root @ s) ** 2).sum())
 
     def objective(self, density: ArrayLike, fractions: ArrayLike, lam: float) -> float:
         """J(u) = ‖Au − b‖² + λ · penalty(u) for a density on the grid."""
-        u = np.asarray(density, dtype=np.float64)
+        u = self._restrict(density)
         r = self.matrix @ u - self.data_vector(fractions)
         return float(r @ r + lam * self.penalty(u))
+
+
+class _DomainModel:
+    """The estimation problem's operators on a domain with walls (finite volumes).
+
+    The unknowns are the densities on the reconstruction cells with free volume;
+    finite-volume cells nest in them (:func:`default_fv_shape`). The observed cells
+    must lie in the free space.
+    """
+
+    def __init__(
+        self,
+        domain: Any,
+        grid: CellGrid,
+        cells: ObservedCells,
+        taus: NDArray[np.float64],
+        diffusivity: float,
+        fv_shape: int | tuple[int, ...] | None,
+    ) -> None:
+        check_observed_free(domain, cells)
+        rec = domain.grid(grid.shape)  # a FreeCellGrid: free volume per cell
+        shape = (
+            default_fv_shape(domain, grid.shape)
+            if fv_shape is None
+            else tuple(np.broadcast_to(np.asarray(fv_shape, dtype=int), (grid.dim,)))
+        )
+        ratio = np.asarray(shape) // np.asarray(grid.shape)
+        if np.any(ratio < 1) or np.any(ratio * np.asarray(grid.shape) != shape):
+            raise ValueError(
+                f"fv_shape {shape} must be a multiple of the grid's {grid.shape} on "
+                "every axis (reconstruction cells are unions of finite volumes)"
+            )
+        self.heat = DomainHeat(domain, shape, diffusivity)
+        self.prior_heat = DomainHeat(domain, grid.shape, 1.0)  # the prior's modes
+        self.active = self.prior_heat.active
+        if not np.array_equal(self.active, np.flatnonzero(rec.free)):
+            raise RuntimeError("reconstruction cells and their heat model disagree")
+        self.volume = self.prior_heat.volume
+        self.modes = self.prior_heat.modes
+        self._eig = self.prior_heat.eigenvalues
+        # Which reconstruction cell (among the unknowns) each finite volume is in.
+        multi = np.stack(
+            np.unravel_index(self.heat.active, self.heat.grid.shape), axis=-1
+        )
+        parent = np.ravel_multi_index(tuple((multi // ratio).T), grid.shape)
+        col = np.full(grid.n_cells, -1, dtype=np.intp)
+        col[self.active] = np.arange(self.active.size)
+        j = col[parent]
+        if np.any(j < 0):  # a finite volume with free space in a cell without
+            raise RuntimeError("finite volumes outside the reconstruction cells")
+        source = np.zeros((self.heat.active.size, self.active.size))
+        source[np.arange(j.size), j] = 1.0
+        self.cells = cells
+        self.forward = self.heat.transfer(
+            source, self.heat.averages(cells.all_edges()), taus
+        )
+
+    def prior_weights(self, prior: str) -> NDArray[np.float64]:
+        """μ_n^s of each eigenmode of −Δ on the free reconstruction cells."""
+        if prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {prior!r}")
+        power = _PRIOR_POWER[prior]
+        if power == 0:
+            return np.ones(self.active.size)
+        return self._eig**power
+
+    def observed_transfer(self, taus: NDArray[np.float64]) -> NDArray[np.float64]:
+        """P(agent uniform in observed cell j is in observed cell i after τ)."""
+        edges = self.cells.all_edges()
+        avg = self.heat.averages(edges) * self.cells.cell_volume
+        return self.heat.transfer(self.heat.uniform_sources(edges), avg, taus)

@@ -482,10 +482,27 @@ class FieldEstimationConfig(TaskConfig):
         "c of the phase-1 law D = c/√F (default: the paper's scale from the field)",
         default=None,
     )
+    domain: Any = _doc(
+        "the free space: None (the field's box), a Box, a boolean occupancy array over "
+        "the box (True = free, first axis x), polygons [outer, *holes], or a preset "
+        "(rooms, obstacles, maze); the observed cells must lie in it",
+        default=None,
+    )
+    domain_options: Mapping[str, Any] | None = _doc(
+        "options of a domain preset, e.g. {'door_width': 0.125}", default=None
+    )
 
     def _validate(self) -> None:
         self._set("field", _check_field_spec(self.field))
         self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
+        if self.domain_options is not None and not isinstance(
+            self.domain_options, Mapping
+        ):
+            raise ArgumentTypeError(
+                f"domain_options must be a dict, got {type(self.domain_options).__name__}"
+            )
+        if isinstance(self.domain, str):
+            check_choice("domain preset", self.domain, ("rooms", "obstacles", "maze"))
         self._set("t1", check_float("t1", self.t1, allow_low=True))
         self._set("t2", check_float("t2", self.t2))
         if self.t2 <= self.t1:

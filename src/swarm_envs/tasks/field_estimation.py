@@ -17,12 +17,15 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
+from swarm_envs.core.domain_presets import Domain, as_domain
 from swarm_envs.core.fields import ScalarField, as_field
+from swarm_envs.core.metrics import free_cell_masses
 from swarm_envs.core.swarm import Swarm
 from swarm_envs.estimation.data import (
     CountRecord,
     LawTable,
     ObservedCells,
+    check_observed_free,
     converge,
     estimation_error,
     snapshot_times,
@@ -75,13 +78,21 @@ class FieldEstimationTask:
                     f"observed {observed!r} gives dimension {dim}; it must be 1, 2 or 3"
                 )
         self.field: ScalarField = as_field(field, dim=dim)
-        self.domain: Box = self.field.domain
+        self.box: Box = self.field.domain
+        #: The free space: the field's box, or a domain with walls inside it.
+        self.domain: Domain = self.box
+        if cfg.domain is not None:
+            self.domain = as_domain(
+                cfg.domain, self.box, **dict(cfg.domain_options or {})
+            )
+            if not isinstance(self.domain, Box):  # (only a Box has is_box True)
+                self.domain.check_field(self.field)  # F > 0 on the free space
+        elif cfg.domain_options:
+            raise ValueError("domain_options given without a domain")
         d = self.domain.dim
         self.dim = d
         if observed is None:
-            observed = Box(
-                self.domain.low + 0.7 * self.domain.lengths, self.domain.high.copy()
-            )
+            observed = Box(self.box.low + 0.7 * self.box.lengths, self.box.high.copy())
         region = observed if isinstance(observed, Box) else Box(*observed)
         cell_width = cfg.cell_width
         if cell_width is None:
@@ -95,7 +106,8 @@ class FieldEstimationTask:
                 f"cell_width {cell_width!r} makes {n_cells:.3g} observed cells in O "
                 f"(at most {MAX_OBSERVED_CELLS:.0e}): use wider cells"
             )
-        self.cells = ObservedCells(self.domain, observed, cell_width)
+        self.cells = ObservedCells(self.box, observed, cell_width)
+        check_observed_free(self.domain, self.cells)
         self.n_agents = cfg.n_agents
         self.t1 = cfg.t1
         self.t2 = cfg.t2
@@ -109,8 +121,12 @@ class FieldEstimationTask:
         grid = _DEFAULT_GRID[d] if cfg.grid is None else cfg.grid
         if isinstance(grid, tuple) and len(grid) != d:
             raise ValueError(f"grid {grid} must have {d} entries or be one integer")
-        self.grid = CellGrid(self.domain, grid)
-        self.target = self.field.cell_masses(self.grid).copy()
+        if isinstance(self.domain, Box):
+            self.grid: CellGrid = CellGrid(self.domain, grid)
+            self.target = self.field.cell_masses(self.grid).copy()
+        else:  # μ_F of the free space, on cells that know their free volume
+            self.grid = self.domain.grid(grid)
+            self.target = free_cell_masses(self.field, self.grid).copy()
         self.target.setflags(write=False)
         self._law: LawTable | None = None  # built at the first reset that needs it
         self.swarm: Swarm | None = None
@@ -180,6 +196,7 @@ class FieldEstimationTask:
             self.init_std,
             self.law_gain,
             self._law,
+            domain=None if isinstance(self.domain, Box) else self.domain,
         )
         self.counts[:] = 0
         self.counts[0] = self.cells.counts(self.swarm.positions)[0]
@@ -196,7 +213,12 @@ class FieldEstimationTask:
         """Phase 2: disperse to the next snapshot and count the agents in O."""
         swarm = self._require_swarm()
         h = float(self.times[self.snapshot + 1] - self.times[self.snapshot])
-        swarm.step(rng, h, np.sqrt(self.diffusivity), check=False)
+        if isinstance(self.domain, Box):
+            swarm.step(rng, h, np.sqrt(self.diffusivity), check=False)
+        else:  # one long reflected step is not reflected Brownian motion there
+            n_sub = max(1, int(np.ceil(h / self.dt - 1e-9)))
+            for _ in range(n_sub):  # time steps, each over all agents
+                swarm.step(rng, h / n_sub, np.sqrt(self.diffusivity), check=False)
         self.snapshot += 1
         self.counts[self.snapshot] = self.cells.counts(swarm.positions)[0]
 
@@ -219,6 +241,9 @@ class FieldEstimationTask:
     def score(self, estimate: NDArray[np.float64]) -> tuple[float, float]:
         """Take the final estimate: (L² error, relative L² error); ends the trial."""
         p = np.clip(estimate, 0.0, 1.0)
+        free = getattr(self.grid, "free", None)  # a grid over a domain with walls
+        if free is not None:
+            p = np.where(free, p, 0.0)  # cells without free space hold none
         total = p.sum()
         p = p / total if total > 0 else np.full(p.size, 1.0 / p.size)
         self.estimate = p
