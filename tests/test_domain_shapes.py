@@ -150,7 +150,7 @@ def test_never_inside_an_obstacle(name, diffusion, dt, drift, seed, float32):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("name", ["rooms", "maze", "polygon"])
+@pytest.mark.parametrize("name", ["rooms", "obstacles", "maze", "polygon", "rooms3d"])
 def test_longest_steps_stay_inside(name):
     # The extreme corner of the hypothesis range, unscaled: D = 1e3, dt = 10 (steps
     # of ~4500 widths, tens of thousands of bounces), a drift of 1e3.

@@ -29,6 +29,9 @@ from swarm_envs.core.free_grid import FreeCellGrid, describe_pieces, free_fracti
 
 __all__ = ["OccupancyDomain", "check_field_on", "dtype_margin"]
 
+# Entries of the per-cell table of free step boxes (a few MB; see _build_window_table).
+_WINDOW_ENTRIES = 4_000_000
+
 # Safety bound on bounce iterations per call (a bug guard, never reached in practice:
 # each iteration crosses a free rectangle or reflects).
 _MAX_ITER = 10_000_000
@@ -266,6 +269,7 @@ class OccupancyDomain(BoxBounded):
         )
         inner = tuple(slice(1, -1) for _ in range(d))
         self._clear = (dist[inner] - 1).clip(-1, 127).astype(np.int8).ravel()
+        self._build_window_table()
         clo, chi = _cell_rectangles(occ, self._sat, self._sat_strides, self._h)
         # The reflection loop works in padded cell units u = (x − low)/h + 1, on a
         # copy of the array with a ring of blocked cells around it (so the box walls
@@ -462,6 +466,39 @@ class OccupancyDomain(BoxBounded):
                 out[...] = e.reshape(out.shape)
         return out
 
+    def _build_window_table(self) -> None:
+        """Per cell and cell jump within ±J per axis: is the step's bounding box free?
+
+        The answer of the summed-area test for every start cell and every jump of at
+        most J cells per axis, looked up with one gather in :meth:`_meets_walls`.
+        J is the largest with at most :data:`_WINDOW_ENTRIES` entries (none if
+        J < 1); jumps beyond it fall back to the summed-area table.
+        """
+        d = self.dim
+        n_cells = int(self._free_flat.size)
+        j = 0
+        longest = int(self._n.max()) - 1  # no jump inside the array is longer
+        while j < longest and n_cells * (2 * (j + 1) + 3) ** d <= _WINDOW_ENTRIES:
+            j += 1
+        self._win = j
+        if j < 1:
+            return
+        w = 2 * j + 3  # jumps −J−1 … J+1; ±(J+1) stands for "beyond the window"
+        self._win_strides = np.array([w ** (d - 1 - a) for a in range(d)], np.int32)
+        cells = np.stack(np.unravel_index(np.arange(n_cells), self.shape), -1)
+        offs = np.stack(np.unravel_index(np.arange(w**d), (w,) * d), -1) - (j + 1)
+        ok = np.ones((n_cells, offs.shape[0]), dtype=bool)
+        lo, hi = [], []
+        for a in range(d):  # axes, not cells
+            end = cells[:, a, None] + offs[None, :, a]
+            ok &= (end >= 0) & (end < self._n[a]) & (np.abs(offs[None, :, a]) <= j)
+            end = np.clip(end, 0, self._n[a] - 1)
+            lo.append(np.minimum(cells[:, a, None], end).ravel())
+            hi.append(np.maximum(cells[:, a, None], end).ravel() + 1)
+        blocked = _sat_count(self._sat, self._sat_strides, lo, hi).reshape(ok.shape)
+        ok &= blocked == 0
+        self._window = ok.ravel()
+
     def _meets_walls(self, s: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
         """Which straight steps s → e (m, d) may meet a wall, and their start cells.
 
@@ -474,6 +511,8 @@ class OccupancyDomain(BoxBounded):
             ``(slow, start_flat)``: indices of the steps that need the exact path,
             and the flat occupancy cell of every start.
         """
+        if self._win >= 1:
+            return self._meets_walls_window(s, e)
         d = self.dim
         outside: NDArray | None = None
         start_flat: NDArray | None = None
@@ -521,6 +560,75 @@ class OccupancyDomain(BoxBounded):
         keep = np.not_equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
         keep |= np.take(outside, unsure)
         return np.take(unsure, np.flatnonzero(keep)), start_flat
+
+    def _meets_walls_window(self, s: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
+        """:meth:`_meets_walls` with the window table: one gather for most steps.
+
+        The same decision as the summed-area test (so the same results), taken from
+        the table for jumps of at most J cells per axis and from the summed-area
+        table for the longer ones.
+        """
+        d = self.dim
+        j = np.int32(self._win)
+        outside: NDArray | None = None
+        start_flat: NDArray | None = None
+        key: NDArray | None = None
+        far: NDArray | None = None
+        i0s, i1s = [], []
+        for a in range(d):  # loop over axes (≤ 3), not agents
+            n_a = int(self._n[a])
+            t0 = self._scaled(s[:, a], a)
+            t1 = self._scaled(e[:, a], a)
+            off = np.less(t1, 0)
+            off |= np.greater(t1, n_a)
+            if outside is None:
+                outside = off
+            else:
+                outside |= off
+            i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
+            i1 = t1.astype(np.int32)
+            np.clip(i0, 0, n_a - 1, out=i0)
+            np.clip(i1, 0, n_a - 1, out=i1)
+            flat = i0 * np.int32(self._cell_strides[a])
+            step = np.subtract(i1, i0)
+            beyond = np.greater(np.abs(step), j)
+            np.clip(step, -j - 1, j + 1, out=step)
+            step += j + 1
+            step *= self._win_strides[a]
+            if start_flat is None:
+                start_flat, key, far = flat, step, beyond
+            else:
+                start_flat += flat
+                key += step  # type: ignore[operator]
+                far |= beyond  # type: ignore[operator]
+            i0s.append(i0)
+            i1s.append(i1)
+        assert outside is not None and start_flat is not None
+        assert key is not None and far is not None
+        key += start_flat * np.int32(self._window.size // self._free_flat.size)
+        cand_mask = np.logical_not(np.take(self._window, key))
+        cand_mask |= outside
+        cand = np.flatnonzero(cand_mask)
+        # Candidates with a jump beyond the window (and inside the box) are decided
+        # by the summed-area table; the others are known to need the exact path.
+        test = np.take(far, cand)
+        test &= np.logical_not(np.take(outside, cand))
+        idx = np.flatnonzero(test)
+        if idx.size:
+            rows = np.take(cand, idx)
+            lo, hi = [], []
+            for a in range(d):
+                i0 = np.take(i0s[a], rows)
+                i1 = np.take(i1s[a], rows)
+                lo.append(np.minimum(i0, i1))
+                top = np.maximum(i0, i1)
+                top += 1
+                hi.append(top)
+            free = np.equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
+            keep = np.ones(cand.size, dtype=bool)
+            keep[idx[free]] = False
+            cand = cand[keep]
+        return cand, start_flat
 
     def _march(
         self,
