@@ -1,6 +1,7 @@
 """Step cost on a domain with obstacles against the box step, in the same run.
 
-Run: ``.venv/bin/python benchmarks/bench_domains.py`` (``--n 100000 --repeats 7``).
+Run: ``.venv/bin/python benchmarks/bench_domains.py --repeats 21`` (defaults
+``--n 100000 --repeats 7``; figures in ``docs/domains.md``).
 
 The domain is the ``"obstacles"`` preset on a 64×64 occupancy array (16 discs of
 radius 0.09, seed 1: 30.6 % of the cells blocked). Both steps do the same work as

@@ -131,7 +131,7 @@ class FieldEstimationEnv(gym.Env):
         field="sin", n_agents=1000, observed=None, cell_width=None,
         t1=0.5, t2=1.5, diffusivity=0.1, dt=1e-4, grid=None, dim=None,
         n_snapshots=100, init="gaussian", init_std=0.1, law_gain=None,
-        render_mode=None,
+        domain=None, domain_options=None, render_mode=None,
     )
     ```
     The keywords are the fields of :class:`~swarm_envs.tasks.FieldEstimationConfig`:
@@ -144,7 +144,13 @@ class FieldEstimationEnv(gym.Env):
       10⁶ observed cells.
     * `grid`: reconstruction cells per axis (default 50 in 1-D, 16 in 2-D).
     * `dim`: dimension when `field` is a preset (default 1, or O's dimension).
-    * `dt`: Euler–Maruyama step of phase 1.
+    * `dt`: Euler–Maruyama step of phase 1 (and of phase 2 on a domain with walls,
+      where one long reflected step is not reflected Brownian motion).
+    * `domain`: the free space, as for coverage (a preset `"rooms"`, `"obstacles"`,
+      `"maze"` with `domain_options`, an occupancy array, polygons or a Box; default
+      the field's box). Agents reflect at its walls in both phases, the observed
+      cells must lie in it, μ_F and the score are those of the free space, and the
+      spectral observer uses the finite-volume heat semigroup of its free cells.
 
     ## Version History
     * v0: initial version (`config=` since 0.2, same dynamics).
