@@ -453,7 +453,8 @@ class OccupancyDomain(BoxBounded):
         d = self.dim
         s = x0.reshape(-1, d)
         e = out.reshape(-1, d)  # a view for contiguous out; copied back otherwise
-        slow, start_flat = self._meets_walls(s, e)
+        # (with a bounce cap, for tests of approximate schemes, every wall counts)
+        slow, start_flat = self._meets_walls(s, e, fold=max_bounces is None)
         if slow.size:
             p = np.stack([np.take(s[:, a], slow) for a in range(d)], -1)
             p = p.astype(np.float64, copy=False)
@@ -462,8 +463,8 @@ class OccupancyDomain(BoxBounded):
             for a in range(d):  # axes, not agents
                 col = e[:, a]
                 col[slow] = res[:, a]
-            if not np.shares_memory(e, out):
-                out[...] = e.reshape(out.shape)
+        if not np.shares_memory(e, out):  # (the filter may fold ends at the box)
+            out[...] = e.reshape(out.shape)
         return out
 
     def _build_window_table(self) -> None:
@@ -499,7 +500,9 @@ class OccupancyDomain(BoxBounded):
         ok &= blocked == 0
         self._window = ok.ravel()
 
-    def _meets_walls(self, s: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
+    def _meets_walls(
+        self, s: NDArray, e: NDArray, fold: bool = True
+    ) -> tuple[NDArray, NDArray]:
         """Which straight steps s → e (m, d) may meet a wall, and their start cells.
 
         Stage 1: the end is within the start cell's clear Chebyshev square (one
@@ -512,7 +515,7 @@ class OccupancyDomain(BoxBounded):
             and the flat occupancy cell of every start.
         """
         if self._win >= 1:
-            return self._meets_walls_window(s, e)
+            return self._meets_walls_window(s, e, fold)
         d = self.dim
         outside: NDArray | None = None
         start_flat: NDArray | None = None
@@ -561,12 +564,15 @@ class OccupancyDomain(BoxBounded):
         keep |= np.take(outside, unsure)
         return np.take(unsure, np.flatnonzero(keep)), start_flat
 
-    def _meets_walls_window(self, s: NDArray, e: NDArray) -> tuple[NDArray, NDArray]:
+    def _meets_walls_window(
+        self, s: NDArray, e: NDArray, fold: bool = True
+    ) -> tuple[NDArray, NDArray]:
         """:meth:`_meets_walls` with the window table: one gather for most steps.
 
-        The same decision as the summed-area test (so the same results), taken from
-        the table for jumps of at most J cells per axis and from the summed-area
-        table for the longer ones.
+        The same decision as the summed-area test, taken from the table for jumps
+        of at most J cells per axis and from the summed-area table for the longer
+        ones. With ``fold``, steps that leave the box are folded into it here when
+        that is their exact path (:meth:`_fold_at_box`).
         """
         d = self.dim
         j = np.int32(self._win)
@@ -609,10 +615,17 @@ class OccupancyDomain(BoxBounded):
         cand_mask = np.logical_not(np.take(self._window, key))
         cand_mask |= outside
         cand = np.flatnonzero(cand_mask)
+        out_c = np.take(outside, cand)
+        keep = np.ones(cand.size, dtype=bool)
+        # Ends beyond the box: the box's own fold is the exact path when the folded
+        # path's bounding box holds no blocked cell (written into e here).
+        ia = np.flatnonzero(out_c) if fold else np.zeros(0, dtype=np.intp)
+        if ia.size:
+            keep[ia[self._fold_at_box(e, np.take(cand, ia), i0s, i1s)]] = False
         # Candidates with a jump beyond the window (and inside the box) are decided
         # by the summed-area table; the others are known to need the exact path.
         test = np.take(far, cand)
-        test &= np.logical_not(np.take(outside, cand))
+        test &= np.logical_not(out_c)
         idx = np.flatnonzero(test)
         if idx.size:
             rows = np.take(cand, idx)
@@ -625,10 +638,60 @@ class OccupancyDomain(BoxBounded):
                 top += 1
                 hi.append(top)
             free = np.equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
-            keep = np.ones(cand.size, dtype=bool)
             keep[idx[free]] = False
-            cand = cand[keep]
-        return cand, start_flat
+        return cand[keep], start_flat
+
+    def _fold_at_box(
+        self, e: NDArray, rows: NDArray, i0s: list[NDArray], i1s: list[NDArray]
+    ) -> NDArray[np.bool_]:
+        """Fold the ends ``e[rows]`` into the box where that is the exact path.
+
+        A straight path that leaves the box but meets no obstacle is reflected by
+        the box's fold alone (one mirror per wall crossed; paths longer than the box
+        are left to the exact loop). Its extent on each axis runs from the start
+        cell to the wall crossed and the folded end, so it meets no obstacle if that
+        box of cells holds no blocked cell (the summed-area table). The folded ends,
+        computed in the dtype of ``e`` and looked up with the same operations as
+        :meth:`contains`, are written into ``e``.
+
+        Returns:
+            Which of ``rows`` were folded (the others need the exact path).
+        """
+        d = self.dim
+        ok = np.ones(rows.size, dtype=bool)
+        lo, hi, ends = [], [], []
+        for a in range(d):  # axes, not agents
+            n_a = int(self._n[a])
+            v = np.take(e[:, a], rows)
+            t = v.dtype.type
+            low, high = t(self.low[a]), t(self.high[a])
+            ok &= v >= t(2) * low - high  # one wall crossed at most per axis
+            ok &= v <= t(2) * high - low
+            f = np.maximum(v, t(2) * low - v)
+            np.minimum(f, t(2) * high - f, out=f)
+            tf = self._scaled(f, a)
+            ok &= tf >= 0
+            ok &= tf <= n_a
+            i1f = tf.astype(np.int32)
+            np.clip(i1f, 0, n_a - 1, out=i1f)
+            i0 = np.take(i0s[a], rows)
+            i1 = np.take(i1s[a], rows)
+            bottom = np.minimum(i0, i1)
+            np.minimum(bottom, i1f, out=bottom)
+            top = np.maximum(i0, i1)
+            np.maximum(top, i1f, out=top)
+            top += 1
+            lo.append(bottom)
+            hi.append(top)
+            ends.append(f)
+        ok &= np.equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
+        good = np.flatnonzero(ok)
+        if good.size:
+            dst = np.take(rows, good)
+            for a in range(d):
+                col = e[:, a]
+                col[dst] = np.take(ends[a], good)
+        return ok
 
     def _march(
         self,
