@@ -305,3 +305,23 @@ def test_presets_are_seeded_and_connected():
     assert m1 == m2 and m1 != maze_domain(5, seed=3)
     # A perfect maze: walls, yet one connected free space (the constructor checks).
     assert 0.6 < m1.free_fraction < 0.95
+
+
+@pytest.mark.parametrize("name", ["rooms", "obstacles", "maze", "rooms3d"])
+def test_wall_filters_agree(name):
+    # The per-cell window table (with the fold at the box walls) and the plain
+    # Chebyshev + summed-area filter (used when the table would be too large) give
+    # the same ends up to round-off, for short and long steps.
+    dom = small_domains()[name]  # a fresh copy: its filter is switched below
+    window = dom._win
+    assert window >= 1
+    rng = np.random.default_rng(8)
+    x = dom.sample_uniform(rng, 20_000)
+    for rms in (0.02, 0.2, 2.0):
+        end = x + rms * rng.standard_normal(x.shape)
+        fast = dom.reflect_segment(x, end)
+        dom._win = 0
+        plain = dom.reflect_segment(x, end)
+        dom._win = window
+        np.testing.assert_allclose(fast, plain, rtol=0, atol=1e-12)
+        assert dom.contains(fast).all() and dom.contains(plain).all()

@@ -605,8 +605,8 @@ class OccupancyDomain(BoxBounded):
                 start_flat, key, far = flat, step, beyond
             else:
                 start_flat += flat
-                key += step  # type: ignore[operator]
-                far |= beyond  # type: ignore[operator]
+                key += step
+                far |= beyond
             i0s.append(i0)
             i1s.append(i1)
         assert outside is not None and start_flat is not None
