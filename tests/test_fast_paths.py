@@ -1,0 +1,215 @@
+"""The fast paths of the step give the trajectories of the code before them, bit for bit.
+
+The digests below were recorded (``python tests/test_fast_paths.py``) with the code
+before the speed work of issue 14 (in-place cell lookups, the skipped switching
+draw, the dict face's shared records, ...). Each case runs a face at a size the
+small golden cases of ``tests/golden.py`` do not reach (several chunks of the
+chunked core, N in the thousands), with law actions (no drift, no switching: the
+paths that skip work) and random actions (every control on, passive agents), on
+one and two threads, and hashes every array the face hands out plus the state of
+the face's generator afterwards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import swarm_envs  # noqa: F401  (registers the ids)
+from swarm_envs import coverage_v0, coverage_v1
+from swarm_envs.policies import DiffusionLaw
+from swarm_envs.wrappers import AgentVecEnv
+
+STEPS = 4
+
+
+class _Hash:
+    def __init__(self) -> None:
+        self.h = hashlib.sha256()
+
+    def add(self, *arrays: Any) -> None:
+        for a in arrays:
+            a = np.ascontiguousarray(np.asarray(a))
+            self.h.update(str((a.dtype.str, a.shape)).encode())
+            self.h.update(a.tobytes())
+
+    def add_rng(self, rng: np.random.Generator) -> None:
+        self.h.update(repr(rng.bit_generator.state).encode())
+
+
+def _random_actions(space: Any, rng: np.random.Generator) -> np.ndarray:
+    return rng.uniform(space.low, space.high).astype(np.float32)
+
+
+def _gym(env_id: str, kw: dict[str, Any]) -> str:
+    env = gym.make(env_id, **kw).unwrapped
+    h = _Hash()
+    obs, info = env.reset(seed=21)
+    h.add(obs, info["distance"])
+    law = DiffusionLaw.for_env(env)
+    rng = np.random.default_rng(5)
+    for step in range(2 * STEPS):
+        act = law(obs) if step < STEPS else _random_actions(env.action_space, rng)
+        obs, r, term, trunc, info = env.step(act)
+        h.add(env.positions, env.active, obs, r, term, trunc, info["distance"])
+        if "agent_rewards" in info:
+            h.add(info["agent_rewards"])
+    h.add_rng(env.np_random)
+    return h.h.hexdigest()
+
+
+def _vector(env_id: str, b: int, kw: dict[str, Any]) -> str:
+    env = gym.make_vec(env_id, num_envs=b, **kw)
+    h = _Hash()
+    obs, infos = env.reset(seed=22)
+    h.add(obs, infos["distance"])
+    law = DiffusionLaw.for_env(env)
+    rng = np.random.default_rng(6)
+    for step in range(2 * STEPS):
+        if step < STEPS:
+            act = law(obs.reshape(-1, obs.shape[-1])).reshape(*obs.shape[:2], -1)
+        else:
+            act = _random_actions(env.action_space, rng)
+        obs, r, term, trunc, infos = env.step(act)
+        h.add(env.unwrapped.positions, env.unwrapped.active, obs, r, term, trunc)
+        h.add(infos["distance"], infos["floor"])
+        if "agent_rewards" in infos:
+            h.add(infos["agent_rewards"])
+    h.add_rng(env.unwrapped.np_random)
+    return h.h.hexdigest()
+
+
+def _parallel(module: Any, kw: dict[str, Any]) -> str:
+    env = module.parallel_env(**kw)
+    h = _Hash()
+    obs, infos = env.reset(seed=23)
+    agents = list(env.possible_agents)
+    h.add(np.stack([obs[a] for a in agents]), [infos[a]["distance"] for a in agents])
+    law = DiffusionLaw.for_env(env)
+    space = env.action_space(agents[0])
+    rng = np.random.default_rng(7)
+    for step in range(2 * STEPS):
+        if not env.agents:
+            break
+        if step < STEPS:
+            acts = law.act(obs)
+        else:
+            acts = {a: _random_actions(space, rng) for a in env.agents}
+        obs, rew, term, trunc, infos = env.step(acts)
+        live = list(obs)
+        h.add(env.positions, env.active, np.stack([obs[a] for a in live]))
+        h.add([rew[a] for a in live], [term[a] for a in live])
+        h.add([trunc[a] for a in live])
+        h.add([infos[a]["distance"] for a in live], [infos[a]["step"] for a in live])
+    h.add_rng(env.np_random)
+    return h.h.hexdigest()
+
+
+def _agent_vec(b: int, kw: dict[str, Any]) -> str:
+    env = AgentVecEnv(b, **kw)
+    env.seed(24)
+    h = _Hash()
+    obs = env.reset()
+    h.add(obs)
+    law = DiffusionLaw.for_env(env)
+    rng = np.random.default_rng(8)
+    for step in range(2 * STEPS):
+        if step < STEPS:
+            act = env.normalize_actions(law(obs))
+        else:
+            act = rng.uniform(-1, 1, (env.num_envs, env.action_space.shape[0]))
+        obs, r, d, infos = env.step(act.astype(np.float32))
+        h.add(env.positions, env.active, obs, r, d, infos[0]["distance"])
+    h.add_rng(env.np_random)
+    return h.h.hexdigest()
+
+
+V0, V1 = "swarm_envs/Coverage-v0", "swarm_envs/Coverage-v1"
+RICH = {"observations": ("field", "gradient", "state", "time")}
+CASES: dict[str, Callable[[], str]] = {
+    "gym_v0_3000": lambda: _gym(V0, {"n_agents": 3000}),
+    "gym_v0_rich": lambda: _gym(V0, {"n_agents": 2000, **RICH, "init": "uniform"}),
+    "gym_v0_1d": lambda: _gym(V0, {"n_agents": 700, "dim": 1, "field": "sin"}),
+    "gym_v0_3d": lambda: _gym(
+        V0, {"n_agents": 700, "dim": 3, "field": "gaussian_mixture", **RICH}
+    ),
+    "gym_v0_metric": lambda: _gym(
+        V0, {"n_agents": 900, "metric": "hellinger", "metric_grid": 5}
+    ),
+    "gym_v0_diff": lambda: _gym(V0, {"n_agents": 1500, "reward": "difference"}),
+    "gym_v1_3000": lambda: _gym(V1, {"n_agents": 3000}),
+    "gym_v1_rooms": lambda: _gym(V1, {"n_agents": 2000, "domain": "rooms"}),
+    "vec_v0_diff": lambda: _vector(
+        V0, 3, {"n_agents": 2000, "reward": "difference", "max_steps": 5}
+    ),
+    "vec_v1_t1": lambda: _vector(V1, 2, {"n_agents": 20000, "threads": 1}),
+    "vec_v1_t2": lambda: _vector(V1, 2, {"n_agents": 20000, "threads": 2}),
+    "vec_v1_impr": lambda: _vector(
+        V1, 3, {"n_agents": 7000, "reward": "improvement", "threads": 2}
+    ),
+    "pz_v0_team": lambda: _parallel(coverage_v0, {"n_agents": 300}),
+    "pz_v0_diff": lambda: _parallel(
+        coverage_v0, {"n_agents": 300, "reward": "difference", "max_steps": 6}
+    ),
+    "pz_v1": lambda: _parallel(coverage_v1, {"n_agents": 500, **RICH}),
+    "agentvec_v0": lambda: _agent_vec(2, {"n_agents": 1000, "max_steps": 5}),
+    "agentvec_v1": lambda: _agent_vec(
+        2, {"n_agents": 9000, "version": 1, "threads": 2}
+    ),
+}
+
+DIGESTS: dict[str, str] = {
+    "gym_v0_3000": "822aebba53485aa18be0e1f8680b722f49559a9c78ed90b9588cb17c860d92b3",
+    "gym_v0_rich": "90ea2894cb69b1bc60f730f7d84ebf5cc2c237693d450c832def79dc17a1cb11",
+    "gym_v0_1d": "49405dc27344fbb14b20434852d5530a0c43b2803e3d83bbe5f9782b03294879",
+    "gym_v0_3d": "a5e7310520352ae78d8cc8017f8ea4c1837812500cdb34d15eb887534e39ab25",
+    "gym_v0_metric": "78eeaa9ddaefab4082db70e9003375aa61f6723bfa8013f0eb34c11c6d4a2a66",
+    "gym_v0_diff": "6f8f5fda49366a21caf254aca5a4977d829eeb3f464b824fb3ace8357dfa741f",
+    "gym_v1_3000": "1aebc800f7fb8fe32014b095225fccfc752382c7fba8b078d9a8fc40e226ca93",
+    "gym_v1_rooms": "d4bc853fdcb802208ea1a9daeed3386b6dd0366b803f84b859144b7fac6679c1",
+    "vec_v0_diff": "ba3c903ffaa8b24664d006c1179288ab39613703b3ccee8b1e0c8fb239a008a3",
+    "vec_v1_t1": "2cdc1712ff2598e2125e1f01880539e8900328c12bfb3650431911afaac7b592",
+    "vec_v1_t2": "2cdc1712ff2598e2125e1f01880539e8900328c12bfb3650431911afaac7b592",
+    "vec_v1_impr": "c04adc20652c289e7f10e0d89531810f624fd79b4bf108346df5eebe68c52e57",
+    "pz_v0_team": "99acab393a991db26831630f0fa4ad706e37e8183eb30134666eca39c7cb8f87",
+    "pz_v0_diff": "89c3229be005b52d96b8c02079acdcc5af7f1cc5ca7449ec8a6da480da894929",
+    "pz_v1": "88c079794d6e0bf19544882bf0056ad14ded6f75b1263017e56c4d84e5f4a562",
+    "agentvec_v0": "f8befc5e67d5801e04dec4dc50ff7697bfef4ba217668c0adf02c81b170279a7",
+    "agentvec_v1": "a8e0dcaeab0c42c929748bc7d0025b52385188f43d60dcd0e93cddeae84a83a7",
+}
+
+
+def record() -> dict[str, str]:
+    """The digest of every case with the current code."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return {name: fn() for name, fn in CASES.items()}
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_fast_paths_keep_the_trajectories(case):
+    assert case in DIGESTS, f"no digest recorded for {case}"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert CASES[case]() == DIGESTS[case]
+
+
+def test_every_case_has_a_digest():
+    assert set(DIGESTS) == set(CASES)
+
+
+def test_v1_digests_do_not_depend_on_the_thread_count():
+    assert DIGESTS["vec_v1_t1"] == DIGESTS["vec_v1_t2"]
+
+
+if __name__ == "__main__":
+    for name, digest in record().items():
+        print(f'    "{name}": "{digest}",')
+    sys.exit(0)
