@@ -44,7 +44,7 @@ import gymnasium as gym
 import numpy as np
 
 import swarm_envs  # noqa: F401  (registers the ids)
-from swarm_envs import coverage_v0
+from swarm_envs import coverage_v0, coverage_v1
 from swarm_envs.core import Swarm
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.wrappers import AgentVecEnv
@@ -62,45 +62,33 @@ def _time(fn: Callable[[], object], inner: int) -> float:
 _CLOCK: Callable[[], float] = time.perf_counter
 
 
-def _use_core(task, streams: str, threads: int | None) -> None:
-    """Give a task a core swarm with the given streams (same state, public names)."""
-    if streams == "single":
-        return
-    sw = task.swarm
-    task.swarm = Swarm(
-        sw.domain,
-        sw.positions,
-        sw.active,
-        dtype=sw.positions.dtype,
-        streams=streams,
-        threads=threads,
-    )
-
-
 def bench(
     n: int,
     n_swarms: int,
     rounds: int = 7,
-    streams: str = "single",
-    threads: int | None = None,
+    version: int = 1,
+    threads: int | None = 1,
 ) -> dict[str, float]:
     """Seconds per step of each path for B = ``n_swarms`` swarms of N = ``n``."""
     big = 10**9  # no truncation during the benchmark
-    vec = gym.make_vec(
-        "swarm_envs/Coverage-v0", num_envs=n_swarms, n_agents=n, max_steps=big
-    )
+    kw = {"n_agents": n, "max_steps": big, "threads": threads}
+    env_id = f"swarm_envs/Coverage-v{version}"
+    vec = gym.make_vec(env_id, num_envs=n_swarms, **kw)
     obs, _ = vec.reset(seed=0)
-    _use_core(vec.unwrapped.task, streams, threads)
     law = DiffusionLaw.for_env(vec)
     acts = law(obs.reshape(-1, obs.shape[-1])).reshape(n_swarms, n, -1)
     task = vec.unwrapped.task
+
+    one = gym.make(env_id, **kw)
+    one_obs, _ = one.reset(seed=0)
+    one_acts = law(one_obs)
 
     swarm = Swarm(
         task.domain,
         task.swarm.positions.copy(),
         dtype=np.float32,
-        streams=streams,
-        threads=threads,
+        streams=task.swarm.streams,
+        threads=task.swarm.threads,
     )
     rng = np.random.default_rng(0)
     d = np.ascontiguousarray(acts[..., 0])
@@ -115,36 +103,44 @@ def bench(
         swarm.step(rng, task.dt, d, a, h, task.k)
         table.value(swarm.positions)
 
-    agent_vec = AgentVecEnv(n_swarms, n_agents=n, max_steps=big)
+    agent_vec = AgentVecEnv(n_swarms, version=version, **kw)
     agent_vec.seed(0)
     agent_vec.reset()
-    _use_core(agent_vec.task, streams, threads)
     norm = agent_vec.normalize_actions(acts.reshape(n_swarms * n, -1))
 
     def agent_step() -> None:
         agent_vec.step_async(norm)
         agent_vec.step_wait()
 
-    par = coverage_v0.parallel_env(n_agents=n, max_steps=big)
+    module = coverage_v1 if version == 1 else coverage_v0
+    par = module.parallel_env(**kw)
     par_obs, _ = par.reset(seed=0)
-    _use_core(par.task, streams, threads)
     par_acts = law.act(par_obs)
 
-    noise = np.empty((n_swarms, n, 2), np.float32)
+    noise = np.empty((2, n_swarms, n), np.float32)
+    sfc = np.random.Generator(np.random.SFC64(0))
     paths: dict[str, Callable[[], object]] = {
         "normals": lambda: rng.standard_normal(dtype=np.float32, out=noise),
+        "normals (SFC64)": lambda: sfc.standard_normal(dtype=np.float32, out=noise),
         "core": core,
         "core+obs": core_obs,
+        "Env (gym.make)": lambda: one.step(one_acts),
         "VectorEnv": lambda: vec.step(acts),
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
+    single = ("Env (gym.make)", "Parallel (dict)")
     inner = max(3, 1_000_000 // (n * n_swarms))
     best = dict.fromkeys(paths, np.inf)
     for _ in range(rounds):
         for name, fn in paths.items():
-            k = inner if name != "Parallel (dict)" else max(2, inner // 10)
+            if name in single:
+                k = max(2, inner // (10 * n_swarms)) if n > 20_000 else inner
+            else:
+                k = inner
             best[name] = min(best[name], _time(fn, k))
+    # One swarm on the single-swarm faces: their normals are B times fewer.
+    best["normals (B = 1)"] = best["normals"] / n_swarms
     return best
 
 
@@ -220,8 +216,9 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="*", default=[3000, 100_000])
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
-    ap.add_argument("--streams", default="single", choices=["single", "chunked"])
-    ap.add_argument("--threads", type=int, default=None, help="chunked: threads")
+    ap.add_argument("--version", type=int, default=1, choices=[0, 1])
+    ap.add_argument("--threads", type=int, default=1, help="the step's threads")
+    ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument(
         "--cpu", action="store_true", help="process CPU time (shared machines)"
     )
@@ -233,21 +230,24 @@ def main() -> None:
         defaults()
         return
     print(
-        "2-D, case-1 field, default controls (D, a, H) and observation (F), "
-        f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path, "
-        f"core streams={args.streams!r}, threads={args.threads}, "
+        f"Coverage-v{args.version}: 2-D, case-1 field, default controls (D, a, H) and "
+        f"observation (F), B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for "
+        f"Env and the dict path, threads={args.threads}, "
         f"{'process CPU' if args.cpu else 'wall'} time\n"
     )
     print("| N | path | ms / step | agent-steps / s | × core | × normals |")
     print("|---|---|---|---|---|---|")
+    single = ("Env (gym.make)", "Parallel (dict)", "normals (B = 1)")
     for n in args.n:
-        r = bench(n, args.swarms, streams=args.streams, threads=args.threads)
+        r = bench(n, args.swarms, args.rounds, args.version, args.threads)
+        b = args.swarms
         for name, sec in r.items():
-            agents = n if name == "Parallel (dict)" else n * args.swarms
+            agents = n if name in single else n * b
+            norm = r["normals (B = 1)"] if name in single else r["normals"]
             print(
                 f"| {n:,} | {name} | {1e3 * sec:.3f} | {agents / sec:.3g} | "
-                f"{sec / r['core'] * (args.swarms * n / agents):.2f} | "
-                f"{sec / r['normals'] * (args.swarms * n / agents):.2f} |"
+                f"{sec / r['core'] * (b * n / agents):.2f} | {sec / norm:.2f} |",
+                flush=True,
             )
 
 

@@ -92,7 +92,9 @@ def tv_floor(p: NDArray, n: int) -> float:
     """
     p = np.asarray(p, dtype=np.float64)
     nu = np.floor(n * p) + 1
-    with np.errstate(divide="ignore"):
+    # A cell holding all the mass (p = 1, e.g. metric_grid=1) gives 0 · log 0 = NaN
+    # in a term that np.where drops (ν = N + 1 > N).
+    with np.errstate(divide="ignore", invalid="ignore"):
         logc = gammaln(n + 1) - gammaln(nu + 1) - gammaln(n - nu + 1)
         logmad = np.log(2 * nu) + logc + nu * np.log(p) + (n - nu + 1) * np.log1p(-p)
     mad = np.where(nu <= n, np.exp(logmad), 0.0)

@@ -41,9 +41,10 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol, cast
+from typing import Any, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,6 +59,7 @@ __all__ = [
     "SwarmDomain",
     "check_rates",
     "default_threads",
+    "run_chunks",
     "stationary_dt",
 ]
 
@@ -65,6 +67,8 @@ __all__ = [
 STREAMS = ("single", "chunked")
 #: Agents per chunk in the chunked mode: ~200 kB of float32 work per chunk (in L2).
 DEFAULT_CHUNK = 1 << 14
+
+_T = TypeVar("_T")
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
@@ -87,6 +91,19 @@ def _pool(threads: int) -> ThreadPoolExecutor:
             pool = ThreadPoolExecutor(threads, thread_name_prefix="swarm-step")
             _POOLS[threads] = pool
         return pool
+
+
+def run_chunks(job: Callable[[int], _T], n_chunks: int, threads: int) -> list[_T]:
+    """``[job(j) for j in range(n_chunks)]``, on the shared pool of ``threads`` workers.
+
+    The jobs must touch disjoint data (e.g. their own rows of an array); numpy
+    releases the GIL in its ufuncs, random fills and ``take``, so chunks of a few
+    thousand agents or more run in parallel. One thread or one chunk runs inline.
+    A job's exception is re-raised here.
+    """
+    if threads == 1 or n_chunks == 1:
+        return [job(j) for j in range(n_chunks)]
+    return list(_pool(threads).map(job, range(n_chunks)))
 
 
 def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
@@ -503,12 +520,7 @@ class Swarm:
         job = _ChunkJob(
             walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
         )
-        if self.threads == 1 or n_chunks == 1:
-            for j in range(n_chunks):
-                job(j)
-        else:
-            # list() re-raises a worker's exception here.
-            list(_pool(self.threads).map(job, range(n_chunks)))
+        run_chunks(job, n_chunks, self.threads)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

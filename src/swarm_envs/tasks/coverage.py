@@ -26,6 +26,7 @@ How the default settings were chosen (measured by
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Mapping
 from functools import lru_cache
 from typing import Any, ClassVar
@@ -38,7 +39,7 @@ from swarm_envs.core.domain_presets import Domain, as_domain
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
-from swarm_envs.core.swarm import Swarm, stationary_dt
+from swarm_envs.core.swarm import DEFAULT_CHUNK, Swarm, run_chunks, stationary_dt
 from swarm_envs.core.validate import ArgumentTypeError, check_int
 from swarm_envs.tasks.base import Describe, Task, check_options
 from swarm_envs.tasks.config import CoverageConfig
@@ -59,6 +60,18 @@ TABLE_RESOLUTION = {1: 1 << 16, 2: 1024, 3: 96}
 EPISODE_TIME = 1.2
 #: float32 must resolve a step's largest excursion to this fraction of the box side.
 _F32_RESOLUTION = 1e-3
+
+
+_LOOKUP_SCRATCH = threading.local()
+
+
+def _lookup_scratch(size: int) -> tuple[NDArray[np.float32], NDArray[np.intp]]:
+    """Per-thread work buffers of the chunked cell lookup (reused, so in cache)."""
+    bufs = getattr(_LOOKUP_SCRATCH, "bufs", None)
+    if bufs is None or bufs[0].size < size:
+        bufs = (np.empty(size, dtype=np.float32), np.empty(size, dtype=np.intp))
+        _LOOKUP_SCRATCH.bufs = bufs
+    return bufs
 
 
 @lru_cache(maxsize=32)
@@ -369,6 +382,7 @@ class CoverageTask(Task):
         self._flat_cells = self._cells
         self._tidx = np.zeros((b, n), dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
+        self._build_lookup()
         self._act = np.zeros((m, b, n), dtype=np.float32)
         self._act_low = self.act_low[:, None, None]
         self._act_high = self.act_high[:, None, None]
@@ -543,40 +557,118 @@ class CoverageTask(Task):
             for b, dist in enumerate(self.distance.tolist()):
                 self.history[b].append(dist)
 
+    def _build_lookup(self) -> None:
+        """Buffers and constants of the chunked cell lookup (the fast path)."""
+        b, n = self.n_swarms, self.n_agents
+        nc = self.target.size
+        self._obs_next: NDArray[np.float32] | None = None
+        self._counts: NDArray[np.intp] | None = None
+        if not self._fast_locate:
+            return
+        res = self.table.grid.shape[0]
+        ratio = res // self.metric_grid[0]
+        # intp indices: take and bincount would convert narrower ones first.
+        itype = np.intp
+        self._lk_tidx = np.zeros(b * n, dtype=itype)
+        self._lk_cells = np.zeros(b * n, dtype=itype)
+        # Swarm b's cells are b·nc … b·nc + nc − 1 of the flat (B, nc) histogram.
+        self._lk_offsets = (
+            None if b == 1 else np.repeat(np.arange(b, dtype=itype) * itype(nc), n)
+        )
+        self._lk_scale = np.float32(res / self.domain.lengths[0])
+        self._lk_top = np.float32(res - 1)
+        self._lk_res = itype(res)
+        self._lk_m = itype(self.metric_grid[0])
+        # Metric cell = table cell // ratio, a shift when the ratio is 2^s (always,
+        # for the power-of-two grids of the fast path).
+        self._lk_shift = ratio.bit_length() - 1 if ratio & (ratio - 1) == 0 else None
+        self._lk_ratio = itype(ratio)
+        self._lk_field = self.observations == ("field",)
+
     def _locate(self) -> None:
-        """Table cell and metric cell of every agent (after any move)."""
+        """Table cell and metric cell of every agent (after any move).
+
+        On the fast path (see :meth:`_build_metric`) this also counts the agents
+        per metric cell and reads the field observation, chunk by chunk on the
+        swarm's worker threads, while each chunk's cell indices are in cache.
+        """
         x = self.swarm.positions
+        self._counts = None
+        self._obs_next = None
         if not self._fast_locate:
             self._tidx = self.table.grid.cell_index(x)
             self._cells = self.coverage_metric.grid.cell_index(x)
             return
-        # CellGrid.cell_index's arithmetic on the whole (B, N, d) array at once;
-        # positions are inside the box, so only the upper wall needs clipping.
-        res = self.table.grid.shape[0]
-        t = np.multiply(x, np.float32(res / self.domain.lengths[0]))
-        np.minimum(t, np.float32(res - 1), out=t)
-        ij = t.astype(np.int32)
-        c = ij // np.int32(res // self.metric_grid[0])
-        if self.dim == 1:
-            self._tidx, self._cells = ij[..., 0], c[..., 0]
-            return
-        m = np.int32(self.metric_grid[0])
-        tidx, cells = ij[..., 0], c[..., 0]
-        for a in range(1, self.dim):  # axes (≤ 3), not agents
-            tidx = tidx * np.int32(res) + ij[..., a]
-            cells = cells * m + c[..., a]
-        self._tidx, self._cells = tidx, cells
+        b, n, d = x.shape
+        total = b * n
+        # Per-axis runs of all B·N agents (views for the swarm's layouts).
+        self._lk_axes = [x[..., a].reshape(total) for a in range(d)]
+        obs = None
+        if self._lk_field:
+            obs = np.empty((b, n, 1), dtype=np.float32)
+            self._lk_obs = obs.reshape(total)
+        size = DEFAULT_CHUNK
+        chunks = -(-total // size)
+        parts = run_chunks(self._locate_chunk, chunks, self.swarm.threads)
+        counts = parts[0]
+        for c in parts[1:]:
+            counts += c
+        self._counts = counts
+        self._obs_next = obs
+        self._lk_axes, self._lk_obs = [], None
+        self._tidx = self._lk_tidx.reshape(b, n)
+        self._flat_cells = self._lk_cells.reshape(b, n)
+        self._cells = self._flat_cells  # (the swarm offset included)
+
+    def _locate_chunk(self, j: int) -> NDArray[np.intp]:
+        """Cells, cell counts and field values of the agents of chunk j.
+
+        CellGrid.cell_index's float32 arithmetic per axis (scale, clip at the upper
+        wall, truncate: positions are inside the box), in place on the chunk.
+        """
+        size = DEFAULT_CHUNK
+        i0 = j * size
+        i1 = min(i0 + size, self._lk_tidx.size)
+        t, ia = _lookup_scratch(size)
+        t, ia = t[: i1 - i0], ia[: i1 - i0]
+        tid = self._lk_tidx[i0:i1]
+        cel = self._lk_cells[i0:i1]
+        shift = self._lk_shift
+        for a, xa in enumerate(self._lk_axes):
+            np.multiply(xa[i0:i1], self._lk_scale, out=t)
+            np.minimum(t, self._lk_top, out=t)
+            dst = tid if a == 0 else ia
+            np.copyto(dst, t, casting="unsafe")  # (astype's truncation)
+            if a:
+                tid *= self._lk_res
+                tid += ia
+                cel *= self._lk_m
+            c = cel if a == 0 else ia
+            if shift is not None:
+                np.right_shift(dst, shift, out=c, casting="unsafe")
+            else:
+                np.floor_divide(dst, self._lk_ratio, out=c, casting="unsafe")
+            if a:
+                cel += ia
+        if self._lk_offsets is not None:
+            cel += self._lk_offsets[i0:i1]
+        if self._lk_field:
+            # mode="wrap" skips the bounds check (the indices are in range).
+            self.table.values32.take(tid, out=self._lk_obs[i0:i1], mode="wrap")
+        return np.bincount(cel, minlength=self.n_swarms * self.target.size)
 
     def _measure(self) -> None:
         """Cell fractions and distances of the current positions."""
         x = self.swarm.positions
-        cells = self._cells
         nc = self.target.size
-        # Cell index into the flattened (B, n_cells) fractions.
-        flat = cells if self.n_swarms == 1 else cells + self._cell_offsets
-        counts = np.bincount(flat.ravel(), minlength=self.n_swarms * nc).reshape(-1, nc)
-        self._flat_cells = flat
-        self._fractions = counts / float(self.n_agents)
+        counts = self._counts
+        if counts is None:
+            cells = self._cells
+            # Cell index into the flattened (B, n_cells) fractions.
+            flat = cells if self.n_swarms == 1 else cells + self._cell_offsets
+            counts = np.bincount(flat.ravel(), minlength=self.n_swarms * nc)
+            self._flat_cells = flat
+        self._fractions = counts.reshape(-1, nc) / float(self.n_agents)
         if self._cell_metric:
             self.distance = np.asarray(
                 self.coverage_metric.from_fractions(self._fractions), dtype=np.float64
@@ -587,6 +679,9 @@ class CoverageTask(Task):
     # ---------------------------------------------------------- observations
     def observe(self) -> NDArray[np.float32]:
         """Observations of every agent (B, N, k), float32, a new array."""
+        if self._obs_next is not None:  # read by the chunked lookup of the step
+            obs, self._obs_next = self._obs_next, None
+            return obs
         table = self.table
         tidx = self._tidx
         obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
