@@ -213,3 +213,76 @@ if __name__ == "__main__":
     for name, digest in record().items():
         print(f'    "{name}": "{digest}",')
     sys.exit(0)
+
+
+def test_observation_rows_handed_out_never_change():
+    env = coverage_v1.parallel_env(n_agents=300, max_steps=50)
+    obs, _ = env.reset(seed=0)
+    law = DiffusionLaw.for_env(env)
+    held = [obs]  # a whole dict, kept
+    copies = [{a: v.copy() for a, v in obs.items()}]
+    row = None
+    for step in range(12):
+        obs = env.step(law.act(obs))[0]
+        if step == 3:  # one row only, from a dict that is then dropped
+            row, row_copy = obs["agent_7"], obs["agent_7"].copy()
+        if step == 6:  # a view of the buffer behind the rows
+            part, part_copy = obs["agent_1"][:1], obs["agent_1"][:1].copy()
+        if step == 8:
+            held.append(obs)
+            copies.append({a: v.copy() for a, v in obs.items()})
+    for h, c in zip(held, copies):
+        assert all(np.array_equal(h[a], c[a]) for a in c)
+    np.testing.assert_array_equal(row, row_copy)
+    np.testing.assert_array_equal(part, part_copy)
+
+
+def test_observation_buffers_are_reused_when_dropped():
+    # The usual loop drops the previous dict: the rows of two buffers alternate.
+    env = coverage_v1.parallel_env(n_agents=300, max_steps=50)
+    obs, _ = env.reset(seed=0)
+    law = DiffusionLaw.for_env(env)
+    ids = []
+    for _ in range(6):
+        obs = env.step(law.act(obs))[0]
+        ids.append(id(obs["agent_0"]))
+    assert ids[2] == ids[4] and ids[3] == ids[5] and ids[4] != ids[5]
+    ref = coverage_v1.parallel_env(n_agents=300, max_steps=50)
+    r_obs, _ = ref.reset(seed=0)
+    for _ in range(6):  # holding every dict: fresh rows each step, same values
+        r_obs = ref.step(law.act(r_obs))[0]
+    assert all(np.array_equal(obs[a], r_obs[a]) for a in obs)
+
+
+def test_action_dicts_of_any_order_and_type_give_the_same_step():
+    runs = []
+    for kind in ("rows", "lists", "shuffled", "scalars"):
+        env = coverage_v0.parallel_env(n_agents=50, controls=("diffusion",))
+        env.reset(seed=3)
+        rng = np.random.default_rng(1)
+        for _ in range(3):
+            a = rng.uniform(0, 1, (50, 1)).astype(np.float32)
+            agents = list(env.agents)
+            if kind == "rows":
+                acts = dict(zip(agents, a))
+            elif kind == "lists":
+                acts = dict(zip(agents, a.tolist()))
+            elif kind == "shuffled":
+                acts = {g: a[i] for i, g in reversed(list(enumerate(agents)))}
+            else:
+                acts = {g: float(a[i, 0]) for i, g in enumerate(agents)}
+            env.step(acts)
+        runs.append(env.positions)
+    for r in runs[1:]:
+        np.testing.assert_array_equal(r, runs[0])
+
+
+def test_infos_are_shared_until_the_episode_ends():
+    env = coverage_v0.parallel_env(n_agents=20, max_steps=2)
+    obs, infos = env.reset(seed=0)
+    law = DiffusionLaw.for_env(env)
+    _, _, _, trunc, infos = env.step(law.act(obs))
+    assert infos["agent_0"] is infos["agent_1"] and not any(trunc.values())
+    _, _, _, trunc, infos = env.step(law.act(obs))
+    assert all(trunc.values()) and infos["agent_0"] is not infos["agent_1"]
+    assert infos["agent_0"] == infos["agent_1"]

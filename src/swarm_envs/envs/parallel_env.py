@@ -2,11 +2,21 @@
 
 A thin shell over a task with B = 1: ``step`` packs the action dict into one
 (1, N, m) array and unpacks the (1, N, k) observations into a dict; no per-agent
-simulation. Each agent gets its own copy of the swarm's info dict.
+simulation.
+
+The dicts are what costs at N in the thousands (one Python object per agent), so
+the face builds them the cheap ways: the flag dicts are copies of constant
+templates; the agents share one info dict per step (read-only by convention),
+except at the episode's end, where each agent gets its own (SuperSuit writes the
+agent's final observation into it); and the observation rows are views of a
+buffer that the face reuses only when no one else holds any of its rows or the
+buffer (checked with reference counts, so an observation handed out never
+changes), else of a fresh array.
 """
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -33,8 +43,66 @@ def _is_numeric(v: Any) -> bool:
         return False
 
 
+def _refs(buf: NDArray, rows: list[NDArray]) -> tuple[int, int]:
+    """Reference counts of a buffer and (summed) of its row views."""
+    return sys.getrefcount(buf), sum(map(sys.getrefcount, rows))
+
+
+class _ObsRows:
+    """The observation dict's rows: views of a buffer, reused when no one holds them.
+
+    Making N row views and a dict of them costs ~0.3 µs per agent. A buffer whose
+    rows (and the buffer itself, through which any other view of it is held) are
+    referenced by this object alone can be overwritten, and a copy of its prepared
+    dict handed out: the reference counts are compared with those taken right after
+    the buffer was made, when nothing else could hold it. Two buffers alternate (the
+    caller holds the previous step's dict while asking for the next).
+    """
+
+    SLOTS = 2
+
+    def __init__(self) -> None:
+        self.slots: list[tuple[NDArray, list[NDArray], dict, tuple[int, int]]] = []
+
+    def dict(self, agents: list[str], obs: NDArray) -> dict[str, NDArray]:
+        """``dict(zip(agents, obs))`` for obs (N, k), with rows of a buffer."""
+        for slot in self.slots:
+            buf, rows, template, refs = slot
+            if buf.shape == obs.shape and _refs(buf, rows) == refs:
+                np.copyto(buf, obs)
+                return template.copy()
+        # An array of its own: every view of it (rows, slices of rows) holds it.
+        buf = np.array(obs)
+        rows = list(buf)
+        template = dict(zip(agents, rows))
+        slot = (buf, rows, template, _refs(buf, rows))
+        self.slots = [slot, *self.slots[: self.SLOTS - 1]]
+        return template.copy()
+
+
 def _few(names: list[str]) -> str:
     return f"{names[:5]}" + (f" (and {len(names) - 5} more)" if len(names) > 5 else "")
+
+
+def _stack_rows(actions: Mapping[str, Any], m: int) -> NDArray | None:
+    """The values of an action dict in the agents' order as one (N, m) float32 array.
+
+    The fast way for the usual dict of float32 (m,) rows (a policy's output):
+    ``np.concatenate`` of the values, twice as fast as ``np.array`` of them. It
+    fails on 0-d values (scalars), mixed dimensions and values that do not cast
+    safely to float32; every value having length m and the result N·m entries
+    then leaves only (m,) rows. None: use the general path.
+    """
+    vals = list(actions.values())
+    try:
+        if set(map(len, vals)) != {m}:
+            return None
+        arr = np.concatenate(vals, dtype=np.float32, casting="safe")
+    except (TypeError, ValueError):  # scalars, ragged, float64 or non-numeric
+        return None
+    if arr.shape != (len(vals) * m,):
+        return None
+    return arr.reshape(len(vals), m)
 
 
 class TaskParallelEnv(TaskFace, ParallelEnv):
@@ -78,6 +146,9 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         self.agents: list[str] = []
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
         self._agent_keys = self._index.keys()
+        self._false = dict.fromkeys(self.possible_agents, False)
+        self._true = dict.fromkeys(self.possible_agents, True)
+        self._obs_rows = _ObsRows()
         obs_space = spaces.Box(t.obs_low, t.obs_high, dtype=np.float32)
         act_space = spaces.Box(t.act_low, t.act_high, dtype=np.float32)
         # One space object per agent, always the same object (PettingZoo's checker).
@@ -124,10 +195,16 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         return self.task.state(0)
 
     # --------------------------------------------------------------- episode
-    def _infos(self) -> dict[str, dict[str, Any]]:
+    def _infos(self, final: bool = True) -> dict[str, dict[str, Any]]:
         info = self.task.info(0, agent_rewards=False)
-        # One dict per agent: SuperSuit writes each agent's final observation into it.
-        return {a: dict(info) for a in self.agents}
+        if final:
+            # One dict per agent: SuperSuit writes each agent's final observation
+            # into it.
+            return {a: dict(info) for a in self.agents}
+        return dict.fromkeys(self._false, info)  # one dict, shared (read-only)
+
+    def _flags(self, value: bool) -> dict[str, bool]:
+        return (self._true if value else self._false).copy()
 
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
@@ -141,7 +218,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         if self.render_mode == "human":
             self.render()
         obs = self.task.observe()[0]
-        return dict(zip(self.agents, obs)), self._infos()
+        return self._obs_rows.dict(self.agents, obs), self._infos()
 
     def _options(self, options: Any) -> dict[str, Any]:
         # PettingZoo's own API tests call reset(options={"options": 1}) to check that
@@ -154,7 +231,8 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
             raise ValueError(
                 f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
             )
-        if actions.keys() != self._agent_keys:
+        in_order = list(actions) == self.possible_agents  # (the usual dict)
+        if not in_order and actions.keys() != self._agent_keys:
             unknown = [a for a in actions if a not in self._index]
             if unknown:
                 raise ValueError(f"unknown agent id(s) {_few(unknown)} in actions")
@@ -165,11 +243,14 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
             )
         t = self.task
         n, m = t.n_agents, t.action_size
-        vals = [actions[a] for a in self.possible_agents]
-        try:
-            arr = np.array(vals)
-        except (ValueError, TypeError):  # ragged shapes, non-numbers
-            arr = None
+        arr = _stack_rows(actions, m) if in_order else None
+        vals: list[Any] = []
+        if arr is None:
+            vals = [actions[a] for a in self.possible_agents]
+            try:
+                arr = np.array(vals)
+            except (ValueError, TypeError):  # ragged shapes, non-numbers
+                arr = None
         ok = (
             arr is not None
             and arr.dtype != object
@@ -213,15 +294,15 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         a = self._pack(actions)
         t.step(self.np_random, a)
         agents = self.agents
-        obs = dict(zip(agents, t.observe()[0]))
+        obs = self._obs_rows.dict(agents, t.observe()[0])
         if t.agent_reward_mode:
             rewards = dict(zip(agents, t.agent_rewards()[0].tolist()))
         else:
-            rewards = dict.fromkeys(agents, float(t.team_rewards()[0]))
+            rewards = dict.fromkeys(self._false, float(t.team_rewards()[0]))
         done = bool(t.truncated[0])
-        terminations = dict.fromkeys(agents, bool(t.terminated[0]))
-        truncations = dict.fromkeys(agents, done)
-        infos = self._infos()
+        terminations = self._flags(bool(t.terminated[0]))
+        truncations = self._flags(done)
+        infos = self._infos(final=done)
         if done:
             self.agents = []
         if self.render_mode == "human":
@@ -239,11 +320,13 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state.pop("_agent_keys")  # dict views do not pickle
+        state.pop("_obs_rows")  # (views of its buffers would come back as copies)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._agent_keys = self._index.keys()
+        self._obs_rows = _ObsRows()
 
     __str__ = TaskFace.__repr__
 
