@@ -24,6 +24,7 @@ import pytest
 
 import swarm_envs  # noqa: F401  (registers the ids)
 from swarm_envs import coverage_v0, coverage_v1
+from swarm_envs.core import Box, Swarm
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.wrappers import AgentVecEnv
 
@@ -286,3 +287,25 @@ def test_infos_are_shared_until_the_episode_ends():
     _, _, _, trunc, infos = env.step(law.act(obs))
     assert all(trunc.values()) and infos["agent_0"] is not infos["agent_1"]
     assert infos["agent_0"] == infos["agent_1"]
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 2999, 3000])
+@pytest.mark.parametrize("pre", [0, 1])
+def test_a_step_without_switching_leaves_the_generator_as_drawing_would(n, pre):
+    # The single stream skips the switching uniforms when no rate is positive; the
+    # generator must end where the step that draws them leaves it (odd and even
+    # counts, with and without a kept half of a 64-bit output).
+    box = Box.unit(2)
+    x0 = np.full((1, n, 2), 0.5)
+    rng = np.random.default_rng(9)
+    ref = np.random.default_rng(9)
+    rng.random(pre, dtype=np.float32)
+    ref.random(pre, dtype=np.float32)
+    s = Swarm(box, x0, dtype=np.float32)
+    s.step(rng, 1e-3, 0.3, switching=np.zeros((1, n)), k=2.0)
+    z = ref.standard_normal((2, 1, n), dtype=np.float32)
+    ref.random((1, n), dtype=np.float32)
+    assert rng.bit_generator.state == ref.bit_generator.state
+    expect = np.float32(0.5) + z * np.float32(np.sqrt(2e-3) * 0.3)
+    np.testing.assert_allclose(s.positions[0], expect[:, 0].T, rtol=1e-6)
+    assert s.active.all()

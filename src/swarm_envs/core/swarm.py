@@ -209,6 +209,34 @@ def check_rates(
     return arr
 
 
+def _skip_float32_draws(rng: np.random.Generator, n: int) -> bool:
+    """Move a PCG64 generator past ``n`` float32 uniforms without drawing them.
+
+    A float32 uniform uses 32 bits: the low half of a 64-bit output, its high half
+    kept for the next one (``has_uint32``/``uinteger`` of the state). So n draws
+    are ⌊r/2⌋ outputs and, for odd r, one more half-used one (r = n less a kept
+    half), which is drawn to keep its high half, exactly as drawing would leave
+    the state (``tests/test_fast_paths.py`` compares the states). PCG64's
+    ``advance`` jumps in O(log n).
+
+    Returns:
+        False for another bit generator (then nothing is changed: draw).
+    """
+    bg = rng.bit_generator
+    if type(bg) is not np.random.PCG64:
+        return False
+    st = bg.state
+    kept, half = st["has_uint32"], st["uinteger"]
+    q, odd = divmod(n - 1 if kept else n, 2)
+    if odd or q:
+        bg.advance(q if odd else q - 1)
+        half = int(bg.random_raw()) >> 32
+    st = bg.state
+    st["has_uint32"], st["uinteger"] = int(odd), half
+    bg.state = st
+    return True
+
+
 class SwarmDomain(Protocol):
     """What a :class:`Swarm` needs of any domain: ``dim`` and ``contains(x)``.
 
@@ -446,6 +474,12 @@ class Swarm:
         else:
             _reflect_moves(self.domain, x, start, self.active, all_active)
         if switching is not None or not all_active:
+            if all_active and not np.max(switching) > 0:  # (NaN: draw, as before)
+                # No agent can switch (u < 1 − exp(−H dt) = 0 never holds): skip the
+                # uniforms whose values cannot matter, leaving the generator where
+                # drawing them would have.
+                if _skip_float32_draws(rng, self._uniform.size):  # type: ignore[union-attr]
+                    return
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
             u = self._uniform
@@ -665,7 +699,8 @@ class _ChunkJob:
             else:
                 if w is None:
                     np.multiply(diff, c, out=s)
-                    s *= act
+                    if not all_active:
+                        s *= act
                 else:
                     s *= diff  # s holds sqrt(w)
                     s *= c
