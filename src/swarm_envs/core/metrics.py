@@ -238,6 +238,7 @@ class CoverageMetric:
             raise ValueError(f"kl_floor must be in (0, 1), got {kl_floor}")
         self.field = field
         self.grid = grid
+        self._cell_volume = grid.cell_volume  # (read every step: computed once)
         self.metric = metric
         self.kl_floor = kl_floor
         # On a grid over a domain with obstacles the metric compares the cells with
@@ -289,7 +290,7 @@ class CoverageMetric:
             return cell_distance(q * w, self.target * w, "l2", 1.0)
         if self.metric in CELL_METRICS:
             return cell_distance(
-                q, self.target, self.metric, self.grid.cell_volume, self.kl_floor
+                q, self.target, self.metric, self._cell_volume, self.kl_floor
             )
         if self.metric == "wasserstein" and self._cost is not None:
             flat = q.reshape(-1, q.shape[-1])

@@ -544,7 +544,9 @@ class Swarm:
         diff = diff.reshape(total) if diff.ndim else diff
         if drift is not None:
             drift = np.asarray(drift, dtype=dtype)
-            drift = np.broadcast_to(drift, self.positions.shape).reshape(total, d)
+            if drift.shape != self.positions.shape:  # (broadcast_to costs ~10 µs)
+                drift = np.broadcast_to(drift, self.positions.shape)
+            drift = drift.reshape(total, d)
         if switching is not None:
             switching = np.asarray(switching, dtype=dtype)
             switching = switching.reshape(total) if switching.ndim else switching
