@@ -20,6 +20,11 @@ It prints wall and process-CPU ms per step, agent-steps/s and the ratios to
 ``normals`` for every path, and the wall speed-up of the largest thread count over
 one thread. On a machine shared with other jobs the CPU-time ratios of the
 one-thread paths are the robust figures; the thread speed-up needs idle cores.
+
+With several ``--swarms`` (e.g. ``--swarms 1 32 --n 300000``) it also prints, per
+N and path, the agent-steps/s of B swarms against those of one swarm (the
+batching target: B = 32 × 3·10⁵ within 1.3× of B = 1). ``--paths`` limits the
+paths timed (big batches: ``--paths normals "chunked T=1" "chunked T=2"``).
 """
 
 from __future__ import annotations
@@ -42,7 +47,11 @@ def _time(fn: Callable[[], object], inner: int) -> tuple[float, float]:
 
 
 def bench(
-    b: int, n: int, threads: list[int], rounds: int = 7
+    b: int,
+    n: int,
+    threads: list[int],
+    rounds: int = 7,
+    only: list[str] | None = None,
 ) -> dict[str, tuple[float, float]]:
     """Best wall and CPU seconds per step of each path, B swarms of N agents, 2-D."""
     box = Box.unit(2)
@@ -54,7 +63,9 @@ def bench(
     v = rng.normal(size=(b, n, 2)).astype(np.float32)
     dt = 2e-3
     noise = np.empty((b, n, 2), np.float32)
-    swarms = {"single": Swarm(box, x0, dtype=np.float32)}
+    swarms = {}
+    if only is None or "single" in only:
+        swarms["single"] = Swarm(box, x0, dtype=np.float32)
     for t in threads:
         swarms[f"chunked T={t}"] = Swarm(
             box, x0, dtype=np.float32, streams="chunked", threads=t
@@ -70,6 +81,11 @@ def bench(
     )
     top = swarms[f"chunked T={max(threads)}"]
     paths["+drift"] = lambda: top.step(rng, dt, d, v, h, 1.0, check=False)
+    paths[f"H = 0, chunked T={max(threads)}"] = lambda: top.step(
+        rng, dt, d, None, zero, 1.0, check=False
+    )
+    if only is not None:
+        paths = {k: v for k, v in paths.items() if k in only}
     inner = max(3, 1_000_000 // (b * n))
     wall = dict.fromkeys(paths, np.inf)
     cpu = dict.fromkeys(paths, np.inf)
@@ -88,6 +104,7 @@ def main() -> None:
     ap.add_argument("--swarms", type=int, nargs="*", default=[1])
     ap.add_argument("--threads", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--rounds", type=int, default=7)
+    ap.add_argument("--paths", nargs="*", default=None, help="paths to time")
     args = ap.parse_args()
     print("2-D, float32, per-agent D and H (switching on), k = 1, no validation\n")
     print(
@@ -96,20 +113,32 @@ def main() -> None:
     )
     print("|---|---|---|---|---|---|---|")
     t_lo, t_hi = f"chunked T={min(args.threads)}", f"chunked T={max(args.threads)}"
+    results: dict[tuple[int, int], dict[str, tuple[float, float]]] = {}
     for b in args.swarms:
         for n in args.n:
-            r = bench(b, n, args.threads, args.rounds)
+            r = results[b, n] = bench(b, n, args.threads, args.rounds, args.paths)
             w0, c0 = r["normals"]
             for name, (w, c) in r.items():
                 print(
                     f"| {b} × {n:,} | {name} | {1e3 * w:.3f} | {b * n / w:.3g} | "
                     f"{w / w0:.2f} | {1e3 * c:.3f} | {c / c0:.2f} |"
                 )
-            print(
-                f"| {b} × {n:,} | wall speed-up {t_hi} / {t_lo} | | "
-                f"{r[t_lo][0] / r[t_hi][0]:.2f}× | | | |",
-                flush=True,
-            )
+            if t_lo in r and t_hi in r:
+                print(
+                    f"| {b} × {n:,} | wall speed-up {t_hi} / {t_lo} | | "
+                    f"{r[t_lo][0] / r[t_hi][0]:.2f}× | | | |",
+                    flush=True,
+                )
+    if len(args.swarms) > 1:
+        print("\n| B × N | path | agent-steps/s of B swarms / of 1 swarm (wall) |")
+        print("|---|---|---|")
+        for b in args.swarms:
+            for n in args.n:
+                if b == 1 or (1, n) not in results:
+                    continue
+                for name, (w, _) in results[b, n].items():
+                    one = results[1, n][name][0]
+                    print(f"| {b} × {n:,} | {name} | {(b * n / w) / (n / one):.2f} |")
 
 
 if __name__ == "__main__":

@@ -3,29 +3,34 @@
 Run: ``.venv/bin/python benchmarks/bench_envs.py`` (or ``make bench``); ``--n`` sets
 the swarm sizes, ``--swarms`` the number of swarms B of the batched faces.
 
-Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v0`` (all three
-controls, ``"field"`` observation, TV on 8×8 cells), actions of the diffusion law
-computed once (the policy is not timed). For each N, in one process and
-interleaved (so drift in machine load hits every row alike), best of 7 rounds:
+Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v1`` (``--version
+0``: v0; all three controls, ``"field"`` observation, TV on 8×8 cells), the step on
+``--threads`` worker threads (default 1), actions of the diffusion law computed
+once (the policy is not timed). For each N, in one process and interleaved (so
+drift in machine load hits every row alike), best of ``--rounds`` rounds:
 
-* ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone;
+* ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone from
+  the env's generator (PCG64); ``normals (SFC64)``: the same from an SFC64
+  generator, what the chunked core of v1 draws when B·N > 16 384 agents (one
+  chunk draws from the env's generator); ``normals (B = 1)``: ``normals`` / B,
+  the reference of the single-swarm faces;
 * ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
   arrays, validation on): the simulator alone;
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
   envs use (what a closed loop on the core alone needs);
+* ``Env (gym.make)``: the single-swarm Gymnasium face (B = 1) through
+  ``gymnasium.make``'s wrappers;
 * ``VectorEnv``: ``CoverageVectorEnv.step`` (B swarms; validation, clipping, the
-  step, the observations, the metric, rewards, infos);
+  step, the observations, the metric, rewards, infos); with ``--threads 1 2`` also
+  ``VectorEnv T=2`` and its wall speed-up over the first thread count;
 * ``AgentVecEnv``: ``step_async`` + ``step_wait`` (normalised actions, difference
   reward, per-swarm info dicts);
 * ``Parallel (dict)``: ``CoverageParallelEnv.step`` (one swarm; packing the action
   dict and unpacking observation, reward, termination and info dicts).
 
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
-``core``.
-
-``--streams chunked --threads T`` swaps each task's core swarm for a chunked-stream
-one on T threads (what an env version built on the chunked core runs; the v0 ids
-use the single stream), so both cores are measured through the same faces.
+``core`` and to the normals. ``--cpu`` times process CPU time instead of wall
+time (the robust figure on a shared machine for one thread; never for threads).
 
 ``--defaults`` instead measures what the env defaults were chosen from: the
 mean-field spectral gaps, the sampling floors, and particle runs of the diffusion
@@ -68,6 +73,7 @@ def bench(
     rounds: int = 7,
     version: int = 1,
     threads: int | None = 1,
+    more_threads: tuple[int, ...] = (),
 ) -> dict[str, float]:
     """Seconds per step of each path for B = ``n_swarms`` swarms of N = ``n``."""
     big = 10**9  # no truncation during the benchmark
@@ -129,6 +135,10 @@ def bench(
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
+    for t in more_threads:  # the VectorEnv on other thread counts, same actions
+        other = gym.make_vec(env_id, num_envs=n_swarms, **{**kw, "threads": t})
+        other.reset(seed=0)
+        paths[f"VectorEnv T={t}"] = lambda other=other: other.step(acts)
     single = ("Env (gym.make)", "Parallel (dict)")
     inner = max(3, 1_000_000 // (n * n_swarms))
     best = dict.fromkeys(paths, np.inf)
@@ -217,7 +227,13 @@ def main() -> None:
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
     ap.add_argument("--version", type=int, default=1, choices=[0, 1])
-    ap.add_argument("--threads", type=int, default=1, help="the step's threads")
+    ap.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="the step's threads; more values add VectorEnv rows on those counts",
+    )
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument(
         "--cpu", action="store_true", help="process CPU time (shared machines)"
@@ -239,7 +255,14 @@ def main() -> None:
     print("|---|---|---|---|---|---|")
     single = ("Env (gym.make)", "Parallel (dict)", "normals (B = 1)")
     for n in args.n:
-        r = bench(n, args.swarms, args.rounds, args.version, args.threads)
+        r = bench(
+            n,
+            args.swarms,
+            args.rounds,
+            args.version,
+            args.threads[0],
+            tuple(args.threads[1:]),
+        )
         b = args.swarms
         for name, sec in r.items():
             agents = n if name in single else n * b
@@ -247,6 +270,13 @@ def main() -> None:
             print(
                 f"| {n:,} | {name} | {1e3 * sec:.3f} | {agents / sec:.3g} | "
                 f"{sec / r['core'] * (b * n / agents):.2f} | {sec / norm:.2f} |",
+                flush=True,
+            )
+        for t in args.threads[1:]:
+            name = f"VectorEnv T={t}"
+            print(
+                f"| {n:,} | speed-up {name} / T={args.threads[0]} | | "
+                f"{r['VectorEnv'] / r[name]:.2f}× | | |",
                 flush=True,
             )
 
