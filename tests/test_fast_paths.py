@@ -309,3 +309,30 @@ def test_a_step_without_switching_leaves_the_generator_as_drawing_would(n, pre):
     expect = np.float32(0.5) + z * np.float32(np.sqrt(2e-3) * 0.3)
     np.testing.assert_allclose(s.positions[0], expect[:, 0].T, rtol=1e-6)
     assert s.active.all()
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("b", [1, 3])
+def test_chunked_lookup_agrees_with_the_grids(b, threads):
+    # The one-pass lookup (several chunks, swarm offsets, threads) against the
+    # grids' own cell_index: cell edges, walls and random points.
+    from swarm_envs.tasks import CoverageTask
+
+    n = 20_000
+    task = CoverageTask(b, n_agents=n, reward="difference", threads=threads)
+    rng = np.random.default_rng(4)
+    edges = np.concatenate([np.arange(9) / 8, np.arange(0, 1025, 37) / 1024])
+    x = rng.random((b, n, 2))
+    x[:, : edges.size, 0] = edges
+    x[:, edges.size : 2 * edges.size, 1] = edges
+    x[:, -1] = 1.0
+    task.reset(rng, positions=x)
+    pos = task.positions
+    grid = task.coverage_metric.grid
+    np.testing.assert_array_equal(task.fractions, grid.fractions(pos))
+    np.testing.assert_array_equal(task.observe()[..., 0], task.table.value(pos))
+    cells = grid.cell_index(pos)
+    inv = (1.0 / task.target).astype(np.float32)  # (as the task computes it)
+    per_cell = (1.0 - task.fractions * inv).astype(np.float32)
+    want = np.take_along_axis(per_cell, cells, axis=1)
+    np.testing.assert_array_equal(task.agent_rewards(), want)
