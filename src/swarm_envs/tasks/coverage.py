@@ -74,6 +74,26 @@ def _lookup_scratch(size: int) -> tuple[NDArray[np.float32], NDArray[np.intp]]:
     return bufs
 
 
+class _ClipJob:
+    """Clipping (and the affine map of normalised actions) of a run of agents."""
+
+    def __init__(self, src: NDArray, out: NDArray, normalized: bool, task: Any):
+        self.src, self.out, self.normalized = src, out, normalized
+        # (m, 1, 1) bounds of the task as (m, 1), for (m, agents) runs.
+        self.low, self.high = task._act_low[:, :, 0], task._act_high[:, :, 0]
+        self.scale, self.offset = task._act_scale[:, :, 0], task._act_offset[:, :, 0]
+
+    def __call__(self, j: int) -> None:
+        sl = slice(j * DEFAULT_CHUNK, (j + 1) * DEFAULT_CHUNK)
+        src, out = self.src[:, sl], self.out[:, sl]
+        if self.normalized:
+            np.clip(src, np.float32(-1.0), np.float32(1.0), out=out)
+            out *= self.scale
+            out += self.offset
+        else:
+            np.clip(src, self.low, self.high, out=out)
+
+
 @lru_cache(maxsize=32)
 def _preset_field(name: str, dim: int) -> ScalarField:
     """A preset field, shared between envs (its lookup table is built only once)."""
@@ -523,6 +543,14 @@ class CoverageTask(Task):
         # which the core step reads several times faster than strided columns.
         out = self._act
         src = arr.transpose(2, 0, 1)
+        m, total = out.shape[0], out[0].size
+        if total > DEFAULT_CHUNK and arr.flags.c_contiguous:
+            # Runs of agents (in cache, on the step's threads; the same arithmetic).
+            job = _ClipJob(
+                src.reshape(m, total), out.reshape(m, total), normalized, self
+            )
+            run_chunks(job, -(-total // DEFAULT_CHUNK), self.swarm.threads)
+            return out
         if normalized:
             np.clip(src, np.float32(-1.0), np.float32(1.0), out=out)
             out *= self._act_scale
