@@ -43,8 +43,9 @@ def _is_numeric(v: Any) -> bool:
         return False
 
 
-def _refs(buf: NDArray, rows: list[NDArray]) -> tuple[int, int]:
-    """Reference counts of a buffer and (summed) of its row views."""
+def _slot_refs(slot: list[Any]) -> tuple[int, int]:
+    """Reference counts of a slot's buffer and (summed) of its row views."""
+    buf, rows = slot[0], slot[1]
     return sys.getrefcount(buf), sum(map(sys.getrefcount, rows))
 
 
@@ -55,29 +56,32 @@ class _ObsRows:
     rows (and the buffer itself, through which any other view of it is held) are
     referenced by this object alone can be overwritten, and a copy of its prepared
     dict handed out: the reference counts are compared with those taken right after
-    the buffer was made, when nothing else could hold it. Two buffers alternate (the
+    the buffer was made, when nothing else could hold it, by the same function from
+    the same frame state (so interpreter details cancel out; anything that holds a
+    row, a slice of one or the buffer adds to a count). Two buffers alternate (the
     caller holds the previous step's dict while asking for the next).
     """
 
     SLOTS = 2
 
     def __init__(self) -> None:
-        self.slots: list[tuple[NDArray, list[NDArray], dict, tuple[int, int]]] = []
+        # Slots: [buffer (N, k), its rows, the dict of them, the counts when free].
+        self.slots: list[list[Any]] = []
 
     def dict(self, agents: list[str], obs: NDArray) -> dict[str, NDArray]:
         """``dict(zip(agents, obs))`` for obs (N, k), with rows of a buffer."""
         for slot in self.slots:
-            buf, rows, template, refs = slot
-            if buf.shape == obs.shape and _refs(buf, rows) == refs:
-                np.copyto(buf, obs)
-                return template.copy()
+            if slot[0].shape == obs.shape and _slot_refs(slot) == slot[3]:
+                np.copyto(slot[0], obs)
+                return slot[2].copy()
         # An array of its own: every view of it (rows, slices of rows) holds it.
         buf = np.array(obs)
         rows = list(buf)
-        template = dict(zip(agents, rows))
-        slot = (buf, rows, template, _refs(buf, rows))
+        slot = [buf, rows, dict(zip(agents, rows)), None]
+        del buf, rows  # (the counts are taken with the slot as the only holder)
+        slot[3] = _slot_refs(slot)
         self.slots = [slot, *self.slots[: self.SLOTS - 1]]
-        return template.copy()
+        return slot[2].copy()
 
 
 def _few(names: list[str]) -> str:
