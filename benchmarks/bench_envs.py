@@ -3,29 +3,34 @@
 Run: ``.venv/bin/python benchmarks/bench_envs.py`` (or ``make bench``); ``--n`` sets
 the swarm sizes, ``--swarms`` the number of swarms B of the batched faces.
 
-Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v0`` (all three
-controls, ``"field"`` observation, TV on 8×8 cells), actions of the diffusion law
-computed once (the policy is not timed). For each N, in one process and
-interleaved (so drift in machine load hits every row alike), best of 7 rounds:
+Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v1`` (``--version
+0``: v0; all three controls, ``"field"`` observation, TV on 8×8 cells), the step on
+``--threads`` worker threads (default 1), actions of the diffusion law computed
+once (the policy is not timed). For each N, in one process and interleaved (so
+drift in machine load hits every row alike), best of ``--rounds`` rounds:
 
-* ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone;
+* ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone from
+  the env's generator (PCG64); ``normals (SFC64)``: the same from an SFC64
+  generator, what the chunked core of v1 draws when B·N > 16 384 agents (one
+  chunk draws from the env's generator); ``normals (B = 1)``: ``normals`` / B,
+  the reference of the single-swarm faces;
 * ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
   arrays, validation on): the simulator alone;
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
   envs use (what a closed loop on the core alone needs);
+* ``Env (gym.make)``: the single-swarm Gymnasium face (B = 1) through
+  ``gymnasium.make``'s wrappers;
 * ``VectorEnv``: ``CoverageVectorEnv.step`` (B swarms; validation, clipping, the
-  step, the observations, the metric, rewards, infos);
+  step, the observations, the metric, rewards, infos); with ``--threads 1 2`` also
+  ``VectorEnv T=2`` and its wall speed-up over the first thread count;
 * ``AgentVecEnv``: ``step_async`` + ``step_wait`` (normalised actions, difference
   reward, per-swarm info dicts);
 * ``Parallel (dict)``: ``CoverageParallelEnv.step`` (one swarm; packing the action
   dict and unpacking observation, reward, termination and info dicts).
 
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
-``core``.
-
-``--streams chunked --threads T`` swaps each task's core swarm for a chunked-stream
-one on T threads (what an env version built on the chunked core runs; the v0 ids
-use the single stream), so both cores are measured through the same faces.
+``core`` and to the normals. ``--cpu`` times process CPU time instead of wall
+time (the robust figure on a shared machine for one thread; never for threads).
 
 ``--defaults`` instead measures what the env defaults were chosen from: the
 mean-field spectral gaps, the sampling floors, and particle runs of the diffusion
@@ -44,7 +49,7 @@ import gymnasium as gym
 import numpy as np
 
 import swarm_envs  # noqa: F401  (registers the ids)
-from swarm_envs import coverage_v0
+from swarm_envs import coverage_v0, coverage_v1
 from swarm_envs.core import Swarm
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.wrappers import AgentVecEnv
@@ -62,45 +67,34 @@ def _time(fn: Callable[[], object], inner: int) -> float:
 _CLOCK: Callable[[], float] = time.perf_counter
 
 
-def _use_core(task, streams: str, threads: int | None) -> None:
-    """Give a task a core swarm with the given streams (same state, public names)."""
-    if streams == "single":
-        return
-    sw = task.swarm
-    task.swarm = Swarm(
-        sw.domain,
-        sw.positions,
-        sw.active,
-        dtype=sw.positions.dtype,
-        streams=streams,
-        threads=threads,
-    )
-
-
 def bench(
     n: int,
     n_swarms: int,
     rounds: int = 7,
-    streams: str = "single",
-    threads: int | None = None,
+    version: int = 1,
+    threads: int | None = 1,
+    more_threads: tuple[int, ...] = (),
 ) -> dict[str, float]:
     """Seconds per step of each path for B = ``n_swarms`` swarms of N = ``n``."""
     big = 10**9  # no truncation during the benchmark
-    vec = gym.make_vec(
-        "swarm_envs/Coverage-v0", num_envs=n_swarms, n_agents=n, max_steps=big
-    )
+    kw = {"n_agents": n, "max_steps": big, "threads": threads}
+    env_id = f"swarm_envs/Coverage-v{version}"
+    vec = gym.make_vec(env_id, num_envs=n_swarms, **kw)
     obs, _ = vec.reset(seed=0)
-    _use_core(vec.unwrapped.task, streams, threads)
     law = DiffusionLaw.for_env(vec)
     acts = law(obs.reshape(-1, obs.shape[-1])).reshape(n_swarms, n, -1)
     task = vec.unwrapped.task
+
+    one = gym.make(env_id, **kw)
+    one_obs, _ = one.reset(seed=0)
+    one_acts = law(one_obs)
 
     swarm = Swarm(
         task.domain,
         task.swarm.positions.copy(),
         dtype=np.float32,
-        streams=streams,
-        threads=threads,
+        streams=task.swarm.streams,
+        threads=task.swarm.threads,
     )
     rng = np.random.default_rng(0)
     d = np.ascontiguousarray(acts[..., 0])
@@ -115,36 +109,48 @@ def bench(
         swarm.step(rng, task.dt, d, a, h, task.k)
         table.value(swarm.positions)
 
-    agent_vec = AgentVecEnv(n_swarms, n_agents=n, max_steps=big)
+    agent_vec = AgentVecEnv(n_swarms, version=version, **kw)
     agent_vec.seed(0)
     agent_vec.reset()
-    _use_core(agent_vec.task, streams, threads)
     norm = agent_vec.normalize_actions(acts.reshape(n_swarms * n, -1))
 
     def agent_step() -> None:
         agent_vec.step_async(norm)
         agent_vec.step_wait()
 
-    par = coverage_v0.parallel_env(n_agents=n, max_steps=big)
+    module = coverage_v1 if version == 1 else coverage_v0
+    par = module.parallel_env(**kw)
     par_obs, _ = par.reset(seed=0)
-    _use_core(par.task, streams, threads)
     par_acts = law.act(par_obs)
 
-    noise = np.empty((n_swarms, n, 2), np.float32)
+    noise = np.empty((2, n_swarms, n), np.float32)
+    sfc = np.random.Generator(np.random.SFC64(0))
     paths: dict[str, Callable[[], object]] = {
         "normals": lambda: rng.standard_normal(dtype=np.float32, out=noise),
+        "normals (SFC64)": lambda: sfc.standard_normal(dtype=np.float32, out=noise),
         "core": core,
         "core+obs": core_obs,
+        "Env (gym.make)": lambda: one.step(one_acts),
         "VectorEnv": lambda: vec.step(acts),
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
+    for t in more_threads:  # the VectorEnv on other thread counts, same actions
+        other = gym.make_vec(env_id, num_envs=n_swarms, **{**kw, "threads": t})
+        other.reset(seed=0)
+        paths[f"VectorEnv T={t}"] = lambda other=other: other.step(acts)
+    single = ("Env (gym.make)", "Parallel (dict)")
     inner = max(3, 1_000_000 // (n * n_swarms))
     best = dict.fromkeys(paths, np.inf)
     for _ in range(rounds):
         for name, fn in paths.items():
-            k = inner if name != "Parallel (dict)" else max(2, inner // 10)
+            if name in single:
+                k = max(2, inner // (10 * n_swarms)) if n > 20_000 else inner
+            else:
+                k = inner
             best[name] = min(best[name], _time(fn, k))
+    # One swarm on the single-swarm faces: their normals are B times fewer.
+    best["normals (B = 1)"] = best["normals"] / n_swarms
     return best
 
 
@@ -220,8 +226,15 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="*", default=[3000, 100_000])
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
-    ap.add_argument("--streams", default="single", choices=["single", "chunked"])
-    ap.add_argument("--threads", type=int, default=None, help="chunked: threads")
+    ap.add_argument("--version", type=int, default=1, choices=[0, 1])
+    ap.add_argument(
+        "--threads",
+        type=int,
+        nargs="+",
+        default=[1],
+        help="the step's threads; more values add VectorEnv rows on those counts",
+    )
+    ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument(
         "--cpu", action="store_true", help="process CPU time (shared machines)"
     )
@@ -233,21 +246,38 @@ def main() -> None:
         defaults()
         return
     print(
-        "2-D, case-1 field, default controls (D, a, H) and observation (F), "
-        f"B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for the dict path, "
-        f"core streams={args.streams!r}, threads={args.threads}, "
+        f"Coverage-v{args.version}: 2-D, case-1 field, default controls (D, a, H) and "
+        f"observation (F), B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for "
+        f"Env and the dict path, threads={args.threads}, "
         f"{'process CPU' if args.cpu else 'wall'} time\n"
     )
     print("| N | path | ms / step | agent-steps / s | × core | × normals |")
     print("|---|---|---|---|---|---|")
+    single = ("Env (gym.make)", "Parallel (dict)", "normals (B = 1)")
     for n in args.n:
-        r = bench(n, args.swarms, streams=args.streams, threads=args.threads)
+        r = bench(
+            n,
+            args.swarms,
+            args.rounds,
+            args.version,
+            args.threads[0],
+            tuple(args.threads[1:]),
+        )
+        b = args.swarms
         for name, sec in r.items():
-            agents = n if name == "Parallel (dict)" else n * args.swarms
+            agents = n if name in single else n * b
+            norm = r["normals (B = 1)"] if name in single else r["normals"]
             print(
                 f"| {n:,} | {name} | {1e3 * sec:.3f} | {agents / sec:.3g} | "
-                f"{sec / r['core'] * (args.swarms * n / agents):.2f} | "
-                f"{sec / r['normals'] * (args.swarms * n / agents):.2f} |"
+                f"{sec / r['core'] * (b * n / agents):.2f} | {sec / norm:.2f} |",
+                flush=True,
+            )
+        for t in args.threads[1:]:
+            name = f"VectorEnv T={t}"
+            print(
+                f"| {n:,} | speed-up {name} / T={args.threads[0]} | | "
+                f"{r['VectorEnv'] / r[name]:.2f}× | | |",
+                flush=True,
             )
 
 

@@ -92,7 +92,9 @@ def tv_floor(p: NDArray, n: int) -> float:
     """
     p = np.asarray(p, dtype=np.float64)
     nu = np.floor(n * p) + 1
-    with np.errstate(divide="ignore"):
+    # A cell holding all the mass (p = 1, e.g. metric_grid=1) gives 0 · log 0 = NaN
+    # in a term that np.where drops (ν = N + 1 > N).
+    with np.errstate(divide="ignore", invalid="ignore"):
         logc = gammaln(n + 1) - gammaln(nu + 1) - gammaln(n - nu + 1)
         logmad = np.log(2 * nu) + logc + nu * np.log(p) + (n - nu + 1) * np.log1p(-p)
     mad = np.where(nu <= n, np.exp(logmad), 0.0)
@@ -236,6 +238,7 @@ class CoverageMetric:
             raise ValueError(f"kl_floor must be in (0, 1), got {kl_floor}")
         self.field = field
         self.grid = grid
+        self._cell_volume = grid.cell_volume  # (read every step: computed once)
         self.metric = metric
         self.kl_floor = kl_floor
         # On a grid over a domain with obstacles the metric compares the cells with
@@ -287,7 +290,7 @@ class CoverageMetric:
             return cell_distance(q * w, self.target * w, "l2", 1.0)
         if self.metric in CELL_METRICS:
             return cell_distance(
-                q, self.target, self.metric, self.grid.cell_volume, self.kl_floor
+                q, self.target, self.metric, self._cell_volume, self.kl_floor
             )
         if self.metric == "wasserstein" and self._cost is not None:
             flat = q.reshape(-1, q.shape[-1])

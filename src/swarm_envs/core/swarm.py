@@ -41,9 +41,10 @@ from __future__ import annotations
 import math
 import os
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol, cast
+from typing import Any, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -58,6 +59,7 @@ __all__ = [
     "SwarmDomain",
     "check_rates",
     "default_threads",
+    "run_chunks",
     "stationary_dt",
 ]
 
@@ -65,6 +67,8 @@ __all__ = [
 STREAMS = ("single", "chunked")
 #: Agents per chunk in the chunked mode: ~200 kB of float32 work per chunk (in L2).
 DEFAULT_CHUNK = 1 << 14
+
+_T = TypeVar("_T")
 
 _POOLS: dict[int, ThreadPoolExecutor] = {}
 _POOLS_LOCK = threading.Lock()
@@ -87,6 +91,19 @@ def _pool(threads: int) -> ThreadPoolExecutor:
             pool = ThreadPoolExecutor(threads, thread_name_prefix="swarm-step")
             _POOLS[threads] = pool
         return pool
+
+
+def run_chunks(job: Callable[[int], _T], n_chunks: int, threads: int) -> list[_T]:
+    """``[job(j) for j in range(n_chunks)]``, on the shared pool of ``threads`` workers.
+
+    The jobs must touch disjoint data (e.g. their own rows of an array); numpy
+    releases the GIL in its ufuncs, random fills and ``take``, so chunks of a few
+    thousand agents or more run in parallel. One thread or one chunk runs inline.
+    A job's exception is re-raised here.
+    """
+    if threads == 1 or n_chunks == 1:
+        return [job(j) for j in range(n_chunks)]
+    return list(_pool(threads).map(job, range(n_chunks)))
 
 
 def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
@@ -190,6 +207,34 @@ def check_rates(
     if lower is not None and arr.size and arr.min() < lower:
         raise ValueError(f"{name} must be ≥ {lower}, got minimum {arr.min():.4g}")
     return arr
+
+
+def _skip_float32_draws(rng: np.random.Generator, n: int) -> bool:
+    """Move a PCG64 generator past ``n`` float32 uniforms without drawing them.
+
+    A float32 uniform uses 32 bits: the low half of a 64-bit output, its high half
+    kept for the next one (``has_uint32``/``uinteger`` of the state). So n draws
+    are ⌊r/2⌋ outputs and, for odd r, one more half-used one (r = n less a kept
+    half), which is drawn to keep its high half, exactly as drawing would leave
+    the state (``tests/test_fast_paths.py`` compares the states). PCG64's
+    ``advance`` jumps in O(log n).
+
+    Returns:
+        False for another bit generator (then nothing is changed: draw).
+    """
+    bg = rng.bit_generator
+    if type(bg) is not np.random.PCG64:
+        return False
+    st = bg.state
+    kept, half = st["has_uint32"], st["uinteger"]
+    q, odd = divmod(n - 1 if kept else n, 2)
+    if odd or q:
+        bg.advance(q if odd else q - 1)
+        half = int(bg.random_raw()) >> 32
+    st = bg.state
+    st["has_uint32"], st["uinteger"] = int(odd), half
+    bg.state = st
+    return True
 
 
 class SwarmDomain(Protocol):
@@ -429,6 +474,12 @@ class Swarm:
         else:
             _reflect_moves(self.domain, x, start, self.active, all_active)
         if switching is not None or not all_active:
+            if all_active and not np.max(switching) > 0:  # (NaN: draw, as before)
+                # No agent can switch (u < 1 − exp(−H dt) = 0 never holds): skip the
+                # uniforms whose values cannot matter, leaving the generator where
+                # drawing them would have.
+                if _skip_float32_draws(rng, self._uniform.size):  # type: ignore[union-attr]
+                    return
             h = 0.0 if switching is None else switching
             p_off = -np.expm1(-np.multiply(h, dt, dtype=x.dtype))  # active -> passive
             u = self._uniform
@@ -493,7 +544,9 @@ class Swarm:
         diff = diff.reshape(total) if diff.ndim else diff
         if drift is not None:
             drift = np.asarray(drift, dtype=dtype)
-            drift = np.broadcast_to(drift, self.positions.shape).reshape(total, d)
+            if drift.shape != self.positions.shape:  # (broadcast_to costs ~10 µs)
+                drift = np.broadcast_to(drift, self.positions.shape)
+            drift = drift.reshape(total, d)
         if switching is not None:
             switching = np.asarray(switching, dtype=dtype)
             switching = switching.reshape(total) if switching.ndim else switching
@@ -503,12 +556,7 @@ class Swarm:
         job = _ChunkJob(
             walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
         )
-        if self.threads == 1 or n_chunks == 1:
-            for j in range(n_chunks):
-                job(j)
-        else:
-            # list() re-raises a worker's exception here.
-            list(_pool(self.threads).map(job, range(n_chunks)))
+        run_chunks(job, n_chunks, self.threads)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -653,7 +701,8 @@ class _ChunkJob:
             else:
                 if w is None:
                     np.multiply(diff, c, out=s)
-                    s *= act
+                    if not all_active:
+                        s *= act
                 else:
                     s *= diff  # s holds sqrt(w)
                     s *= c
