@@ -12,11 +12,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import Any
 
 from stable_baselines3 import PPO
 from stable_baselines3.common.vec_env import VecNormalize
 
-from swarm_envs.wrappers.sb3 import LogFeatures, export_policy
+from swarm_envs.wrappers.sb3 import LogActions, LogFeatures, export_policy
 
 
 def main() -> None:
@@ -34,13 +35,26 @@ def main() -> None:
     vn = None
     model = PPO.load(args.run / "model.zip", device="cpu")
     features = hp.get("features", "raw")
-    inner = venv
-    if features == "log":
-        inner = LogFeatures(venv)
+    output = hp.get("output", "linear")
+    output_scale = float(hp.get("output_scale", 1.0))
+    inner: Any = venv
+    if features in ("log", "log_rel"):
+        inner = LogFeatures(venv, relative=features == "log_rel")
+    if output == "log":
+        inner = LogActions(inner, output_scale)
     if (args.run / "vecnormalize.pkl").exists():
         vn = VecNormalize.load(str(args.run / "vecnormalize.pkl"), inner)
     export_policy(
-        model, vn, venv, args.out, info["setting"], env_kwargs, info, features
+        model,
+        vn,
+        venv,
+        args.out,
+        info["setting"],
+        env_kwargs,
+        info,
+        features,
+        output,
+        output_scale,
     )
     print(f"wrote {args.out} ({args.out.stat().st_size / 1024:.1f} kB)")
 

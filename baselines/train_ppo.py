@@ -49,9 +49,11 @@ from stable_baselines3.common.vec_env import VecNormalize
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, rollout
 from swarm_envs.core.fields import random_field
 from swarm_envs.envs.coverage import CoverageVectorEnv
+from swarm_envs.policies.learned import field_min_of
 from swarm_envs.tasks.config import CoverageConfig
 from swarm_envs.wrappers import AgentVecEnv
 from swarm_envs.wrappers.sb3 import (
+    LogActions,
     LogFeatures,
     RandomFieldVecEnv,
     build_policy,
@@ -222,6 +224,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     normalize_obs = bool(hp.pop("normalize_obs", False))
     log_std_schedule = hp.pop("log_std_schedule", None)
     features = hp.pop("features", "raw")
+    # "log": the network's output is a log-fraction of the bounds (LogActions).
+    output = hp.pop("output", "linear")
+    output_scale = float(hp.pop("output_scale", 1.0))
     action_bias_init = hp.pop("action_bias_init", None)
     if hp.pop("lr_schedule", "constant") == "linear":  # SB3 passes progress 1 -> 0
         lr0 = float(hp.get("learning_rate", 3e-4))
@@ -262,7 +267,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     else:
         venv = AgentVecEnv(n_swarms, **env_kwargs)
     venv.seed(args.seed)
-    inner = LogFeatures(venv) if features == "log" else venv
+    inner: Any = (
+        LogFeatures(venv, relative=features == "log_rel")
+        if features in ("log", "log_rel")
+        else venv
+    )
+    if output == "log":
+        inner = LogActions(inner, output_scale)
+    feats: Any = inner.venv if output == "log" else inner
     env = (
         VecNormalize(
             inner, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99)
@@ -302,17 +314,40 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     probe_obs, _ = probe_env.reset(seed=12_345)
     probe_obs = probe_obs[0]
+    # Field minima of the probe and evaluation fields (for log_rel features): what
+    # the laws' for_env reads, from each field's task.
+    probe_f_min = field_min_of(probe_env.task)
+    eval_f_mins = [
+        field_min_of(CoverageVectorEnv(1, **{**eval_kwargs, "field": f}).task)
+        for f in eval_fields
+    ]
 
     def sb3_actions(m: PPO, obs: np.ndarray) -> np.ndarray:
-        o = inner._tf(obs) if features == "log" else obs.astype(np.float32)
+        if features == "log_rel":
+            o = feats._tf(obs, np.full(len(obs), probe_f_min))
+        elif features == "log":
+            o = feats._tf(obs)
+        else:
+            o = obs.astype(np.float32)
         if normalize_obs:
             o = env.normalize_obs(o)
         u, _ = m.predict(o, deterministic=True)
-        return venv.physical_actions(np.clip(u, -1.0, 1.0))
+        u = np.clip(u, -1.0, 1.0)
+        if output == "log":
+            u = inner.to_env(u)
+        return venv.physical_actions(u)
 
     def evaluate(m: PPO) -> tuple[float, float, float, float, Any]:
         pol = build_policy(
-            m, env if normalize_obs else None, venv, args.setting, {}, {}, features
+            m,
+            env if normalize_obs else None,
+            venv,
+            args.setting,
+            {},
+            {},
+            features,
+            output,
+            output_scale,
         )
         pol.info = {
             "probe": {
@@ -320,10 +355,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "actions": sb3_actions(m, probe_obs).tolist(),
             }
         }
+        if features == "log_rel":
+            pol.info["probe"]["f_min"] = probe_f_min
         finals, aucs, floors, lates = [], [], [], []
-        for f in eval_fields:  # one field, or the validation fields
+        for f, f_min in zip(eval_fields, eval_f_mins):  # one or the validation fields
+            acting = pol.with_f_min(f_min) if features == "log_rel" else pol
             curve, ev = rollout(
-                pol, {**eval_kwargs, "field": f}, args.eval_swarms, 10_000 + args.seed
+                acting,
+                {**eval_kwargs, "field": f},
+                args.eval_swarms,
+                10_000 + args.seed,
             )
             aucs.append(float((0.5 * (curve[1:] + curve[:-1]) * ev.dt).sum(0).mean()))
             # Late distance: the last 20 % of steps, in floors when over many fields.
@@ -396,6 +437,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         env_kwargs=full_kwargs,
         info=info,
         features=features,
+        output=output,
+        output_scale=output_scale,
     )
     if args.export:
         best = callback.best[1]

@@ -141,9 +141,11 @@ def test_shipped_policies_load_and_act_like_the_laws(name):
     pol = load_policy(name)
     assert pol.env_kwargs and pol.info.get("script") == "baselines/train_ppo.py"
     env = CoverageEnv(**{**pol.env_kwargs, "n_agents": 50})
-    assert pol.for_env(env) is pol
+    acting = pol.for_env(env)
+    # A log_rel policy is given the field's minimum (a copy); others act as they are.
+    assert acting is pol or (pol.features == "log_rel" and acting.f_min is not None)
     obs, _ = env.reset(seed=0)
-    act = pol(obs)
+    act = acting(obs)
     assert act.shape == env.action_space.shape and env.action_space.contains(act)
     # Shipped files stay small.
     assert (

@@ -206,12 +206,141 @@ def test_random_field_vec_env_rotates_fields_between_episodes():
         RandomFieldVecEnv(1, field_seeds=[])
 
 
+# ------------------------------------------------- log(F / f_min) features
+def _law_as_power_law(d_max: float = 1.0, k: float = 2.0):
+    """A no-hidden-layer log_rel/log-output MLP that is the diffusion law exactly."""
+    from swarm_envs.policies import MLPPolicy
+
+    # Network output 1 − u/(2k) with u = log(F / f_min): D = d_max·exp(−u/2).
+    return MLPPolicy(
+        [np.array([[-1.0 / (2 * k)]])],
+        [np.array([1.0])],
+        "identity",
+        np.array([0.0]),
+        np.array([d_max]),
+        features="log_rel",
+        output="log",
+        output_scale=k,
+        name="law_as_mlp",
+    )
+
+
+@pytest.mark.parametrize("field", ["random:3", "random:7", "case1"])
+def test_log_rel_policy_takes_f_min_where_the_law_does(field):
+    from swarm_envs.envs.coverage import CoverageVectorEnv
+    from swarm_envs.policies import DiffusionLaw
+    from swarm_envs.wrappers import AgentVecEnv
+
+    kw = {"field": field, "n_agents": 40, "controls": ("diffusion",)}
+    kw["observations"] = ("field",)
+    pol = _law_as_power_law(d_max=0.8)
+    for env in (CoverageVectorEnv(2, d_max=0.8, **kw), AgentVecEnv(2, d_max=0.8, **kw)):
+        law, acting = DiffusionLaw.for_env(env), pol.for_env(env)
+        assert acting.f_min == pytest.approx(law.c**2 / 0.8**2, rel=1e-12)
+        obs = np.linspace(acting.f_min, 3.0 * acting.f_min + 1.0, 50)[:, None]
+        # One function of F / f_min is the law on every field (and on both faces:
+        # physical actions, and AgentVecEnv's normalised ones).
+        np.testing.assert_allclose(acting(obs), law(obs), rtol=1e-5, atol=1e-6)
+    assert pol.f_min is None  # for_env returned a copy
+
+
+def test_log_rel_policy_without_f_min_is_a_clear_error(tmp_path):
+    pol = _law_as_power_law()
+    with pytest.raises(ValueError, match="f_min"):
+        pol(np.array([[0.5]]))
+    for bad in (0.0, -1.0, np.nan):
+        with pytest.raises(ValueError, match="f_min"):
+            pol.with_f_min(bad)
+    with pytest.raises(ValueError, match="output"):
+        type(pol)(pol.weights, pol.biases, "identity", [0.0], [1.0], output="exp")
+    with pytest.raises(ValueError, match="output_scale"):
+        type(pol)(pol.weights, pol.biases, "identity", [0.0], [1.0], output_scale=0)
+    # The record keeps the transform and the output map, not a field's minimum.
+    pol.save(tmp_path / "p.npz")
+    back = load_policy(tmp_path / "p.npz")
+    assert (back.features, back.output, back.output_scale) == ("log_rel", "log", 2.0)
+    assert back.f_min is None
+    obs = np.array([[0.3], [1.0], [4.0]])
+    np.testing.assert_allclose(
+        back.with_f_min(0.3)(obs), pol.with_f_min(0.3)(obs), rtol=1e-6
+    )
+    # D = d_max·√(f_min / F): 1, √0.3, √0.075.
+    np.testing.assert_allclose(
+        pol.with_f_min(0.3)(obs)[:, 0], np.sqrt(0.3 / obs[:, 0]), rtol=1e-5
+    )
+
+
+def test_log_rel_training_features_use_each_slots_own_field():
+    pytest.importorskip("stable_baselines3")
+    from swarm_envs.wrappers.sb3 import LogActions, LogFeatures, RandomFieldVecEnv
+
+    base = RandomFieldVecEnv(
+        2,
+        1,
+        field_seeds=range(0, 50),
+        seed=2,
+        n_agents=20,
+        max_steps=2,
+        controls=("diffusion",),
+        observations=("field",),
+    )
+    env = LogFeatures(base, relative=True)
+    fmins = [random_field(seed=s).min for s in base.field_seeds_now]
+    np.testing.assert_allclose(env.slot_f_min(), np.repeat(fmins, 20))
+    raw = base.reset()
+    obs = env._tf(raw)
+    np.testing.assert_allclose(
+        obs[:, 0], np.log(raw[:, 0] / np.repeat(fmins, 20)), rtol=1e-5, atol=1e-6
+    )
+    assert obs.min() >= -1e-6  # F ≥ f_min on its own field
+    acts = LogActions(env, 2.0)
+    np.testing.assert_allclose(
+        acts.to_env(np.array([[1.0], [0.0], [-1.0], [3.0]]))[:, 0],
+        2 * np.exp(2.0 * np.array([0.0, -1.0, -2.0, 0.0])) - 1,
+        rtol=1e-6,
+    )
+    with pytest.raises(ValueError, match="scale"):
+        LogActions(env, 0.0)
+    # At the episode end the fields change; terminal observations keep the old f_min.
+    raw_terminal = []
+    step_wait = base.step_wait
+
+    def recording_step_wait():
+        out = step_wait()
+        if "terminal_observation" in out[3][0]:
+            raw_terminal[:] = [np.array(i["terminal_observation"]) for i in out[3]]
+        return out
+
+    base.step_wait = recording_step_wait
+    acts.reset()
+    for _ in range(2):
+        acts.step_async(np.zeros((40, 1), np.float32))
+        obs, _, done, infos = acts.step_wait()
+    assert done.all()
+    new = [random_field(seed=s).min for s in base.field_seeds_now]
+    assert not np.allclose(new, fmins)
+    np.testing.assert_allclose(env.slot_f_min(), np.repeat(new, 20))
+    term = np.array([i["terminal_observation"] for i in infos])[:, 0]
+    f_term = np.array(raw_terminal)[:, 0]
+    np.testing.assert_allclose(
+        term, np.log(f_term / np.repeat(fmins, 20)), rtol=1e-5, atol=1e-5
+    )
+
+
 @pytest.mark.slow
-def test_training_over_random_fields_end_to_end(tmp_path):
+@pytest.mark.parametrize(
+    "setting",
+    [
+        "diffusion_random_fields",
+        "diffusion_random_fields_rel",
+        "diffusion_random_fields_powerlaw",
+    ],
+)
+def test_training_over_random_fields_end_to_end(tmp_path, setting):
     pytest.importorskip("stable_baselines3")
     out = tmp_path / "p.npz"
     cmd = [sys.executable, str(ROOT / "baselines" / "train_ppo.py")]
-    cmd += ["--setting", "diffusion_random_fields", "--total-timesteps", "4000"]
+    cmd += ["--setting", setting, "--total-timesteps", "4000"]
     cmd += ["--n-agents", "50", "--max-steps", "20", "--eval-swarms", "1"]
     cmd += ["--eval-every", "2000", "--run-dir", str(tmp_path / "runs")]
     cmd += ["--run-name", "rf", "--export", str(out), "--no-progress"]
@@ -220,8 +349,8 @@ def test_training_over_random_fields_end_to_end(tmp_path):
     import yaml
 
     table = yaml.safe_load((ROOT / "baselines" / "hyperparams" / "ppo.yml").read_text())
-    table["diffusion_random_fields"]["eval_env"] = {"n_agents": 50, "max_steps": 20}
-    table["diffusion_random_fields"]["fields"]["n_fields"] = 2
+    table[setting]["eval_env"] = {"n_agents": 50, "max_steps": 20}
+    table[setting]["fields"]["n_fields"] = 2
     hp.write_text(yaml.safe_dump(table))
     proc = subprocess.run(
         [*cmd, "--hyperparams", str(hp)], capture_output=True, text=True, timeout=600
@@ -232,9 +361,15 @@ def test_training_over_random_fields_end_to_end(tmp_path):
     assert info["fields"]["train_seeds"][1] <= HELD_OUT_FIELD_SEED
     pol = __import__("swarm_envs").policies.MLPPolicy.load(out)
     assert pol.env_kwargs["field"] == "random" and pol.controls == ("diffusion",)
+    assert pol.features == table[setting]["features"]
+    assert pol.output == table[setting].get("output", "linear")
     probe = pol.info["probe"]
+    acting = pol.with_f_min(probe["f_min"]) if pol.features == "log_rel" else pol
     np.testing.assert_allclose(
-        pol(np.array(probe["obs"])), np.array(probe["actions"]), rtol=1e-4, atol=1e-5
+        acting(np.array(probe["obs"])),
+        np.array(probe["actions"]),
+        rtol=1e-4,
+        atol=1e-5,
     )
 
 
@@ -247,8 +382,9 @@ def test_shipped_random_field_policy_matches_its_training_time_actions():
     pol = load_policy("diffusion_random_fields")
     probe = pol.info["probe"]
     obs = np.array(probe["obs"])
+    acting = pol.with_f_min(probe["f_min"]) if pol.features == "log_rel" else pol
     np.testing.assert_allclose(
-        pol(obs), np.array(probe["actions"]), rtol=1e-4, atol=1e-5
+        acting(obs), np.array(probe["actions"]), rtol=1e-4, atol=1e-5
     )
     f = pol.info["fields"]
     assert f["train_seeds"][1] <= f["held_out_from"] == HELD_OUT_FIELD_SEED
@@ -259,5 +395,11 @@ def test_shipped_random_field_policy_matches_its_training_time_actions():
     path = Path(__import__("swarm_envs").__file__).parent / "policies" / "weights"
     assert (path / "diffusion_random_fields.npz").stat().st_size < 1_000_000
     # It acts as a decreasing function of F (the law's shape), on any field.
-    d = pol(np.array([[0.2], [0.5], [1.0], [2.0], [5.0]]))[:, 0]
+    d = acting(np.array([[0.2], [0.5], [1.0], [2.0], [5.0]]))[:, 0]
     assert np.all(np.diff(d) <= 1e-6) and d[0] > d[-1]
+    if pol.features == "log_rel":
+        # Told the field's minimum, it is a function of F / f_min alone.
+        f = np.array([[1.0], [2.0], [4.0]])
+        np.testing.assert_allclose(
+            pol.with_f_min(0.1)(0.1 * f), pol.with_f_min(0.3)(0.3 * f), rtol=1e-5
+        )

@@ -7,7 +7,10 @@
 # named controls at a normalised value, e.g. switching: -1 is H = 0) / fields
 # (train over seeded random fields: n_fields at once, train_seeds [lo, hi),
 # validation_seeds for checkpoint selection; seeds ≥ 10000 are held out) / eval_env
-# (env keywords of the evaluations that differ from training's).
+# (env keywords of the evaluations that differ from training's) / features "log_rel"
+# (log(F / f_min) with f_min the field's minimum, as the laws are given it, and ∇F/F)
+# / output ("log": the network's u ∈ [−1, 1] is the fraction exp(k(u − 1)) of the
+# bounds, k = output_scale).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -147,4 +150,94 @@ diffusion_random_fields:
   clip_range: 0.2
   policy_kwargs:
     net_arch: [32, 32]
+    log_std_init: -0.5
+
+# As diffusion_random_fields, but the network is told the field's minimum, as the
+# laws are: its field input is u = log(F / f_min), per training field. The diffusion
+# law is then the one function D = d_max·exp(−u/2) on every field (issue 15:
+# a policy of F alone cannot know min F, which sets the law's gain).
+diffusion_random_fields_rel:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    metric_grid: 16
+    n_agents: 1000
+    max_steps: 300
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 4_000_000
+  normalize_obs: true
+  features: log_rel
+  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
+  # narrow noise was what limited each update (validation distance at 2 M
+  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
+  log_std_schedule: [-0.5, -2.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
+  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
+  # agent-steps, the law's 0.053): larger steps.
+  learning_rate: 3.0e-3
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -0.5
+
+# The restricted function class: log_rel input, no hidden layer, log output
+# (D = d_max·exp(k(u_net − 1)), u_net linear in log(F / f_min)): every policy of the
+# class is a power law D ∝ F^s capped at d_max, and the diffusion law is one of them
+# (s = −½). output_scale 2 spans D/d_max down to e⁻⁴, below the law's 1/√40.
+diffusion_random_fields_powerlaw:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    metric_grid: 16
+    n_agents: 1000
+    max_steps: 300
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 4_000_000
+  normalize_obs: true
+  features: log_rel
+  output: log
+  output_scale: 2.0
+  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
+  # narrow noise was what limited each update (validation distance at 2 M
+  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
+  log_std_schedule: [-0.5, -2.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
+  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
+  # agent-steps, the law's 0.053): larger steps.
+  learning_rate: 3.0e-3
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: []
     log_std_init: -0.5

@@ -124,7 +124,8 @@ def _make_policy(
             else MLPPolicy.load(name)
         )
         kw.update(controls=pol.controls, observations=pol.observations)
-        return pol, kw
+        # for_env checks the layout and gives a log_rel policy its field's minimum.
+        return pol.for_env(CoverageVectorEnv(1, **kw)), kw
     if name == "constant diffusion":
         kw.update(controls=("diffusion",), observations=("field",))
         d_max = kw.get("d_max", 1.0)

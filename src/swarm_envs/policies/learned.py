@@ -30,7 +30,14 @@ from swarm_envs.policies.base import BatchPolicy
 from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
 from swarm_envs.tasks.base import task_of
 
-__all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
+__all__ = [
+    "MLPPolicy",
+    "available_policies",
+    "field_min_of",
+    "load_policy",
+    "log_features",
+    "log_rel_features",
+]
 
 _ACTIVATIONS: dict[str, Callable[[NDArray], NDArray]] = {
     "tanh": np.tanh,
@@ -39,7 +46,10 @@ _ACTIVATIONS: dict[str, Callable[[NDArray], NDArray]] = {
 }
 
 
-FEATURES = ("raw", "log")
+FEATURES = ("raw", "log", "log_rel")
+#: How the network's [−1, 1] output maps onto the physical bounds [low, high]:
+#: ``"linear"`` affinely (SB3's rescaling), ``"log"`` as low + (high − low)·exp(k(u − 1)).
+OUTPUTS = ("linear", "log")
 
 
 def log_features(obs: NDArray, observations: Sequence[str], dim: int) -> NDArray:
@@ -67,6 +77,34 @@ def log_features(obs: NDArray, observations: Sequence[str], dim: int) -> NDArray
         j += dim if name == "gradient" else 1
     out[..., f_col] = np.log(f)
     return out
+
+
+def log_rel_features(
+    obs: NDArray, observations: Sequence[str], dim: int, f_min: ArrayLike
+) -> NDArray:
+    """(F, ∇F, state, time) -> (log(F / f_min), ∇F / F, state, time).
+
+    ``f_min`` is the minimum of the task's field where the agents are, the number the
+    analytic laws are given (:func:`field_min_of`): with it the diffusion law
+    D = d_max·min(1, √(f_min / F)) is the one function d_max·exp(−u/2) of
+    u = log(F / f_min) on every field. ``f_min`` is a scalar or one value per row.
+    """
+    out = log_features(obs, observations, dim)
+    fcol = log_features_column(observations, dim)
+    out[..., fcol] -= np.log(np.asarray(f_min, dtype=np.float64))
+    return out
+
+
+def field_min_of(task: Any) -> float:
+    """Minimum of a coverage task's field where its agents are.
+
+    The same number the analytic laws' ``for_env`` uses: over the free space on a
+    domain with obstacles, the field's minimum over its box otherwise.
+    """
+    domain = task.domain
+    if not getattr(domain, "is_box", True):
+        return float(domain.check_field(task.field)[0])
+    return float(task.field.min)
 
 
 def log_features_column(observations: Sequence[str], dim: int) -> int:
@@ -97,8 +135,15 @@ class MLPPolicy(BatchPolicy):
         env_kwargs: The env settings it was trained for.
         info: Free-form training record (script, args, seed, steps, wall time).
         name: The policy's name.
-        features: ``"raw"`` (the observation as is) or ``"log"`` (see
-            :func:`log_features`), applied before the normalisation.
+        features: ``"raw"`` (the observation as is), ``"log"`` (see
+            :func:`log_features`) or ``"log_rel"`` (see :func:`log_rel_features`;
+            needs :attr:`f_min`, set by :meth:`for_env`), applied before the
+            normalisation.
+        output: ``"linear"`` (the [−1, 1] output mapped affinely onto the bounds) or
+            ``"log"`` (u ↦ low + (high − low)·exp(k(u − 1)), k = ``output_scale``):
+            with ``log_rel`` features a network without hidden layer is then a
+            power law D ∝ F^s.
+        output_scale: k of the ``"log"`` output (> 0).
     """
 
     def __init__(
@@ -118,10 +163,22 @@ class MLPPolicy(BatchPolicy):
         info: Mapping[str, Any] | None = None,
         name: str = "mlp",
         features: str = "raw",
+        output: str = "linear",
+        output_scale: float = 1.0,
     ) -> None:
         if features not in FEATURES:
             raise ValueError(f"unknown features {features!r}; known: {list(FEATURES)}")
+        if output not in OUTPUTS:
+            raise ValueError(f"unknown output {output!r}; known: {list(OUTPUTS)}")
+        k = float(output_scale)
+        if not np.isfinite(k) or k <= 0:
+            raise ValueError(f"output_scale must be a finite number > 0, got {k!r}")
         self.features = features
+        self.output = output
+        self.output_scale = k
+        #: Minimum of the field the policy acts on (``log_rel`` features only; set
+        #: by :meth:`for_env` or :meth:`with_f_min`).
+        self.f_min: float | None = None
         if activation not in _ACTIVATIONS:
             raise ValueError(
                 f"unknown activation {activation!r}; known: {sorted(_ACTIVATIONS)}"
@@ -190,6 +247,14 @@ class MLPPolicy(BatchPolicy):
         h = np.asarray(obs, dtype=np.float64)
         if self.features == "log":
             h = log_features(h, self.observations, self.dim)
+        elif self.features == "log_rel":
+            if self.f_min is None:
+                raise ValueError(
+                    f"policy {self.name!r} senses log(F / f_min): set f_min, the "
+                    "minimum of the field, with policy.for_env(env) or "
+                    "policy.with_f_min(f_min)"
+                )
+            h = log_rel_features(h, self.observations, self.dim, self.f_min)
         if self.obs_mean is not None and self.obs_std is not None:
             h = np.clip(
                 (h - self.obs_mean) / self.obs_std, -self.obs_clip, self.obs_clip
@@ -203,23 +268,43 @@ class MLPPolicy(BatchPolicy):
     def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
         o, lead = self._batch(obs)
-        if self.features == "log" and "field" in self.observations:
+        if self.features in ("log", "log_rel") and "field" in self.observations:
             fcol = log_features_column(self.observations, self.dim)
             if np.any(o[:, fcol] <= 0):
                 raise ValueError("field observations must be > 0 for log features")
         u = self.normalized_action(o)
-        if self.emit_normalized:
+        if self.output == "log":
+            frac = np.exp(self.output_scale * (u - 1.0))
+            lo, hi = self.action_low, self.action_high
+            phys = 2.0 * frac - 1.0 if self.emit_normalized else lo + frac * (hi - lo)
+            out = phys.astype(np.float32)
+        elif self.emit_normalized:
             out = u.astype(np.float32)
         else:
             lo, hi = self.action_low, self.action_high
             out = (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
         return self._unbatch(out, lead)
 
+    def with_f_min(self, f_min: float) -> MLPPolicy:
+        """A copy acting on a field of minimum ``f_min`` (for ``log_rel`` features).
+
+        Raises:
+            ValueError: ``f_min`` is not a finite number > 0.
+        """
+        v = float(f_min)
+        if not np.isfinite(v) or v <= 0:
+            raise ValueError(f"f_min must be a finite number > 0, got {f_min!r}")
+        out = copy.copy(self)
+        out.f_min = v
+        return out
+
     def for_env(self, env: Any) -> MLPPolicy:
         """Check that ``env`` has this policy's layout; return the policy for it.
 
         For an env that takes normalised actions (``AgentVecEnv``) the result is a
-        copy that emits them; otherwise the policy itself (physical actions).
+        copy that emits them; a ``log_rel`` policy gets a copy with :attr:`f_min`
+        the env's field minimum (where the analytic laws take it,
+        :func:`field_min_of`); otherwise the policy itself (physical actions).
         """
         task, face = task_of(env)
         base: Any = task
@@ -235,9 +320,12 @@ class MLPPolicy(BatchPolicy):
                 f"policy {self.name!r} was trained for observations/controls/dim {want}, "
                 f"the env has {got}; make the env with policy.env_kwargs"
             )
+        out = self
+        if self.features == "log_rel":
+            out = self.with_f_min(field_min_of(task))
         if normalizer_of(face) is None:
-            return self
-        out = copy.copy(self)
+            return out
+        out = copy.copy(out)
         out.emit_normalized = True
         return out
 
@@ -255,6 +343,8 @@ class MLPPolicy(BatchPolicy):
             "name": self.name,
             "n_layers": len(self.weights),
             "features": self.features,
+            "output": self.output,
+            "output_scale": self.output_scale,
         }
         # Any, not NDArray: numpy's stubs would match ``**arrays`` to ``allow_pickle``.
         arrays: dict[str, Any] = {
@@ -292,11 +382,15 @@ class MLPPolicy(BatchPolicy):
                 meta["info"],
                 meta["name"],
                 meta.get("features", "raw"),
+                meta.get("output", "linear"),
+                meta.get("output_scale", 1.0),
             )
 
     def __repr__(self) -> str:
         sizes = [self.weights[0].shape[0]] + [w.shape[1] for w in self.weights]
-        return f"MLPPolicy({self.name!r}, layers={sizes}, {self.activation})"
+        extra = "" if self.features == "raw" else f", features={self.features}"
+        extra += "" if self.output == "linear" else f", output={self.output}"
+        return f"MLPPolicy({self.name!r}, layers={sizes}, {self.activation}{extra})"
 
 
 def _weights_dir() -> Path:

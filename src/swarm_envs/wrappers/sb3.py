@@ -25,10 +25,17 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from swarm_envs.core.domain import Box
 from swarm_envs.core.fields import random_field
-from swarm_envs.policies.learned import MLPPolicy, log_features, log_features_column
+from swarm_envs.policies.learned import (
+    MLPPolicy,
+    field_min_of,
+    log_features,
+    log_features_column,
+    log_rel_features,
+)
 from swarm_envs.tasks.base import task_of
 
 __all__ = [
+    "LogActions",
     "LogFeatures",
     "RandomFieldVecEnv",
     "build_policy",
@@ -56,11 +63,19 @@ _FORWARD = (
 class LogFeatures(VecEnvWrapper):
     """Feed the network log F and ∇F/F instead of F and ∇F (``features: log``).
 
+    With ``relative=True`` (``features: log_rel``) the field input is log(F / f_min)
+    with f_min the minimum of each slot's own field (:func:`field_min_of`; a
+    :class:`RandomFieldVecEnv` gives one per slot, ``slot_f_min``), the number the
+    analytic laws are given. Terminal observations use the f_min of the field they
+    were observed on (the sub-env may be rebuilt on a new field at an episode end).
+
     The same transform is stored in the exported policy (``MLPPolicy.features``), so
     the shipped numpy policy sees exactly what the trained network saw.
     """
 
-    def __init__(self, venv: Any) -> None:
+    def __init__(self, venv: Any, relative: bool = False) -> None:
+        self.relative = bool(relative)
+        self._f_prev: np.ndarray | None = None
         lo, hi = (
             venv.observation_space.low.astype(np.float64),
             venv.observation_space.high.astype(np.float64),
@@ -81,27 +96,88 @@ class LogFeatures(VecEnvWrapper):
                 )
                 new_lo[j : j + dim], new_hi[j : j + dim] = -g, g
             j += dim if name == "gradient" else 1
+        if self.relative:  # 0 ≤ log(F / f_min) ≤ log(max F / min F)
+            new_lo[f_col], new_hi[f_col] = 0.0, new_hi[f_col] - new_lo[f_col]
         space = gym.spaces.Box(
             new_lo.astype(np.float32), new_hi.astype(np.float32), dtype=np.float32
         )
         super().__init__(venv, observation_space=space)
 
-    def _tf(self, obs: Any) -> np.ndarray:
-        return log_features(np.asarray(obs), self._obs_names, self._dim).astype(
-            np.float32
-        )
+    def slot_f_min(self) -> np.ndarray:
+        """Field minimum of every slot now, (num_envs,)."""
+        per_slot = getattr(self.venv, "slot_f_min", None)
+        if callable(per_slot):
+            return np.asarray(per_slot(), dtype=np.float64)
+        return np.full(self.num_envs, field_min_of(task_of(self.venv)[0]))
+
+    def _tf(self, obs: Any, f_min: Any = None) -> np.ndarray:
+        """The transform of (num_envs, k) observations (``f_min``: the slots' now)."""
+        o = np.asarray(obs)
+        if not self.relative:
+            return log_features(o, self._obs_names, self._dim).astype(np.float32)
+        f = self.slot_f_min() if f_min is None else f_min
+        return log_rel_features(o, self._obs_names, self._dim, f).astype(np.float32)
 
     def reset(self) -> np.ndarray:
         """Reset and transform the observations."""
         return self._tf(self.venv.reset())
 
+    def step_async(self, actions: np.ndarray) -> None:
+        """Remember the slots' fields (for terminal observations) and step."""
+        if self.relative:
+            self._f_prev = self.slot_f_min()
+        self.venv.step_async(actions)
+
     def step_wait(self) -> Any:
         """Step and transform the observations (terminal ones too)."""
         obs, rew, done, infos = self.venv.step_wait()
-        for info in infos:
+        for i, info in enumerate(infos):
             if "terminal_observation" in info:
-                info["terminal_observation"] = self._tf(info["terminal_observation"])
+                o = np.asarray(info["terminal_observation"])[None]
+                f = None if self._f_prev is None else self._f_prev[i : i + 1]
+                info["terminal_observation"] = self._tf(
+                    o, f if self.relative else None
+                )[0]
         return self._tf(obs), rew, done, infos
+
+
+class LogActions(VecEnvWrapper):
+    """The network's action u ∈ [−1, 1] as a fraction exp(k(u − 1)) of the bounds.
+
+    Training half of ``MLPPolicy(output="log")``: the env (normalised actions, as
+    ``AgentVecEnv``) receives 2·exp(k(u − 1)) − 1, i.e. the physical action
+    low + (high − low)·exp(k(u − 1)). With ``log_rel`` features a network without a
+    hidden layer is then log D = log d_max + k(w·u + b − 1), a power law of F/f_min,
+    which holds the diffusion law (w·u + b = 1 − u/(2k)).
+
+    Args:
+        venv: The env (normalised actions in [−1, 1]).
+        scale: k > 0.
+    """
+
+    def __init__(self, venv: Any, scale: float) -> None:
+        k = float(scale)
+        if not np.isfinite(k) or k <= 0:
+            raise ValueError(f"scale must be a finite number > 0, got {scale!r}")
+        self.scale = k
+        super().__init__(venv)
+
+    def to_env(self, actions: np.ndarray) -> np.ndarray:
+        """Network actions -> the env's normalised actions."""
+        u = np.clip(np.asarray(actions, dtype=np.float64), -1.0, 1.0)
+        return (2.0 * np.exp(self.scale * (u - 1.0)) - 1.0).astype(np.float32)
+
+    def reset(self) -> Any:
+        """Reset the env."""
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Step with the mapped actions."""
+        self.venv.step_async(self.to_env(actions))
+
+    def step_wait(self) -> Any:
+        """Step the env."""
+        return self.venv.step_wait()
 
 
 class RandomFieldVecEnv(VecEnv):
@@ -190,6 +266,11 @@ class RandomFieldVecEnv(VecEnv):
         if name in _FORWARD and "envs" in self.__dict__:
             return getattr(self.envs[0], name)
         raise AttributeError(name)
+
+    def slot_f_min(self) -> np.ndarray:
+        """Minimum of each slot's current field (:func:`field_min_of`), (num_envs,)."""
+        per_field = [field_min_of(e.task) for e in self.envs]
+        return np.repeat(np.asarray(per_field, dtype=np.float64), self._slots)
 
     @property
     def field_seeds_now(self) -> list[int]:
@@ -292,6 +373,8 @@ def build_policy(
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
     features: str = "raw",
+    output: str = "linear",
+    output_scale: float = 1.0,
 ) -> MLPPolicy:
     """The numpy policy equivalent to ``model`` (with ``vecnormalize``'s obs stats)."""
     weights, biases, act = mlp_from_sb3(model)
@@ -323,6 +406,8 @@ def build_policy(
         info=info,
         name=name,
         features=features,
+        output=output,
+        output_scale=output_scale,
     )
 
 
@@ -335,9 +420,21 @@ def export_policy(
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
     features: str = "raw",
+    output: str = "linear",
+    output_scale: float = 1.0,
 ) -> MLPPolicy:
     """Build the numpy policy, save it to ``path`` and return it."""
-    pol = build_policy(model, vecnormalize, swarm_env, name, env_kwargs, info, features)
+    pol = build_policy(
+        model,
+        vecnormalize,
+        swarm_env,
+        name,
+        env_kwargs,
+        info,
+        features,
+        output,
+        output_scale,
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pol.save(path)
