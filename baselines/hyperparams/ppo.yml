@@ -206,9 +206,13 @@ diffusion_random_fields_powerlaw:
     observations: [field]
     reward: difference
     init: uniform
-    metric_grid: 16
+    # The 8x8 metric's own grid and 1200-step training episodes (t = 2.4, twice the
+    # benchmark's): with 300-step episodes, mostly transient from the uniform start,
+    # the learned exponent was -0.60 (the law's -0.5); -0.57 with 1200 steps on the
+    # 16x16 grid, -0.54 with both (docs/learning.md, runs F-L).
+    metric_grid: 8
     n_agents: 1000
-    max_steps: 300
+    max_steps: 1200
   eval_env:
     n_agents: 3000
     max_steps: 600
@@ -217,27 +221,28 @@ diffusion_random_fields_powerlaw:
     train_seeds: [0, 5000]
     validation_seeds: [5000, 5001]
   n_swarms: 1
-  total_timesteps: 4_000_000
+  total_timesteps: 6_000_000
   normalize_obs: true
   features: log_rel
   output: log
   output_scale: 2.0
-  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
-  # narrow noise was what limited each update (validation distance at 2 M
-  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
-  log_std_schedule: [-0.5, -2.0]
+  # Start at D = d_max/2 everywhere, as the linear-output settings do (their network
+  # outputs ~0): 1 + ln(1/2)/k.
+  action_bias_init: {diffusion: 0.653}
+  # The noise acts on log D (k·σ): it biases the deterministic gain by a factor
+  # exp(−(kσ)²) and not the exponent. kσ from 0.8 to 0.1 (log σ −0.92 → −3); with
+  # log σ −0.5 → −2 (kσ = 1.2 at first) the gain ended 4.5× too low.
+  log_std_schedule: [-0.92, -3.0]
   n_steps: 32
   batch_size: 8000
   n_epochs: 8
-  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
-  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
-  # agent-steps, the law's 0.053): larger steps.
-  learning_rate: 3.0e-3
-  lr_schedule: linear
+  # Two parameters: a constant, larger step (3e-3 linear moved them too little).
+  learning_rate: 1.0e-2
+  lr_schedule: constant
   gamma: 0.95
   gae_lambda: 0.9
   ent_coef: 0.0
   clip_range: 0.2
   policy_kwargs:
     net_arch: []
-    log_std_init: -0.5
+    log_std_init: -0.92
