@@ -270,6 +270,27 @@ def test_log_rel_policy_without_f_min_is_a_clear_error(tmp_path):
     )
 
 
+def test_field_benchmark_gives_a_log_rel_policy_each_fields_minimum(tmp_path):
+    # The law written as a log_rel power law acts like the law on every field (its
+    # f_min comes from each benchmark env), so its rows match the law's.
+    path = tmp_path / "law_as_mlp.npz"
+    _law_as_power_law().save(path)
+    fb = run_field_benchmark(
+        [str(path)],
+        "random:2",
+        20,
+        seeds=1,
+        seed=5,
+        env_kwargs=KW,
+        out=None,
+        verbose=False,
+    )
+    for f in fb.fields:
+        mine, law = fb.results[f][str(path)], fb.results[f]["diffusion law"]
+        np.testing.assert_allclose(mine.curve, law.curve, rtol=2e-3, atol=1e-4)
+    np.testing.assert_allclose(fb.ratios(str(path))["final"], 1.0, rtol=2e-3)
+
+
 def test_log_rel_training_features_use_each_slots_own_field():
     pytest.importorskip("stable_baselines3")
     from swarm_envs.wrappers.sb3 import LogActions, LogFeatures, RandomFieldVecEnv
