@@ -7,7 +7,10 @@
 # named controls at a normalised value, e.g. switching: -1 is H = 0) / fields
 # (train over seeded random fields: n_fields at once, train_seeds [lo, hi),
 # validation_seeds for checkpoint selection; seeds ≥ 10000 are held out) / eval_env
-# (env keywords of the evaluations that differ from training's).
+# (env keywords of the evaluations that differ from training's) / features "log_rel"
+# (log(F / f_min) with f_min the field's minimum, as the laws are given it, and ∇F/F)
+# / output ("log": the network's u ∈ [−1, 1] is the fraction exp(k(u − 1)) of the
+# bounds, k = output_scale).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -148,3 +151,98 @@ diffusion_random_fields:
   policy_kwargs:
     net_arch: [32, 32]
     log_std_init: -0.5
+
+# As diffusion_random_fields, but the network is told the field's minimum, as the
+# laws are: its field input is u = log(F / f_min), per training field. The diffusion
+# law is then the one function D = d_max·exp(−u/2) on every field (issue 15:
+# a policy of F alone cannot know min F, which sets the law's gain).
+diffusion_random_fields_rel:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    metric_grid: 16
+    n_agents: 1000
+    max_steps: 300
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 4_000_000
+  normalize_obs: true
+  features: log_rel
+  # Wider exploration than diffusion_field's [-1, -3]: with the shorter budget the
+  # narrow noise was what limited each update (validation distance at 2 M
+  # agent-steps 0.204 with [-1, -3], 0.082 with [-0.5, -2]; docs/learning.md).
+  log_std_schedule: [-0.5, -2.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # 1e-3 and 4 epochs (as diffusion_field) moved the policy too little per update
+  # within this budget (approx. KL ~0.002; validation distance 0.24 after 3 M
+  # agent-steps, the law's 0.053): larger steps.
+  learning_rate: 3.0e-3
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [32, 32]
+    log_std_init: -0.5
+
+# The restricted function class: log_rel input, no hidden layer, log output
+# (D = d_max·exp(k(u_net − 1)), u_net linear in log(F / f_min)): every policy of the
+# class is a power law D ∝ F^s capped at d_max, and the diffusion law is one of them
+# (s = −½). output_scale 2 spans D/d_max down to e⁻⁴, below the law's 1/√40.
+diffusion_random_fields_powerlaw:
+  env:
+    controls: [diffusion]
+    observations: [field]
+    reward: difference
+    init: uniform
+    # The 8x8 metric's own grid and 1200-step training episodes (t = 2.4, twice the
+    # benchmark's): with 300-step episodes, mostly transient from the uniform start,
+    # the learned exponent was -0.60 (the law's -0.5); -0.57 with 1200 steps on the
+    # 16x16 grid, -0.54 with both (docs/learning.md, runs F-L).
+    metric_grid: 8
+    n_agents: 1000
+    max_steps: 1200
+  eval_env:
+    n_agents: 3000
+    max_steps: 600
+  fields:
+    n_fields: 4
+    train_seeds: [0, 5000]
+    validation_seeds: [5000, 5001]
+  n_swarms: 1
+  total_timesteps: 6_000_000
+  normalize_obs: true
+  features: log_rel
+  output: log
+  output_scale: 2.0
+  # Start at D = d_max/2 everywhere, as the linear-output settings do (their network
+  # outputs ~0): 1 + ln(1/2)/k.
+  action_bias_init: {diffusion: 0.653}
+  # The noise acts on log D (k·σ): it biases the deterministic gain by a factor
+  # exp(−(kσ)²) and not the exponent. kσ from 0.8 to 0.1 (log σ −0.92 → −3); with
+  # log σ −0.5 → −2 (kσ = 1.2 at first) the gain ended 4.5× too low.
+  log_std_schedule: [-0.92, -3.0]
+  n_steps: 32
+  batch_size: 8000
+  n_epochs: 8
+  # Two parameters: a constant, larger step (3e-3 linear moved them too little).
+  learning_rate: 1.0e-2
+  lr_schedule: constant
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: []
+    log_std_init: -0.92
