@@ -15,13 +15,21 @@ A cluster: ``ray start --head`` on the head node (``ray start --address HEAD:637
 the others), then the same command with ``--address HEAD:6379`` (or ``auto`` on a
 node of the cluster).
 
+Every ``--eval-every`` agent steps (and after the last iteration) the deterministic
+policy runs one episode on ``--eval-swarms`` evaluation swarms (batch seed
+``10000 + seed``, apart from the benchmark's batch seed 0); the checkpoint with the
+lowest late distance (mean over the episode's last 20 % of steps, less noisy than the
+last step alone) is kept and exported, as the SB3 baseline does: with the learning
+rate decaying to 0 the policy can pass the law's distance and drift away again.
+
 Writes ``OUT/<run>/``: ``curve.csv`` (the learning curve: per iteration the agent
-steps, wall time, sampling throughput and, every ``--eval-every`` agent steps, the
-deterministic policy's final distance to μ_F on evaluation swarms), ``result.json``
-(``agent_steps_per_s``, ``wall_time_s``, ``final_distance``, ``law_distance`` — the
+steps, wall time, sampling throughput and, at each evaluation, the final and late
+distance to μ_F), ``result.json`` (``agent_steps_per_s``, ``wall_time_s``,
+``final_distance`` of the exported (best) policy, ``best_at_agent_steps``,
+``last_distance`` of the policy after the last iteration, ``law_distance`` — the
 diffusion law on the same swarms and seeds — and ``floor``) and ``policy.npz``, the
-numpy policy (``MLPPolicy.load``; ``swarm-envs benchmark --policies OUT/<run>/
-policy.npz``).
+best checkpoint as a numpy policy (``MLPPolicy.load``; ``swarm-envs benchmark
+--policies OUT/<run>/policy.npz``).
 """
 
 from __future__ import annotations
@@ -76,7 +84,7 @@ class Args:
     eval_swarms: int = 4
     """evaluation swarms (one batch, fixed seed) for final_distance and law_distance"""
     eval_every: int | None = None
-    """agent-steps between learning-curve evaluations (default: budget / 12)"""
+    """agent-steps between evaluations / checkpoint choices (default: budget / 24)"""
     run_name: str | None = None
     hyperparams: str = str(HERE / "hyperparams" / "ppo.yml")
 
@@ -265,14 +273,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             info=info,
         )
 
-    def evaluate() -> float:
-        curve, _ = rollout(export(), eval_kwargs, args.eval_swarms, eval_seed)
-        return float(curve[-1].mean())
+    def evaluate() -> tuple[float, float, Any]:
+        """(final distance, late distance, exported policy) on the eval swarms."""
+        policy = export()
+        curve, _ = rollout(policy, eval_kwargs, args.eval_swarms, eval_seed)
+        late = float(curve[-max(1, len(curve) // 5) :].mean())
+        return float(curve[-1].mean()), late, policy
 
     # --- training loop: one algo.train() is one PPO iteration ---
-    every = args.eval_every or max(budget // 12, 1)
+    every = args.eval_every or max(budget // 24, 1)
     next_eval, steps, train_s = every, 0, 0.0
     rows: list[dict[str, Any]] = []
+    # Best checkpoint so far (by late distance): (late, policy, its curve row).
+    best: tuple[float, Any, dict[str, Any]] | None = None
     while steps < budget:
         apply_to_modules(
             algo, set_log_std(log_std0 + (log_std1 - log_std0) * steps / budget)
@@ -289,6 +302,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 result["env_runners"].get("episode_return_mean", np.nan)
             ),
             "final_distance": np.nan,
+            "late_distance": np.nan,
         }
         learner = result.get("learners", {}).get(MODULE_ID, {})
         lrs = [v for k, v in learner.items() if "learning_rate" in k]
@@ -296,8 +310,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         for key in ("policy_loss", "vf_explained_var", "entropy"):
             row[key] = float(learner.get(key, np.nan))
         if steps >= next_eval or steps >= budget:
-            next_eval += every
-            row["final_distance"] = evaluate()
+            while next_eval <= steps:
+                next_eval += every
+            row["final_distance"], row["late_distance"], policy = evaluate()
+            if best is None or row["late_distance"] < best[0]:
+                best = (row["late_distance"], policy, row)
         rows.append(row)
         print(
             f"{steps:>11,} agent-steps  {row['agent_steps_per_s']:>9,.0f}/s  "
@@ -311,7 +328,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     law_curve, ev = rollout(
         DiffusionLaw.for_env(probe_env), eval_kwargs, args.eval_swarms, eval_seed
     )
-    final = float(rows[-1]["final_distance"])
+    assert best is not None  # the last iteration is always evaluated
+    _, best_policy, best_row = best
+    final = float(best_row["final_distance"])
+    last = float(rows[-1]["final_distance"])
     law = float(law_curve[-1].mean())
     floor = float(ev.floor)
     result_json = {
@@ -321,6 +341,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "law_distance": law,
         "floor": floor,
         "excess_ratio": (final - floor) / (law - floor),
+        "best_at_agent_steps": int(best_row["agent_steps"]),
+        "best_late_distance": float(best_row["late_distance"]),
+        "last_distance": last,
+        "last_excess_ratio": (last - floor) / (law - floor),
+        "selection": "lowest late distance (last 20 % of the episode) of the "
+        f"deterministic policy on {args.eval_swarms} evaluation swarms (batch seed "
+        f"{eval_seed}), evaluated every {every} agent-steps and at the end",
         "agent_steps": steps,
         "train_time_s": train_s,
         "setting": args.setting,
@@ -340,13 +367,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         w.writeheader()
         w.writerows(rows)
     (run / "result.json").write_text(json.dumps(result_json, indent=2))
-    export(info={"script": "baselines/train_rllib.py", **result_json}).save(
-        run / "policy.npz"
-    )
+    best_policy.info = {"script": "baselines/train_rllib.py", **result_json}
+    best_policy.save(run / "policy.npz")
     algo.stop()
     ray.shutdown()
     print(
-        f"trained {steps:,} agent-steps in {wall:.0f} s: final distance {final:.4f}, "
+        f"trained {steps:,} agent-steps in {wall:.0f} s: best checkpoint (at "
+        f"{best_row['agent_steps']:,}) final distance {final:.4f}, last {last:.4f}, "
         f"law {law:.4f}, floor {floor:.4f} -> {run}"
     )
     return result_json

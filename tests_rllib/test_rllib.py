@@ -1,5 +1,6 @@
 """RLlib on the coverage task: env checks, the env runner, export, training end to end."""
 
+import csv
 import json
 import subprocess
 import sys
@@ -136,8 +137,10 @@ def test_exported_policy_matches_rllib_module(ray_session, tmp_path, free_log_st
     algo.stop()
 
 
-@pytest.mark.slow
-def test_train_rllib_end_to_end(tmp_path):
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    """One tiny train_rllib.py run (4 PPO iterations, each evaluated)."""
+    out_dir = tmp_path_factory.mktemp("rllib_run")
     cmd = [
         sys.executable,
         str(ROOT / "baselines" / "train_rllib.py"),
@@ -146,7 +149,9 @@ def test_train_rllib_end_to_end(tmp_path):
         "--num-env-runners",
         "1",
         "--agent-steps",
-        "3000",
+        "12800",  # 4 iterations of 32 steps x 100 slots
+        "--eval-every",
+        "3200",
         "--n-agents",
         "100",
         "--n-swarms",
@@ -156,11 +161,17 @@ def test_train_rllib_end_to_end(tmp_path):
         "--eval-swarms",
         "2",
         "--out",
-        str(tmp_path),
+        str(out_dir),
     ]
     out = subprocess.run(cmd, capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert out.returncode == 0, out.stderr[-3000:]
-    (run,) = tmp_path.iterdir()
+    (run,) = out_dir.iterdir()
+    return run
+
+
+@pytest.mark.slow
+def test_train_rllib_end_to_end(tiny_run):
+    run = tiny_run
     result = json.loads((run / "result.json").read_text())
     for key in (
         "agent_steps_per_s",
@@ -168,11 +179,38 @@ def test_train_rllib_end_to_end(tmp_path):
         "final_distance",
         "law_distance",
         "floor",
+        "last_distance",
     ):
         assert np.isfinite(result[key]), key
-    assert result["agent_steps"] >= 3000 and result["agent_steps_per_s"] > 0
+    assert result["agent_steps"] >= 12800 and result["agent_steps_per_s"] > 0
     assert 0 < result["floor"] < result["law_distance"]
     curve = (run / "curve.csv").read_text().splitlines()
-    assert curve[0].startswith("agent_steps,") and len(curve) >= 2
+    assert curve[0].startswith("agent_steps,") and len(curve) == 5
     policy = MLPPolicy.load(run / "policy.npz")
     assert policy.controls == ("diffusion",) and policy.features == "log"
+
+
+@pytest.mark.slow
+def test_exported_policy_is_the_best_checkpoint(tiny_run):
+    """policy.npz is the checkpoint result.json names, and gives its distance."""
+    from swarm_envs.benchmark import rollout
+
+    result = json.loads((tiny_run / "result.json").read_text())
+    with open(tiny_run / "curve.csv") as fh:
+        rows = [r for r in csv.DictReader(fh) if r["late_distance"] != "nan"]
+    assert len(rows) == 4  # every iteration evaluated
+    late = [float(r["late_distance"]) for r in rows]
+    best = rows[int(np.argmin(late))]
+    assert result["best_at_agent_steps"] == int(best["agent_steps"])
+    assert result["final_distance"] == pytest.approx(float(best["final_distance"]))
+    assert result["last_distance"] == pytest.approx(float(rows[-1]["final_distance"]))
+    # Re-run the exported numpy policy on the same evaluation swarms: it reproduces
+    # the selected checkpoint's final and late distance, not the last iteration's.
+    policy = MLPPolicy.load(tiny_run / "policy.npz")
+    assert policy.info["best_at_agent_steps"] == result["best_at_agent_steps"]
+    curve, _ = rollout(
+        policy, dict(policy.env_kwargs), result["eval_swarms"], result["eval_seed"]
+    )
+    assert float(curve[-1].mean()) == pytest.approx(result["final_distance"], abs=1e-9)
+    tail = float(curve[-max(1, len(curve) // 5) :].mean())
+    assert tail == pytest.approx(result["best_late_distance"], abs=1e-9)
