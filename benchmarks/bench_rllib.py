@@ -7,17 +7,26 @@ once is one agent-step), diffusion control, field observation, N agents per swar
    ``SingleAgentEnvRunner`` (vector entry point) against the ``MultiAgentEnvRunner``
    on ``ParallelPettingZooEnv(coverage_v0.parallel_env)``, one swarm each, the same
    default PPO module; plus the bare task step for the env's share of the time.
-2. **Env runners**: ``K`` remote env runners sampling one PPO iteration's fragments
-   in parallel (``env_runner_group.foreach_env_runner(sample)``), K = 1 and 2.
-3. **Training**: agent-steps per second of ``algo.train()`` (sampling + PPO update)
-   with K = 1 and 2.
+2. **Env runners** (``--only runners``, about a minute): one PPO algorithm with two
+   remote env runners (one CPU and one torch thread each, no GPU); the timed call is
+   ``sample()`` on runner 1 alone, then on both runners at once
+   (``env_runner_group.foreach_env_runner``, each runner returning only its step
+   count, so the driver waits idle and nothing is shipped back), alternated
+   ``--repeats`` times after a warm-up sample, best of each. Both counts come from the
+   same processes, interleaved, so a change of the machine's load hits both alike.
+   Each call samples ``--runner-steps`` steps of every slot (N·B slots per runner),
+   seconds of work against milliseconds of Ray overhead.
+3. **Training** (``--only training``): agent-steps per second of ``algo.train()``
+   (sampling + PPO update in the driver) with K = 1 and 2 env runners.
 
-Run (a few minutes)::
+Run::
 
-    .venv-rllib/bin/python benchmarks/bench_rllib.py            # N = 3000
-    .venv-rllib/bin/python benchmarks/bench_rllib.py --n-agents 500 --repeats 2
+    .venv-rllib/bin/python benchmarks/bench_rllib.py                 # all, N = 3000
+    .venv-rllib/bin/python benchmarks/bench_rllib.py --only runners  # 1 vs 2 runners
 
-and it writes ``results/bench_rllib.json``. Timings depend on the machine's load.
+and it writes ``results/bench_rllib.json`` (with the load average before and after).
+Timings depend on the machine's load: 2 runners can only beat 1 by 1.5x where two
+cores are free.
 """
 
 from __future__ import annotations
@@ -121,34 +130,74 @@ def build_algo(n_agents: int, n_swarms: int, runners: int, fragment: int) -> Any
     return config.build_algo()
 
 
+def _one_torch_thread(runner: Any) -> tuple[int, int]:
+    """Set one torch thread in an env runner; (threads before, after)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    return before, torch.get_num_threads()
+
+
 def bench_runners(
-    n_agents: int, n_swarms: int, fragment: int, repeats: int, iters: int
+    n_agents: int, n_swarms: int, steps: int, repeats: int
 ) -> dict[str, Any]:
-    """Parallel sampling and training throughput with 1 and 2 env runners."""
+    """Sampling throughput of 1 and 2 remote env runners, interleaved, best of k."""
+    algo = build_algo(n_agents, n_swarms, 2, steps)
+    group = algo.env_runner_group
+    threads = group.foreach_env_runner(_one_torch_thread, local_env_runner=False)
+    per_call = steps * n_agents * n_swarms  # agent-steps of one runner's sample()
+
+    def sample(ids: list[int]) -> int:
+        counts = group.foreach_env_runner(
+            lambda r: sum(len(e) for e in r.sample(num_timesteps=per_call)),
+            local_env_runner=False,
+            remote_worker_ids=ids,
+        )
+        return int(sum(counts))
+
+    sample([1, 2])  # warm-up: first reset, first forward passes
+    runs: dict[int, list[float]] = {1: [], 2: []}
+    for _ in range(repeats):
+        for k, ids in ((1, [1]), (2, [1, 2])):
+            t = time.perf_counter()
+            n = sample(ids)
+            runs[k].append(n / (time.perf_counter() - t))
+    algo.stop()
+    one, two = max(runs[1]), max(runs[2])
+    return {
+        "n_agents": n_agents,
+        "n_swarms_per_runner": n_swarms,
+        "steps_per_sample": steps,
+        "agent_steps_per_sample_call": per_call,
+        "torch_threads_per_runner": threads,
+        "sample_steps_per_s_1": one,
+        "sample_steps_per_s_2": two,
+        "sample_runs_1": runs[1],
+        "sample_runs_2": runs[2],
+        "sample_scaling": two / one,
+        "sample_scaling_median": float(np.median(runs[2]) / np.median(runs[1])),
+    }
+
+
+def bench_training(
+    n_agents: int, n_swarms: int, fragment: int, iters: int
+) -> dict[str, Any]:
+    """Training throughput (``algo.train()``) with 1 and 2 env runners."""
     out: dict[str, Any] = {"n_agents": n_agents, "n_swarms_per_runner": n_swarms}
     for k in (1, 2):
         algo = build_algo(n_agents, n_swarms, k, fragment)
-        group = algo.env_runner_group
-
-        def sample(group: Any = group) -> int:
-            eps = group.foreach_env_runner(
-                lambda r: sum(len(e) for e in r.sample()), local_env_runner=False
-            )
-            return int(sum(eps))
-
-        sample()  # warm-up (first reset)
-        rate, runs = best_rate(sample, repeats)
+        algo.env_runner_group.foreach_env_runner(
+            _one_torch_thread, local_env_runner=False
+        )
         first = algo.train()  # warm-up iteration
         t = time.perf_counter()
         for _ in range(iters):
             last = algo.train()
         key = "num_env_steps_sampled_lifetime"
         train_rate = (last[key] - first[key]) / (time.perf_counter() - t)
-        out[f"sample_steps_per_s_{k}"] = rate
-        out[f"sample_runs_{k}"] = runs
         out[f"train_steps_per_s_{k}"] = train_rate
         algo.stop()
-    out["sample_scaling"] = out["sample_steps_per_s_2"] / out["sample_steps_per_s_1"]
     out["train_scaling"] = out["train_steps_per_s_2"] / out["train_steps_per_s_1"]
     return out
 
@@ -158,19 +207,42 @@ def main() -> None:
     ap.add_argument("--n-agents", type=int, default=3000)
     ap.add_argument("--n-swarms", type=int, default=1, help="swarms per env runner")
     ap.add_argument("--steps", type=int, default=32, help="steps per sample call")
-    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--runner-steps", type=int, default=64, help="steps per runner sample call"
+    )
+    ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--iters", type=int, default=2, help="timed PPO iterations")
-    ap.add_argument("--only", choices=["paths", "runners"], help="one part only")
+    ap.add_argument(
+        "--only", choices=["paths", "runners", "training"], help="one part only"
+    )
     ap.add_argument("--out", default="results/bench_rllib.json")
     args = ap.parse_args()
-    ray.init(num_cpus=max(2, os.cpu_count() or 1), include_dashboard=False)
-    res: dict[str, Any] = {"cpus": os.cpu_count(), "ray": ray.__version__}
-    if args.only != "runners":
+    # One thread per process for torch / BLAS in the env runners (Ray's workers
+    # inherit these); the runners also call torch.set_num_threads(1).
+    threads = {k: "1" for k in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    ray.init(
+        num_cpus=max(2, os.cpu_count() or 1),
+        num_gpus=0,
+        include_dashboard=False,
+        runtime_env={"env_vars": threads},
+    )
+    res: dict[str, Any] = {
+        "cpus": os.cpu_count(),
+        "ray": ray.__version__,
+        "load_average_before": os.getloadavg(),
+    }
+    parts = [args.only] if args.only else ["paths", "runners", "training"]
+    if "paths" in parts:
         res["paths"] = bench_paths(args.n_agents, args.steps, args.repeats)
-    if args.only != "paths":
+    if "runners" in parts:
         res["runners"] = bench_runners(
-            args.n_agents, args.n_swarms, args.steps, args.repeats, args.iters
+            args.n_agents, args.n_swarms, args.runner_steps, args.repeats
         )
+    if "training" in parts:
+        res["training"] = bench_training(
+            args.n_agents, args.n_swarms, args.steps, args.iters
+        )
+    res["load_average_after"] = os.getloadavg()
     ray.shutdown()
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -191,13 +263,32 @@ def report(res: dict[str, Any], n_agents: int, repeats: int) -> None:
     if "runners" in res:
         r = res["runners"]
         print(
-            f"  sampling, 1 / 2 env runners  {r['sample_steps_per_s_1']:>9,.0f} / "
-            f"{r['sample_steps_per_s_2']:,.0f}  ({r['sample_scaling']:.2f}x)"
+            f"  env runners sampling in parallel ({r['agent_steps_per_sample_call']:,}"
+            f" agent-steps per runner and call; torch threads per runner, before and "
+            "after set_num_threads(1): "
+            f"{r['torch_threads_per_runner']})"
         )
+        print("  | env runners | agent-steps/s, best | median |")
+        print("  |---|---|---|")
+        for k in (1, 2):
+            runs = r[f"sample_runs_{k}"]
+            print(
+                f"  | {k} | {r[f'sample_steps_per_s_{k}']:,.0f} | "
+                f"{np.median(runs):,.0f} |"
+            )
         print(
-            f"  training, 1 / 2 env runners  {r['train_steps_per_s_1']:>9,.0f} / "
-            f"{r['train_steps_per_s_2']:,.0f}  ({r['train_scaling']:.2f}x)"
+            f"  | ratio 2 / 1 | {r['sample_scaling']:.2f}x | "
+            f"{r['sample_scaling_median']:.2f}x |"
         )
+    if "training" in res:
+        t = res["training"]
+        print(
+            f"  training, 1 / 2 env runners  {t['train_steps_per_s_1']:>9,.0f} / "
+            f"{t['train_steps_per_s_2']:,.0f}  ({t['train_scaling']:.2f}x)"
+        )
+    before = ", ".join(f"{x:.2f}" for x in res["load_average_before"])
+    after = ", ".join(f"{x:.2f}" for x in res["load_average_after"])
+    print(f"  load average (1, 5, 15 min): before {before}; after {after}")
 
 
 if __name__ == "__main__":
