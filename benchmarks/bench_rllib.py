@@ -15,7 +15,10 @@ once is one agent-step), diffusion control, field observation, N agents per swar
    ``--repeats`` times after a warm-up sample, best of each. Both counts come from the
    same processes, interleaved, so a change of the machine's load hits both alike.
    Each call samples ``--runner-steps`` steps of every slot (N·B slots per runner),
-   seconds of work against milliseconds of Ray overhead.
+   seconds of work against milliseconds of Ray overhead. Each runner also reports
+   its process's CPU time, so the table says how many cores the runners actually
+   got (on a shared machine, less than two) and agent-steps per runner CPU-second
+   (the same for 1 and 2 runners if they do not slow each other down).
 3. **Training** (``--only training``): agent-steps per second of ``algo.train()``
    (sampling + PPO update in the driver) with K = 1 and 2 env runners.
 
@@ -148,21 +151,33 @@ def bench_runners(
     threads = group.foreach_env_runner(_one_torch_thread, local_env_runner=False)
     per_call = steps * n_agents * n_swarms  # agent-steps of one runner's sample()
 
-    def sample(ids: list[int]) -> int:
-        counts = group.foreach_env_runner(
-            lambda r: sum(len(e) for e in r.sample(num_timesteps=per_call)),
-            local_env_runner=False,
-            remote_worker_ids=ids,
+    def run_sample(runner: Any) -> tuple[int, float]:
+        """(agent-steps, CPU seconds of the runner's process) of one sample()."""
+        cpu = time.process_time()
+        n = sum(len(e) for e in runner.sample(num_timesteps=per_call))
+        return n, time.process_time() - cpu
+
+    def sample(ids: list[int]) -> tuple[int, float]:
+        out = group.foreach_env_runner(
+            run_sample, local_env_runner=False, remote_worker_ids=ids
         )
-        return int(sum(counts))
+        return sum(n for n, _ in out), sum(c for _, c in out)
 
     sample([1, 2])  # warm-up: first reset, first forward passes
     runs: dict[int, list[float]] = {1: [], 2: []}
+    cores: dict[int, list[float]] = {1: [], 2: []}  # runners' CPU s per wall s
+    per_cpu: dict[int, list[float]] = {1: [], 2: []}  # agent-steps per CPU s
+    driver_cpu = timed = 0.0
     for _ in range(repeats):
         for k, ids in ((1, [1]), (2, [1, 2])):
-            t = time.perf_counter()
-            n = sample(ids)
-            runs[k].append(n / (time.perf_counter() - t))
+            t, c = time.perf_counter(), time.process_time()
+            n, cpu = sample(ids)
+            wall = time.perf_counter() - t
+            driver_cpu += time.process_time() - c
+            timed += wall
+            runs[k].append(n / wall)
+            cores[k].append(cpu / wall)
+            per_cpu[k].append(n / cpu)
     algo.stop()
     one, two = max(runs[1]), max(runs[2])
     return {
@@ -177,6 +192,11 @@ def bench_runners(
         "sample_runs_2": runs[2],
         "sample_scaling": two / one,
         "sample_scaling_median": float(np.median(runs[2]) / np.median(runs[1])),
+        "runner_cores_used_1": cores[1],
+        "runner_cores_used_2": cores[2],
+        "steps_per_runner_cpu_s_1": per_cpu[1],
+        "steps_per_runner_cpu_s_2": per_cpu[2],
+        "driver_cpu_share": driver_cpu / timed,
     }
 
 
@@ -280,6 +300,13 @@ def report(res: dict[str, Any], n_agents: int, repeats: int) -> None:
             f"  | ratio 2 / 1 | {r['sample_scaling']:.2f}x | "
             f"{r['sample_scaling_median']:.2f}x |"
         )
+        for k in (1, 2):
+            print(
+                f"  {k} runner(s): CPU cores busy in the runners (median) "
+                f"{np.median(r[f'runner_cores_used_{k}']):.2f}, agent-steps per "
+                f"runner CPU-second {np.median(r[f'steps_per_runner_cpu_s_{k}']):,.0f}"
+            )
+        print(f"  driver CPU while runners sample: {r['driver_cpu_share']:.1%} of wall")
     if "training" in res:
         t = res["training"]
         print(
