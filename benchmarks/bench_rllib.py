@@ -142,6 +142,35 @@ def _one_torch_thread(runner: Any) -> tuple[int, int]:
     return before, torch.get_num_threads()
 
 
+def tree_cpu_s(root: int) -> float | None:
+    """CPU seconds (user + system) of ``root`` and all its descendants (Linux /proc).
+
+    With a local Ray instance the GCS, the raylet and the worker processes are
+    descendants of the driver. None where /proc cannot be read.
+    """
+    try:
+        stats = {}
+        for d in Path("/proc").iterdir():
+            if d.name.isdigit():
+                try:
+                    fields = (d / "stat").read_text().rsplit(")", 1)[1].split()
+                except OSError:  # the process ended meanwhile
+                    continue
+                # fields[1] is the ppid, fields[11:13] utime and stime in ticks
+                stats[int(d.name)] = (int(fields[1]), int(fields[11]) + int(fields[12]))
+    except OSError:
+        return None
+    children: dict[int, list[int]] = {}
+    for pid, (ppid, _) in stats.items():
+        children.setdefault(ppid, []).append(pid)
+    total, todo = 0, [root]
+    while todo:
+        pid = todo.pop()
+        total += stats.get(pid, (0, 0))[1]
+        todo.extend(children.get(pid, []))
+    return total / os.sysconf("SC_CLK_TCK")
+
+
 def bench_runners(
     n_agents: int, n_swarms: int, steps: int, repeats: int
 ) -> dict[str, Any]:
@@ -167,7 +196,8 @@ def bench_runners(
     runs: dict[int, list[float]] = {1: [], 2: []}
     cores: dict[int, list[float]] = {1: [], 2: []}  # runners' CPU s per wall s
     per_cpu: dict[int, list[float]] = {1: [], 2: []}  # agent-steps per CPU s
-    driver_cpu = timed = 0.0
+    driver_cpu = timed = runners_cpu = 0.0
+    tree0 = tree_cpu_s(os.getpid())
     for _ in range(repeats):
         for k, ids in ((1, [1]), (2, [1, 2])):
             t, c = time.perf_counter(), time.process_time()
@@ -175,9 +205,14 @@ def bench_runners(
             wall = time.perf_counter() - t
             driver_cpu += time.process_time() - c
             timed += wall
+            runners_cpu += cpu
             runs[k].append(n / wall)
             cores[k].append(cpu / wall)
             per_cpu[k].append(n / cpu)
+    tree1 = tree_cpu_s(os.getpid())
+    # CPU of everything else this benchmark started (driver, GCS, raylet, idle
+    # workers) while the runners sampled, per second of wall time.
+    others = None if tree0 is None or tree1 is None else tree1 - tree0 - runners_cpu
     algo.stop()
     one, two = max(runs[1]), max(runs[2])
     return {
@@ -197,6 +232,7 @@ def bench_runners(
         "steps_per_runner_cpu_s_1": per_cpu[1],
         "steps_per_runner_cpu_s_2": per_cpu[2],
         "driver_cpu_share": driver_cpu / timed,
+        "ray_and_driver_cpu_share": None if others is None else others / timed,
     }
 
 
@@ -307,6 +343,11 @@ def report(res: dict[str, Any], n_agents: int, repeats: int) -> None:
                 f"runner CPU-second {np.median(r[f'steps_per_runner_cpu_s_{k}']):,.0f}"
             )
         print(f"  driver CPU while runners sample: {r['driver_cpu_share']:.1%} of wall")
+        if r["ray_and_driver_cpu_share"] is not None:
+            print(
+                "  driver + Ray's daemons CPU while runners sample: "
+                f"{r['ray_and_driver_cpu_share']:.1%} of wall"
+            )
     if "training" in res:
         t = res["training"]
         print(
