@@ -18,8 +18,11 @@ Writes, under the git-ignored ``runs/<run_name>/``: ``train.csv`` (one row per
 iteration), ``eval.csv`` (the learning curve: the deterministic actor, exported to
 numpy, for one episode on fresh swarms of the default coverage task with the policy's
 layout, against the analytic diffusion law on the same swarms), ``result.json``
-(agent_steps_per_s, wall_time_s, final_distance, law_distance, floor) and BenchMARL's
-own CSV logs. ``--export`` writes the actor of the best evaluation as a numpy-only
+(agent_steps_per_s, wall_time_s, final_distance, law_distance, floor),
+``last_policy.npz`` (the actor at the end) and BenchMARL's own CSV logs. The eval
+rows also give the distance of the actor with the training's exploration noise
+(``noisy_final_distance``), from the training's uniform start
+(``uniform_start_final_distance``) and, for a D-from-F policy, D(F) at a few F. ``--export`` writes the actor of the best evaluation as a numpy-only
 ``.npz`` that ``MLPPolicy.load`` (and so the benchmark) reads like the SB3 policies.
 """
 
@@ -42,9 +45,15 @@ from benchmarl.models import MlpConfig
 from torchrl.modules import MultiAgentMLP
 
 from swarm_envs.benchmark import rollout
-from swarm_envs.benchmarl import OPTIONS, SwarmTask, log_field_scaling
+from swarm_envs.benchmarl import (
+    OPTIONS,
+    MeanFieldCriticConfig,
+    SwarmTask,
+    log_field_scaling,
+)
 from swarm_envs.envs.coverage import CoverageVectorEnv
 from swarm_envs.policies import DiffusionLaw, MLPPolicy
+from swarm_envs.policies.learned import log_features
 
 
 @dataclass
@@ -75,6 +84,12 @@ class Args:
     std_end: float = 0.05
     """... to this at the end; a negative value lets the actor learn its own std"""
     hidden: str = "32,32"
+    critic: str = "meanfield"
+    """MAPPO's critic: 'meanfield' (V(o_i, state) per agent) or 'state' (V(state))"""
+    orthogonal_init: bool = True
+    """SB3's init: orthogonal weights, gain sqrt(2), policy head 0.01, value head 1"""
+    max_grad_norm: float = 0.5
+    """gradient-norm clip (SB3's default; BenchMARL's is 5)"""
     evals: int = 12
     """evaluations over the run (plus one at the start)"""
     eval_swarms: int = 4
@@ -169,6 +184,37 @@ def export_actor(
     )
 
 
+def orthogonal_init(experiment: Experiment) -> None:
+    """SB3's initialisation of the actor and an MLP critic (BenchMARL: PyTorch's).
+
+    Orthogonal weights with gain √2 on hidden layers, 0.01 on the policy head (the
+    first policy's mean is ≈ 0 everywhere, D = d_max / 2, with no accidental slope in
+    F to unlearn) and 1 on a value head; zero biases. The ``MeanFieldCritic`` does
+    this itself.
+    """
+    nets = [m for m in experiment.policy.modules() if isinstance(m, MultiAgentMLP)]
+    for loss in experiment.losses.values():
+        critic = getattr(loss, "critic_network", None)
+        if critic is not None:
+            nets += [(m, 1.0) for m in critic.modules() if isinstance(m, MultiAgentMLP)]
+    for item in nets:
+        net, head = item if isinstance(item, tuple) else (item, 0.01)
+        params = net.params
+        keys = sorted(params.keys(), key=int)
+        with torch.no_grad():
+            for k in keys:
+                w, b = params[k, "weight"], params[k, "bias"]
+                gain = head if k == keys[-1] else float(np.sqrt(2.0))
+                # Shared parameters are [out, in]; per-agent ones [n_agents, out, in].
+                flat = w.reshape(-1, *w.shape[-2:])
+                for i in range(flat.shape[0]):
+                    q = torch.empty_like(flat[i])
+                    torch.nn.init.orthogonal_(q, gain)
+                    flat[i].copy_(q)
+                w.copy_(flat.reshape(w.shape))
+                b.zero_()
+
+
 class PinnedStd:
     """A state-independent exploration std, annealed by the script.
 
@@ -219,6 +265,57 @@ def evaluate(policy: Any, env_kwargs: dict[str, Any], swarms: int, seed: int) ->
     }
 
 
+class NoisyActor:
+    """The exported actor with the training's exploration noise, for diagnosis.
+
+    The Gaussian of the torch actor around the network's mean (not clipped: the
+    env clips the sample), in normalised action units, then mapped onto the
+    physical bounds like :class:`MLPPolicy`. Comparing its distance with the
+    deterministic one's shows how much the mean relies on the noise (a mean below
+    −1 gives D = 0 deterministically but D > 0 for a part of the samples).
+    """
+
+    def __init__(self, policy: MLPPolicy, std: float, seed: int) -> None:
+        self.policy, self.std = policy, float(std)
+        self.rng = np.random.default_rng(seed)
+
+    def raw_mean(self, obs: np.ndarray) -> np.ndarray:
+        """The network's output before the clip of ``normalized_action``."""
+        p = self.policy
+        h = np.asarray(obs, dtype=np.float64)
+        if p.features == "log":
+            h = log_features(h, p.observations, p.dim)
+        if p.obs_mean is not None and p.obs_std is not None:
+            h = np.clip((h - p.obs_mean) / p.obs_std, -p.obs_clip, p.obs_clip)
+        act = np.tanh if p.activation == "tanh" else (lambda x: np.maximum(x, 0.0))
+        for w, b in zip(p.weights[:-1], p.biases[:-1], strict=True):
+            h = act(h @ w + b)
+        return h @ p.weights[-1] + p.biases[-1]
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        u = self.raw_mean(obs)
+        u = np.clip(u + self.std * self.rng.standard_normal(u.shape), -1.0, 1.0)
+        lo, hi = self.policy.action_low, self.policy.action_high
+        return (lo + 0.5 * (u + 1.0) * (hi - lo)).astype(np.float32)
+
+
+#: Field values at which the eval rows report the learned D(F) (law: c / sqrt(F)).
+PROBE_F = (0.01, 0.05, 0.12, 0.22, 0.33)
+
+
+def probe_diffusion(policy: MLPPolicy) -> dict[str, float]:
+    """D(F) at :data:`PROBE_F` and the lowest raw mean, for a D-from-F policy."""
+    if tuple(policy.observations) != ("field",) or tuple(policy.controls) != (
+        "diffusion",
+    ):
+        return {}
+    f = np.asarray(PROBE_F)[:, None]
+    out = {f"D@{v}": float(d) for v, d in zip(PROBE_F, policy(f)[:, 0], strict=True)}
+    grid = np.geomspace(PROBE_F[0], PROBE_F[-1], 64)[:, None]
+    out["raw_mean_min"] = float(NoisyActor(policy, 0.0, 0).raw_mean(grid).min())
+    return out
+
+
 class Recorder(Callback):
     """Per-iteration CSV rows, periodic evaluations and the best actor."""
 
@@ -252,7 +349,10 @@ class Recorder(Callback):
         # Advantages normalised per minibatch, as SB3's PPO does (BenchMARL: off).
         for loss in self.experiment.losses.values():
             loss.normalize_advantage = True
+        if self.args.orthogonal_init:
+            orthogonal_init(self.experiment)
         self.pinned = None
+        self.std = self.args.std_start  # the std of the last collection
         if self.args.std_end > 0:
             m = int(self.experiment.test_env.base_env.task.act_low.size)
             self.pinned = PinnedStd(self.experiment, m, self.args.std_start)
@@ -272,6 +372,19 @@ class Recorder(Callback):
             **evaluate(
                 pol, self.eval_kwargs, self.args.eval_swarms, self.args.eval_seed
             ),
+            "noisy_final_distance": evaluate(
+                NoisyActor(pol, self.std, self.args.eval_seed),
+                self.eval_kwargs,
+                self.args.eval_swarms,
+                self.args.eval_seed,
+            )["final_distance"],
+            "uniform_start_final_distance": evaluate(
+                pol,
+                {**self.eval_kwargs, "init": "uniform"},
+                self.args.eval_swarms,
+                self.args.eval_seed,
+            )["final_distance"],
+            **probe_diffusion(pol),
             "law_final_distance": self.law_eval["final_distance"],
         }
         self.eval_rows.append(row)
@@ -297,6 +410,7 @@ class Recorder(Callback):
             self.pinned.set(a.std_start + (a.std_end - a.std_start) * frac)
         reward = float(batch.get(("next", "agents", "reward")).mean())
         scale = float(batch.get(("agents", "scale")).mean())
+        self.std = scale
         self._append(
             [self.iteration, steps, time.perf_counter() - self.t0, reward, scale, lr]
         )
@@ -335,6 +449,8 @@ def make_experiment(args: Args, run: Path) -> tuple[Experiment, Recorder]:
     cfg.on_policy_n_minibatch_iters = args.epochs
     cfg.lr = args.lr
     cfg.gamma = args.gamma
+    cfg.clip_grad_norm = True
+    cfg.clip_grad_val = args.max_grad_norm
     cfg.loggers = ["csv"]
     cfg.evaluation = False
     cfg.render = False
@@ -354,8 +470,21 @@ def make_experiment(args: Args, run: Path) -> tuple[Experiment, Recorder]:
     algo.scale_mapping = f"biased_softplus_{args.std_start}"
     model = MlpConfig.get_from_yaml()
     model.num_cells = [int(h) for h in args.hidden.split(",")]
-    critic = MlpConfig.get_from_yaml()
+    critic: Any = MlpConfig.get_from_yaml()
     critic.num_cells = list(model.num_cells)
+    if args.algorithm == "mappo" and args.critic == "meanfield":
+        # One value per agent from its own observation and the swarm's state: the
+        # difference reward differs by location, a value of the state alone cannot.
+        algo.share_param_critic = False
+        probe = task.get_env_fun(1, True, args.seed, "cpu")()
+        critic = MeanFieldCriticConfig(
+            num_cells=list(model.num_cells),
+            activation_class=critic.activation_class,
+            observation_features=int(probe.task.obs_low.size),
+            orthogonal_init=args.orthogonal_init,
+        )
+    elif args.critic not in ("meanfield", "state"):
+        raise SystemExit(f"unknown critic {args.critic!r}; use meanfield or state")
 
     recorder = Recorder(args, run, task_config, eval_kwargs)
     experiment = Experiment(
@@ -413,6 +542,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         },
     }
     (run / "result.json").write_text(json.dumps(result, indent=2, default=list))
+    last = export_actor(experiment, recorder.task_config, {"result": result})
+    last.save(run / "last_policy.npz")  # the actor at the end, for diagnosis
     if args.export:
         recorder.best[1].info["result"] = result
         out = Path(args.export)

@@ -274,10 +274,24 @@ def test_config_and_bad_arguments():
         make_env(2, n_agents=10, n_agentz=3)
 
 
-@pytest.mark.parametrize("reward", ["distance", "difference"])
-def test_graph_coverage_task(reward):
+GRAPH_OPTIONS = {
+    "distance": {"reward": "distance"},
+    "improvement": {"reward": "improvement"},
+    "difference": {"reward": "difference"},
+    "node_mode_time": {
+        "action_mode": "node",
+        "observations": ("field", "time"),
+        "reward": "difference",
+    },
+    "normalized": {"reward": "difference", "normalize_actions": True},
+}
+
+
+@pytest.mark.parametrize("name", list(GRAPH_OPTIONS))
+def test_graph_coverage_task(name):
     pytest.importorskip("networkx")
-    env = make_env(3, task="graph_coverage", seed=0, n_agents=60, reward=reward)
+    opts = GRAPH_OPTIONS[name]
+    env = make_env(3, task="graph_coverage", seed=0, n_agents=60, **opts)
     check_env_specs(env)
     td = env.rollout(4)
     task = env.task
@@ -288,9 +302,36 @@ def test_graph_coverage_task(reward):
         task.obs_size,
     )
     assert td["next", "state"].shape == (3, 4, task.fractions.shape[1] + 1)
+    rows = task.graph.n_nodes if opts.get("action_mode") == "node" else 60
+    assert task.n_rows == rows and env.n_agents == rows
+    if opts.get("normalize_actions"):
+        assert torch.all(env.full_action_spec["agents", "action"].space.high == 1)
     np.testing.assert_allclose(
         td["next", "state"][:, -1, :-1].sum(-1).numpy(), 1.0, rtol=1e-6
     )
+
+
+@pytest.mark.parametrize("bad", ["nan", "shape"])
+def test_graph_bad_actions_raise_the_same_value_error_as_gymnasium(bad):
+    pytest.importorskip("networkx")
+    b, n = 2, 20
+    env = make_env(num_envs=b, task="graph_coverage", seed=0, n_agents=n)
+    td = env.reset()
+    a = np.full((b, n, 1), 0.5, dtype=np.float32)
+    if bad == "shape":
+        a = np.zeros((b, n, 2), dtype=np.float32)
+    else:
+        a[0, 3, 0] = np.nan
+    genv = gym.make_vec("swarm_envs/GraphCoverage-v0", num_envs=b, n_agents=n)
+    genv.reset(seed=0)
+    with pytest.raises(ValueError) as want:
+        genv.step(a)
+    before = env.task.positions
+    td.set(("agents", "action"), torch.from_numpy(a))
+    with pytest.raises(ValueError) as got:
+        env.step(td)
+    assert str(got.value) == str(want.value)
+    np.testing.assert_array_equal(env.task.positions, before)  # no state change
 
 
 def test_graph_trajectories_equal_gymnasium_vector_env():

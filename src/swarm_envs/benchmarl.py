@@ -1,10 +1,12 @@
 """BenchMARL tasks over the native TorchRL env (:mod:`swarm_envs.torchrl`).
 
-``SwarmTask.COVERAGE`` (and ``SwarmTask.GRAPH_COVERAGE`` once the package has the
-batched graph task) plugs the swarm envs into BenchMARL's ``Experiment``: every agent
-of a swarm is a member of one group ``"agents"``, the swarm's histogram on the
-metric cells plus t/T is the global ``"state"`` a centralised critic (MAPPO) reads,
-and BenchMARL's ``num_envs`` swarms are stepped as one batch. The defaults are in the
+``SwarmTask.COVERAGE`` and ``SwarmTask.GRAPH_COVERAGE`` plug the swarm envs into
+BenchMARL's ``Experiment``: every agent of a swarm (every node, in the graph task's
+``action_mode="node"``) is a member of one group ``"agents"``, the swarm's histogram
+on the metric cells (or the graph's nodes) plus t/T is the global ``"state"`` a
+centralised critic (MAPPO) reads, and BenchMARL's ``num_envs`` swarms are stepped as
+one batch. :class:`MeanFieldCriticConfig` is a MAPPO critic with one value per
+agent, of its own observation and that state. The defaults are in the
 package's YAML (``swarm_envs/conf/benchmarl/<task>.yaml``): the keywords of
 :func:`swarm_envs.torchrl.make_env` on top of the task's own defaults, plus
 ``log_features`` (the policy sees the scaled log of the field, see
@@ -26,8 +28,10 @@ Example:
 from __future__ import annotations
 
 import copy
+import itertools
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import MISSING, dataclass
 from importlib import resources
 from typing import Any
 
@@ -35,6 +39,8 @@ try:
     import torch
     import yaml
     from benchmarl.environments.common import Task, TaskClass
+    from benchmarl.models.common import Model, ModelConfig
+    from tensordict import TensorDictBase
     from torchrl.data import Composite
     from torchrl.envs import EnvBase, Transform
 except ImportError as e:  # pragma: no cover - exercised only without the extra
@@ -45,7 +51,14 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
 
 from swarm_envs.torchrl import SwarmTorchEnv, make_env
 
-__all__ = ["LogField", "SwarmTask", "SwarmTaskClass", "log_field_scaling"]
+__all__ = [
+    "LogField",
+    "MeanFieldCritic",
+    "MeanFieldCriticConfig",
+    "SwarmTask",
+    "SwarmTaskClass",
+    "log_field_scaling",
+]
 
 #: Keys of a task config that are options of this integration, not task keywords.
 OPTIONS = ("normalize_actions", "log_features")
@@ -257,6 +270,122 @@ class SwarmTask(Task):
                 text = fh.read()
         config = yaml.safe_load(text) or {}
         return self.get_task(config=config)
+
+
+class MeanFieldCritic(Model):
+    """A per-agent value V(o_i, s) of the agent's observation and the swarm's state.
+
+    MAPPO's stock critic is one value of the global state shared by every agent of
+    the group. Under the per-agent difference reward the return differs from agent
+    to agent by where it stands, so that value leaves the location term in every
+    advantage as noise. This critic reads both the group's observations
+    ``(group, observation_key)`` ``[..., N, k]`` and the global state ``[..., S]``
+    and outputs one value per agent ``[..., N, 1]``: an MLP of the concatenation
+    ``[o_i, s]`` with one set of parameters for all agents (the agents of a swarm
+    are exchangeable, so it is a mean-field critic whatever ``share_params``
+    says). The first layer is split, ``W_o o_i + W_s s``, so the state's part is
+    computed once per swarm and step and broadcast over the N agents instead of
+    copying the state N times.
+
+    Built by :class:`MeanFieldCriticConfig` as MAPPO's critic (BenchMARL passes the
+    state spec as ``input_spec``); MAPPO must have ``share_param_critic=False`` so
+    that it asks for a value per agent.
+
+    Raises:
+        ValueError: If the model is not asked for one output per agent, or its
+            input has an agent dimension (it must be MAPPO's state-based critic).
+    """
+
+    def __init__(
+        self,
+        num_cells: Sequence[int],
+        activation_class: type[torch.nn.Module],
+        observation_key: str,
+        observation_features: int,
+        orthogonal_init: bool,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(**kwargs)
+        if not self.output_has_agent_dim:
+            raise ValueError(
+                "MeanFieldCritic outputs one value per agent: use it with "
+                "MappoConfig(share_param_critic=False)"
+            )
+        if self.input_has_agent_dim:
+            raise ValueError(
+                "MeanFieldCritic reads the global state: use it as MAPPO's critic "
+                "on a task with a state spec"
+            )
+        if int(observation_features) < 1:
+            raise ValueError(
+                f"observation_features must be >= 1, got {observation_features}"
+            )
+        # The state keys are the input spec's; the group's observation is added.
+        self.state_keys: list[Any] = list(self.input_spec.keys(True, True))
+        self.obs_key = (self.agent_group, observation_key)
+        self.in_keys = [*self.state_keys, self.obs_key]
+        state_features = sum(
+            int(math.prod(spec.shape[-1:]))
+            for spec in self.input_spec.values(True, True)
+        )
+        cells = [int(c) for c in num_cells]
+        if not cells:
+            raise ValueError("num_cells must name at least one hidden layer")
+        self.obs_layer = torch.nn.Linear(int(observation_features), cells[0])
+        self.state_layer = torch.nn.Linear(state_features, cells[0], bias=False)
+        layers: list[torch.nn.Module] = [activation_class()]
+        for a, b in itertools.pairwise(cells):
+            layers += [torch.nn.Linear(a, b), activation_class()]
+        layers.append(torch.nn.Linear(cells[-1], self.output_leaf_spec.shape[-1]))
+        self.trunk = torch.nn.Sequential(*layers).to(self.device)
+        self.obs_layer.to(self.device)
+        self.state_layer.to(self.device)
+        if orthogonal_init:
+            linears = [self.obs_layer, self.state_layer]
+            linears += [m for m in self.trunk if isinstance(m, torch.nn.Linear)]
+            for lin in linears:
+                # SB3's init: sqrt(2) on hidden layers, 1 on the value head.
+                gain = 1.0 if lin is linears[-1] else math.sqrt(2.0)
+                torch.nn.init.orthogonal_(lin.weight, gain)
+                if lin.bias is not None:
+                    torch.nn.init.zeros_(lin.bias)
+
+    def _forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        state = torch.cat([tensordict.get(k) for k in self.state_keys], dim=-1)
+        obs = tensordict.get(self.obs_key)
+        hidden = self.obs_layer(obs) + self.state_layer(state).unsqueeze(-2)
+        tensordict.set(self.out_key, self.trunk(hidden))
+        return tensordict
+
+
+@dataclass
+class MeanFieldCriticConfig(ModelConfig):
+    """Config of :class:`MeanFieldCritic` (MAPPO's critic, one value per agent).
+
+    Example:
+        >>> critic = MeanFieldCriticConfig(num_cells=[32, 32],
+        ...     activation_class=torch.nn.Tanh, observation_features=1)
+        >>> algo = MappoConfig.get_from_yaml()          # doctest: +SKIP
+        >>> algo.share_param_critic = False              # doctest: +SKIP
+
+    Args:
+        num_cells: Hidden layer widths.
+        activation_class: Activation after every hidden layer.
+        observation_features: k, the width of the agents' observation.
+        observation_key: The observation's key in the agent group.
+        orthogonal_init: Orthogonal weights (gain √2, value head 1), zero biases.
+    """
+
+    num_cells: Sequence[int] = MISSING  # type: ignore[assignment]
+    activation_class: type[torch.nn.Module] = MISSING  # type: ignore[assignment]
+    observation_features: int = MISSING  # type: ignore[assignment]
+    observation_key: str = "observation"
+    orthogonal_init: bool = True
+
+    @staticmethod
+    def associated_class() -> type[MeanFieldCritic]:
+        """The model class."""
+        return MeanFieldCritic
 
 
 def _base(env: EnvBase) -> SwarmTorchEnv:
