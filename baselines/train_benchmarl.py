@@ -98,6 +98,13 @@ class Args:
     run_name: str | None = None
     export: str | None = None
     """write the numpy actor of the best evaluation here (.npz)"""
+    save_checkpoints: bool = False
+    """save every evaluated actor under runs/<run_name>/checkpoints/"""
+    evaluate: str | None = None
+    """instead of training: evaluate this .npz, deterministic and with the noise of
+    --eval-std, on --eval-swarms swarms of batch seed --eval-seed (the benchmark's:
+    8 and 0), default coverage task, against the diffusion law"""
+    eval_std: float = 0.0
     threads: int = 1
     progress: bool = False
 
@@ -391,6 +398,10 @@ class Recorder(Callback):
         if self.best is None or row["late_distance"] < self.best[0]:
             pol.info["selected_eval"] = row
             self.best = (row["late_distance"], pol)
+        if self.args.save_checkpoints:  # every evaluated actor, with its noise
+            pol.info["eval"], pol.info["exploration_std"] = dict(row), self.std
+            (self.run / "checkpoints").mkdir(exist_ok=True)
+            pol.save(self.run / "checkpoints" / f"{agent_steps:09d}.npz")
         if self.args.progress:
             print({k: round(v, 4) for k, v in row.items()}, flush=True)
 
@@ -499,9 +510,42 @@ def make_experiment(args: Args, run: Path) -> tuple[Experiment, Recorder]:
     return experiment, recorder
 
 
+def evaluate_policy(args: Args) -> dict[str, Any]:
+    """``--evaluate``: a saved actor, deterministic and noisy, against the law."""
+    pol = MLPPolicy.load(args.evaluate)
+    kwargs = {
+        k: pol.env_kwargs[k]
+        for k in ("n_agents", "controls", "observations", "max_steps", "field")
+        if k in pol.env_kwargs
+    }
+    law = DiffusionLaw.for_env(CoverageVectorEnv(1, **kwargs))
+    out: dict[str, Any] = {"policy": args.evaluate, "swarms": args.eval_swarms}
+    out["seed"] = args.eval_seed
+    for name, p in (
+        ("law", law),
+        ("deterministic", pol),
+        (f"noisy_std_{args.eval_std}", NoisyActor(pol, args.eval_std, args.seed)),
+    ):
+        dists, env = rollout(p, kwargs, args.eval_swarms, args.eval_seed)
+        out[name] = {
+            "final_distance": float(dists[-1].mean()),
+            "std_over_swarms": float(dists[-1].std()),
+        }
+        out["floor"] = float(env.floor)
+    law_excess = out["law"]["final_distance"] - out["floor"]
+    for name in list(out):
+        if isinstance(out[name], dict):
+            excess = out[name]["final_distance"] - out["floor"]
+            out[name]["excess_over_law_excess"] = excess / law_excess
+    print(json.dumps(out, indent=2))
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Train, evaluate, export; return the summary written to ``result.json``."""
     args = parse_args(argv)
+    if args.evaluate:
+        return evaluate_policy(args)
     run = Path(args.run_dir) / (
         args.run_name or f"benchmarl_{args.algorithm}_s{args.seed}"
     )

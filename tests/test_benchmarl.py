@@ -128,6 +128,7 @@ def test_training_script_end_to_end(tmp_path, algorithm):
         "--run-dir", str(tmp_path / "runs"),
         "--run-name", "smoke",
         "--export", str(out),
+        "--save-checkpoints",
     ]  # fmt: skip
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
@@ -149,6 +150,20 @@ def test_training_script_end_to_end(tmp_path, algorithm):
     obs = np.linspace(0.02, 0.3, 7)[:, None]
     d = pol(obs)
     assert d.shape == (7, 1) and (d >= 0).all() and (d <= 1).all()
+    # Every evaluated actor is saved; --evaluate runs one, plain and noisy.
+    ckpts = sorted((run / "checkpoints").glob("*.npz"))
+    assert [int(c.stem) for c in ckpts] == [0, 2400, 4800]
+    assert (run / "last_policy.npz").exists()
+    import train_benchmarl as tb
+
+    ev = tb.evaluate_policy(
+        tb.parse_args(["--evaluate", str(ckpts[-1]), "--eval-std", "0.3",
+                       "--eval-swarms", "2", "--eval-seed", "0"])
+    )  # fmt: skip
+    assert ev["law"]["excess_over_law_excess"] == pytest.approx(1.0)
+    plain, noisy = ev["deterministic"], ev["noisy_std_0.3"]
+    assert plain["final_distance"] > 0 and noisy["final_distance"] > 0
+    assert plain["final_distance"] != noisy["final_distance"]
 
 
 def _graph_task(**overrides):
