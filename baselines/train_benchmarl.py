@@ -6,7 +6,14 @@ as the global state of MAPPO's centralised critic). Its defaults (package YAML) 
 setting in which PPO rediscovers the diffusion law: diffusion control only, the field
 value as observation (as scaled log F), the per-agent difference reward, actions
 normalised to [−1, 1], a uniform start and 16×16 reward cells. One MLP actor is shared
-by all agents.
+by all agents. MAPPO's critic is, by default, ``MeanFieldCritic`` (one value per agent
+of its own observation and the state, ``--critic state`` for BenchMARL's V(state)); the
+networks get SB3's orthogonal init and gradient clip. The run closest to the law
+(docs/clients.md) used a 6 M agent-step budget, so that the linear decay of the
+learning rate stops the policy near the law (1.27× its excess, not the 1.1× target)::
+
+    .venv/bin/python baselines/train_benchmarl.py --algorithm mappo --seed 0 \
+        --agent-steps 6000000 --evals 24 --export runs/benchmarl_mappo_6M/policy.npz
 
 BenchMARL counts *frames* as steps of one swarm; here every budget is in agent-steps
 (frames × N). Run, e.g.::
