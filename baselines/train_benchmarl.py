@@ -8,11 +8,12 @@ value as observation (as scaled log F), the per-agent difference reward, actions
 normalised to [−1, 1], a uniform start and 16×16 reward cells. One MLP actor is shared
 by all agents. MAPPO's critic is, by default, ``MeanFieldCritic`` (one value per agent
 of its own observation and the state, ``--critic state`` for BenchMARL's V(state)); the
-networks get SB3's orthogonal init and gradient clip. The run closest to the law
-(docs/clients.md) used a 6 M agent-step budget, so that the linear decay of the
-learning rate stops the policy near the law (1.27× its excess, not the 1.1× target)::
+networks get SB3's orthogonal init and gradient clip. The runs that reach the law
+(docs/clients.md: two of three, 0.87× and 0.96× its excess over the floor; the third
+1.27×) used a 6 M agent-step budget, so that the linear decay of the learning rate
+stops the policy near the law instead of letting it drift past it::
 
-    .venv/bin/python baselines/train_benchmarl.py --algorithm mappo --seed 0 \
+    .venv/bin/python baselines/train_benchmarl.py --algorithm mappo --seed 1 \
         --agent-steps 6000000 --evals 24 --export runs/benchmarl_mappo_6M/policy.npz
 
 BenchMARL counts *frames* as steps of one swarm; here every budget is in agent-steps

@@ -277,8 +277,8 @@ class MeanFieldCritic(Model):
 
     MAPPO's stock critic is one value of the global state shared by every agent of
     the group. Under the per-agent difference reward the return differs from agent
-    to agent by where it stands, so that value leaves the location term in every
-    advantage as noise. This critic reads both the group's observations
+    to agent by where it stands, so that value can leave the location term in
+    every advantage as noise. This critic reads both the group's observations
     ``(group, observation_key)`` ``[..., N, k]`` and the global state ``[..., S]``
     and outputs one value per agent ``[..., N, 1]``: an MLP of the concatenation
     ``[o_i, s]`` with one set of parameters for all agents (the agents of a swarm
