@@ -17,10 +17,10 @@ stops the policy near the law instead of letting it drift past it::
         --agent-steps 6000000 --evals 24 --export runs/benchmarl_mappo_6M/policy.npz
 
 BenchMARL counts *frames* as steps of one swarm; here every budget is in agent-steps
-(frames × N). Run, e.g.::
+(frames × N); the default budget is the 6 M of the runs above. Run, e.g.::
 
-    .venv/bin/python baselines/train_benchmarl.py --algorithm mappo --seed 0 \
-        --export runs/benchmarl_mappo_s0/policy.npz
+    .venv/bin/python baselines/train_benchmarl.py --algorithm ippo --seed 0 \
+        --export runs/benchmarl_ippo_s0/policy.npz
 
 Writes, under the git-ignored ``runs/<run_name>/``: ``train.csv`` (one row per
 iteration), ``eval.csv`` (the learning curve: the deterministic actor, exported to
@@ -71,8 +71,9 @@ class Args:
     algorithm: str = "mappo"
     """'mappo' (critic on the global state) or 'ippo' (critic on the agent's obs)"""
     seed: int = 0
-    agent_steps: int = 12_000_000
-    """training budget in agent-steps"""
+    agent_steps: int = 6_000_000
+    """training budget in agent-steps (6 M: with the linear learning-rate decay the
+    policy stops near the law; at 12 M it passes the law at ~4 M and drifts away)"""
     n_swarms: int = 2
     """swarms stepped as one batch (BenchMARL's n_envs_per_worker)"""
     n_agents: int = 3000
