@@ -49,11 +49,13 @@ from stable_baselines3.common.vec_env import VecNormalize
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, rollout
 from swarm_envs.core.fields import random_field
 from swarm_envs.envs.coverage import CoverageVectorEnv
+from swarm_envs.policies import AdvectionDiffusionLaw
 from swarm_envs.tasks.config import CoverageConfig
 from swarm_envs.wrappers import AgentVecEnv
 from swarm_envs.wrappers.sb3 import (
     LogFeatures,
     RandomFieldVecEnv,
+    ResidualActions,
     build_policy,
     export_policy,
 )
@@ -127,8 +129,10 @@ class ProgressCallback(BaseCallback):
         every: int,
         evaluate,
         log_std_schedule=None,
+        select: str = "late",
     ) -> None:
         super().__init__()
+        self.select = select
         self.log_std_schedule = log_std_schedule
         self.total = total
         self.show = show
@@ -170,7 +174,7 @@ class ProgressCallback(BaseCallback):
 
     def _eval(self) -> None:
         t = time.perf_counter()
-        final, auc, floor, late, policy = self.evaluate(self.model)
+        final, auc, floor, late, policy, *extra = self.evaluate(self.model)
         row = {
             "agent_steps": self.num_timesteps,
             "wall_s": t - self.t0,
@@ -179,11 +183,20 @@ class ProgressCallback(BaseCallback):
             "auc": auc,
             "floor": floor,
         }
+        if extra:
+            row["time_to_floor"] = extra[0]
         self.rows.append(row)
         # Keep the best checkpoint (SB3's EvalCallback habit). The selection swarms
         # are seeded apart from the benchmark's, so this is not tuning on the test.
-        if self.best is None or late < self.best[0]:
-            self.best = (late, policy, dict(row))
+        # select "speed": the soonest to 1.2× the floor (mean time, every swarm) of
+        # the checkpoints whose late distance is within 1.1× the floor, then the
+        # smallest area under the curve; else the lowest late distance.
+        key: Any = late
+        if self.select == "speed":
+            ttf, far = extra[0], extra[1] > 1.1  # late distance in floors
+            key = (far, extra[1] if far else ttf, auc)
+        if self.best is None or key < self.best[0]:
+            self.best = (key, policy, dict(row))
         self.logger.record("eval/final_distance", final)
         self.logger.record("eval/auc", auc)
         if self.bar is not None:
@@ -223,6 +236,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     log_std_schedule = hp.pop("log_std_schedule", None)
     features = hp.pop("features", "raw")
     action_bias_init = hp.pop("action_bias_init", None)
+    residual = hp.pop("residual", None)
+    select = hp.pop("select", "late")
     if hp.pop("lr_schedule", "constant") == "linear":  # SB3 passes progress 1 -> 0
         lr0 = float(hp.get("learning_rate", 3e-4))
         hp["learning_rate"] = lambda progress: lr0 * progress
@@ -262,7 +277,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     else:
         venv = AgentVecEnv(n_swarms, **env_kwargs)
     venv.seed(args.seed)
-    inner = LogFeatures(venv) if features == "log" else venv
+    # Residual policy learning: the network corrects an analytic law (its params
+    # from the training field's bounds unless the setting gives them).
+    residual_of: dict[str, Any] | None = None
+    base: Any = venv
+    if residual:
+        params = residual.get("params") or AdvectionDiffusionLaw.for_env(venv).params
+        residual_of = {
+            "law": residual["law"],
+            "params": {k: float(v) for k, v in params.items()},
+            "bound": float(residual["bound"]),
+        }
+        if residual.get("window") is not None:
+            residual_of["window"] = float(residual["window"])
+        base = ResidualActions(venv, residual_of)
+    inner = LogFeatures(base) if features == "log" else base
     env = (
         VecNormalize(
             inner, norm_obs=True, norm_reward=False, gamma=hp.get("gamma", 0.99)
@@ -283,6 +312,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         with torch.no_grad():
             for name, value in action_bias_init.items():
                 model.policy.action_net.bias[cols[name]] = float(value)
+    if residual_of is not None:  # start exactly at the law: zero residual
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(run), formats))
     t0 = time.perf_counter()
@@ -308,11 +341,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if normalize_obs:
             o = env.normalize_obs(o)
         u, _ = m.predict(o, deterministic=True)
+        if isinstance(base, ResidualActions):
+            return venv.physical_actions(base.compose(obs, u))
         return venv.physical_actions(np.clip(u, -1.0, 1.0))
 
-    def evaluate(m: PPO) -> tuple[float, float, float, float, Any]:
+    def evaluate(m: PPO) -> tuple[float, float, float, float, Any, float, float]:
         pol = build_policy(
-            m, env if normalize_obs else None, venv, args.setting, {}, {}, features
+            m,
+            env if normalize_obs else None,
+            venv,
+            args.setting,
+            {},
+            {},
+            features,
+            residual_of,
         )
         pol.info = {
             "probe": {
@@ -320,7 +362,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 "actions": sb3_actions(m, probe_obs).tolist(),
             }
         }
-        finals, aucs, floors, lates = [], [], [], []
+        finals, aucs, floors, lates, ttfs, late_floors = [], [], [], [], [], []
         for f in eval_fields:  # one field, or the validation fields
             curve, ev = rollout(
                 pol, {**eval_kwargs, "field": f}, args.eval_swarms, 10_000 + args.seed
@@ -329,18 +371,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             # Late distance: the last 20 % of steps, in floors when over many fields.
             scale = float(ev.floor) if len(eval_fields) > 1 else 1.0
             lates.append(float(curve[-max(1, len(curve) // 5) :].mean()) / scale)
+            late_floors.append(
+                float(curve[-max(1, len(curve) // 5) :].mean()) / ev.floor
+            )
             finals.append(float(curve[-1].mean()))
             floors.append(float(ev.floor))
+            # Time to first reach 1.2× the floor, mean over swarms (inf: one never).
+            hit = curve <= 1.2 * ev.floor
+            first = np.where(hit.any(0), hit.argmax(0) * ev.dt, np.inf)
+            ttfs.append(float(first.mean()))
         return (
             float(np.mean(finals)),
             float(np.mean(aucs)),
             float(np.mean(floors)),
             float(np.mean(lates)),
             pol,
+            float(np.mean(ttfs)),
+            float(np.mean(late_floors)),
         )
 
     every = args.eval_every or max(total // 24, 1)
-    callback = ProgressCallback(total, args.progress, every, evaluate, log_std_schedule)
+    callback = ProgressCallback(
+        total, args.progress, every, evaluate, log_std_schedule, select
+    )
     model.learn(total_timesteps=total, callback=callback)
     wall = time.perf_counter() - t0
     model.save(run / "model.zip")
@@ -364,6 +417,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "wall_s": round(wall, 1),
         "hyperparams": table[args.setting],
     }
+    if residual_of is not None:
+        info["residual_of"] = residual_of
     if fields:
         info["fields"] = {
             "family": "random:SEED (swarm_envs.core.fields.random_field)",
@@ -396,6 +451,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         env_kwargs=full_kwargs,
         info=info,
         features=features,
+        residual_of=residual_of,
     )
     if args.export:
         best = callback.best[1]

@@ -148,3 +148,106 @@ diffusion_random_fields:
   policy_kwargs:
     net_arch: [32, 32]
     log_std_init: -0.5
+
+# All three controls as a residual on the advection–diffusion law (residual policy
+# learning, Silver et al. 2018): the network's output r ∈ [−2, 2] is added to the
+# law's normalised action (then clipped to [−1, 1]); its last layer starts at zero,
+# so training starts at the law. The law's c1, c2 come from the training field's
+# bounds and ship in the policy's record (residual_of). Field, gradient and time in.
+# window: the residual acts only while t/T < 0.2 (the law's own time to 1.2× the
+# floor is t/T ≈ 0.17), and training episodes stop there (a curriculum on time):
+# all the data is spent on the transient, and the end state is the law's. Trained
+# from the task's own Gaussian start, where the time to 1.2× the floor is measured;
+# 1000 agents per swarm for more episodes per agent-step; checkpoint selection
+# "speed" (soonest to 1.2× the floor among those whose late distance is within
+# 1.1× of it). Ablations (docs/learning.md, "All three controls"): the same without
+# the window (all_controls_residual_nowindow) and without the residual
+# (all_controls_direct).
+all_controls_residual:
+  env:
+    controls: [diffusion, drift, switching]
+    observations: [field, gradient, time]
+    reward: difference
+    n_agents: 1000
+  eval_env:
+    n_agents: 3000
+  residual:
+    law: advection–diffusion law
+    bound: 2.0
+    window: 0.2
+  select: speed
+  n_swarms: 1
+  total_timesteps: 6_000_000
+  normalize_obs: true
+  features: log
+  log_std_schedule: [-1.5, -3.0]
+  n_steps: 120
+  batch_size: 12000
+  n_epochs: 8
+  learning_rate: 5.0e-4
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.5
+
+all_controls_residual_nowindow:
+  env:
+    controls: [diffusion, drift, switching]
+    observations: [field, gradient, time]
+    reward: difference
+    n_agents: 1000
+  eval_env:
+    n_agents: 3000
+  residual:
+    law: advection–diffusion law
+    bound: 2.0
+  select: speed
+  n_swarms: 1
+  total_timesteps: 6_000_000
+  normalize_obs: true
+  features: log
+  log_std_schedule: [-1.5, -3.0]
+  n_steps: 120
+  batch_size: 12000
+  n_epochs: 8
+  learning_rate: 5.0e-4
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.5
+
+all_controls_direct:
+  env:
+    controls: [diffusion, drift, switching]
+    observations: [field, gradient, time]
+    reward: difference
+    n_agents: 1000
+  eval_env:
+    n_agents: 3000
+  action_bias_init: {switching: -1.0}
+  select: speed
+  n_swarms: 1
+  total_timesteps: 6_000_000
+  normalize_obs: true
+  features: log
+  log_std_schedule: [-1.5, -3.0]
+  n_steps: 120
+  batch_size: 12000
+  n_epochs: 8
+  learning_rate: 5.0e-4
+  lr_schedule: linear
+  gamma: 0.95
+  gae_lambda: 0.9
+  ent_coef: 0.0
+  clip_range: 0.2
+  policy_kwargs:
+    net_arch: [64, 64]
+    log_std_init: -1.5

@@ -27,10 +27,22 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.validate import ArgumentTypeError
 from swarm_envs.policies.base import BatchPolicy
-from swarm_envs.policies.laws import action_size, normalizer_of, observation_size
+from swarm_envs.policies.laws import (
+    action_size,
+    normalizer_of,
+    observation_size,
+    split_observation,
+)
 from swarm_envs.tasks.base import task_of
 
-__all__ = ["MLPPolicy", "available_policies", "load_policy", "log_features"]
+__all__ = [
+    "RESIDUAL_LAWS",
+    "MLPPolicy",
+    "available_policies",
+    "load_policy",
+    "log_features",
+    "residual_law",
+]
 
 _ACTIVATIONS: dict[str, Callable[[NDArray], NDArray]] = {
     "tanh": np.tanh,
@@ -79,6 +91,57 @@ def log_features_column(observations: Sequence[str], dim: int) -> int:
     raise ValueError("layout has no field observation")
 
 
+#: Analytic laws a residual policy may be built on (``residual_of["law"]``).
+RESIDUAL_LAWS = ("advection–diffusion law",)
+
+
+def residual_law(
+    residual_of: Mapping[str, Any],
+    observations: Sequence[str],
+    controls: Sequence[str],
+    dim: int,
+) -> Any:
+    """The analytic law (physical actions) named by a ``residual_of`` record.
+
+    ``residual_of`` is ``{"law": name, "params": {...}, "bound": R}`` and optionally
+    ``"window": w``: the policy's action is clip(law_normalised(obs) + clip(net(obs),
+    −R, R), −1, 1), and with a window the law's alone once the time observation
+    t/T ≥ w (the residual shapes the transient only; needs the "time" observation).
+
+    Raises:
+        ValueError: Unknown law, missing parameters, a bound ≤ 0, or a window
+            outside (0, 1] or without the time observation.
+    """
+    from swarm_envs.policies.laws import AdvectionDiffusionLaw
+
+    name = residual_of.get("law")
+    if name not in RESIDUAL_LAWS:
+        raise ValueError(
+            f"residual_of['law'] must be one of {list(RESIDUAL_LAWS)}, got {name!r}"
+        )
+    bound = residual_of.get("bound")
+    if not isinstance(bound, int | float) or not np.isfinite(bound) or bound <= 0:
+        raise ValueError(f"residual_of['bound'] must be a number > 0, got {bound!r}")
+    window = residual_of.get("window")
+    if window is not None:
+        if not isinstance(window, int | float) or not 0 < window <= 1:
+            raise ValueError(f"residual_of['window'] must be in (0, 1], got {window!r}")
+        if "time" not in observations:
+            raise ValueError("residual_of['window'] needs the 'time' observation")
+    params = dict(residual_of.get("params") or {})
+    if set(params) != {"c1", "c2"}:
+        raise ValueError(
+            f"residual_of['params'] of the {name} must be {{c1, c2}}, got {params}"
+        )
+    return AdvectionDiffusionLaw(
+        float(params["c1"]),
+        float(params["c2"]),
+        dim=dim,
+        observations=observations,
+        controls=controls,
+    )
+
+
 class MLPPolicy(BatchPolicy):
     """A numpy MLP mapping per-agent observations (n, k) to physical actions (n, m).
 
@@ -99,6 +162,11 @@ class MLPPolicy(BatchPolicy):
         name: The policy's name.
         features: ``"raw"`` (the observation as is) or ``"log"`` (see
             :func:`log_features`), applied before the normalisation.
+        residual_of: None (the network's output is the action), or a residual
+            policy's base law ``{"law": name, "params": {...}, "bound": R}`` (see
+            :func:`residual_law`): the normalised action is then
+            clip(law(obs) + clip(net(obs), −R, R), −1, 1), the law's physical
+            actions normalised by the action bounds, as in training.
     """
 
     def __init__(
@@ -118,6 +186,7 @@ class MLPPolicy(BatchPolicy):
         info: Mapping[str, Any] | None = None,
         name: str = "mlp",
         features: str = "raw",
+        residual_of: Mapping[str, Any] | None = None,
     ) -> None:
         if features not in FEATURES:
             raise ValueError(f"unknown features {features!r}; known: {list(FEATURES)}")
@@ -172,6 +241,12 @@ class MLPPolicy(BatchPolicy):
         #: Emit the network's [−1, 1] actions instead of physical ones (set by
         #: :meth:`for_env` for envs with normalised actions, e.g. AgentVecEnv).
         self.emit_normalized = False
+        self.residual_of = None if residual_of is None else dict(residual_of)
+        self._law = (
+            None
+            if residual_of is None
+            else residual_law(residual_of, self.observations, self.controls, self.dim)
+        )
 
     @property
     def config(self) -> Any:
@@ -186,7 +261,29 @@ class MLPPolicy(BatchPolicy):
 
     # --------------------------------------------------------------- forward
     def normalized_action(self, obs: NDArray) -> NDArray:
-        """The deterministic action in [−1, 1] (the network's mean, clipped)."""
+        """The deterministic action in [−1, 1] (the network's mean, clipped).
+
+        A residual policy adds its clipped output to the base law's normalised action.
+        """
+        if self._law is not None and self.residual_of is not None:
+            bound = float(self.residual_of["bound"])
+            net = self._network(obs, -bound, bound)
+            window = self.residual_of.get("window")
+            if window is not None:
+                t = split_observation(np.asarray(obs), self.observations, self.dim)
+                net = net * (t["time"] < window)[..., None]
+            return np.clip(self.normalize_physical(self._law(obs)) + net, -1.0, 1.0)
+        return self._network(obs, -1.0, 1.0)
+
+    def normalize_physical(self, actions: NDArray) -> NDArray:
+        """Physical actions → [−1, 1] by the action bounds (the envs' map, float32)."""
+        lo = self.action_low.astype(np.float32)
+        hi = self.action_high.astype(np.float32)
+        scale = np.where(hi > lo, 0.5 * (hi - lo), 1.0).astype(np.float32)
+        u = (np.asarray(actions, dtype=np.float32) - 0.5 * (hi + lo)) / scale
+        return np.clip(u.astype(np.float32), -1.0, 1.0)
+
+    def _network(self, obs: NDArray, low: float, high: float) -> NDArray:
         h = np.asarray(obs, dtype=np.float64)
         if self.features == "log":
             h = log_features(h, self.observations, self.dim)
@@ -198,7 +295,7 @@ class MLPPolicy(BatchPolicy):
         for w, b in zip(self.weights[:-1], self.biases[:-1]):
             h = act(h @ w + b)
         out = h @ self.weights[-1] + self.biases[-1]
-        return np.clip(out, -1.0, 1.0)
+        return np.clip(out, low, high)
 
     def __call__(self, obs: ArrayLike) -> NDArray[np.float32]:
         """Physical actions (n, m) for observations (n, k) (a (k,) row is allowed)."""
@@ -256,6 +353,8 @@ class MLPPolicy(BatchPolicy):
             "n_layers": len(self.weights),
             "features": self.features,
         }
+        if self.residual_of is not None:
+            meta["residual_of"] = self.residual_of
         # Any, not NDArray: numpy's stubs would match ``**arrays`` to ``allow_pickle``.
         arrays: dict[str, Any] = {
             "action_low": self.action_low,
@@ -292,6 +391,7 @@ class MLPPolicy(BatchPolicy):
                 meta["info"],
                 meta["name"],
                 meta.get("features", "raw"),
+                meta.get("residual_of"),
             )
 
     def __repr__(self) -> str:

@@ -25,12 +25,19 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from swarm_envs.core.domain import Box
 from swarm_envs.core.fields import random_field
-from swarm_envs.policies.learned import MLPPolicy, log_features, log_features_column
+from swarm_envs.policies.laws import split_observation
+from swarm_envs.policies.learned import (
+    MLPPolicy,
+    log_features,
+    log_features_column,
+    residual_law,
+)
 from swarm_envs.tasks.base import task_of
 
 __all__ = [
     "LogFeatures",
     "RandomFieldVecEnv",
+    "ResidualActions",
     "build_policy",
     "export_policy",
     "mlp_from_sb3",
@@ -102,6 +109,94 @@ class LogFeatures(VecEnvWrapper):
             if "terminal_observation" in info:
                 info["terminal_observation"] = self._tf(info["terminal_observation"])
         return self._tf(obs), rew, done, infos
+
+
+class ResidualActions(VecEnvWrapper):
+    """Residual policy learning: the network's action corrects an analytic law.
+
+    Residual policy learning (Silver et al. 2018, arXiv:1812.06298): the slot's
+    action is u = clip(u_law(obs) + r, −1, 1), where u_law is the law's physical
+    action normalised by the env's bounds and r ∈ [−bound, bound] the network's
+    output. With the network's last layer at zero, training starts at the law. Wrap
+    the raw :class:`~swarm_envs.wrappers.AgentVecEnv` (below :class:`LogFeatures`):
+    the law reads the raw observations of the step. The exported
+    :class:`~swarm_envs.policies.MLPPolicy` with the same ``residual_of`` computes
+    the same action (:meth:`compose`).
+
+    With ``residual_of["window"] = w`` the residual acts while t/T < w only, and
+    training episodes are cut there (a curriculum on time): after the first
+    ⌈w · max_steps⌉ steps every slot is truncated (``TimeLimit.truncated``, with its
+    ``terminal_observation``) and the swarms start a new episode, so every rollout
+    is spent on the transient the residual shapes, and the time observation keeps
+    its meaning (t over the full episode T).
+
+    Args:
+        venv: The agent-slot VecEnv (normalised actions).
+        residual_of: ``{"law": name, "params": {...}, "bound": R}``, optionally
+            ``"window": w`` (see :func:`~swarm_envs.policies.learned.residual_law`).
+    """
+
+    def __init__(self, venv: Any, residual_of: dict[str, Any]) -> None:
+        self.residual_of = dict(residual_of)
+        self.law = residual_law(
+            self.residual_of, venv.observations, venv.controls, venv.dim
+        )
+        self.bound = float(self.residual_of["bound"])
+        m = venv.action_space.shape[0]
+        space = gym.spaces.Box(-self.bound, self.bound, (m,), dtype=np.float32)
+        super().__init__(venv, action_space=space)
+        self._normalize = venv.normalize_actions  # physical → [−1, 1], clipped
+        self._obs: np.ndarray | None = None
+        window = self.residual_of.get("window")
+        #: Steps of a training episode (the env's own length without a window).
+        self.episode_steps = (
+            int(venv.max_steps)
+            if window is None
+            else min(int(np.ceil(window * venv.max_steps)), int(venv.max_steps))
+        )
+        self._t = 0
+
+    def compose(self, obs: np.ndarray, residual: np.ndarray) -> np.ndarray:
+        """Normalised actions clip(u_law(obs) + clip(r, ±bound), −1, 1)."""
+        r = np.clip(np.asarray(residual, dtype=np.float32), -self.bound, self.bound)
+        window = self.residual_of.get("window")
+        if window is not None:
+            t = split_observation(np.asarray(obs), self.law.observations, self.law.dim)
+            r = r * (t["time"] < window)[..., None]
+        base = self._normalize(self.law(np.asarray(obs)))
+        return np.clip(base + r, -1.0, 1.0).astype(np.float32)
+
+    def reset(self) -> np.ndarray:
+        """Reset; keep the raw observations for the law."""
+        self._obs = np.asarray(self.venv.reset())
+        self._t = 0
+        return self._obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        """Add the law's action to the network's residual, then step."""
+        if self._obs is None:
+            raise RuntimeError("step() called before reset()")
+        self.venv.step_async(self.compose(self._obs, actions))
+
+    def step_wait(self) -> Any:
+        """Step; keep the raw observations (after an auto-reset: the new ones)."""
+        obs, rew, done, infos = self.venv.step_wait()
+        self._t = 0 if np.all(done) else self._t + 1
+        if self._t == self.episode_steps:  # end of the window: cut the episode here
+            last = np.asarray(obs)
+            obs = self.venv.reset()
+            done = np.ones_like(done, dtype=bool)
+            infos = [
+                {
+                    **info,
+                    "terminal_observation": last[i],
+                    "TimeLimit.truncated": True,
+                }
+                for i, info in enumerate(infos)
+            ]
+            self._t = 0
+        self._obs = np.asarray(obs)
+        return obs, rew, done, infos
 
 
 class RandomFieldVecEnv(VecEnv):
@@ -292,8 +387,12 @@ def build_policy(
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
     features: str = "raw",
+    residual_of: dict[str, Any] | None = None,
 ) -> MLPPolicy:
-    """The numpy policy equivalent to ``model`` (with ``vecnormalize``'s obs stats)."""
+    """The numpy policy equivalent to ``model`` (with ``vecnormalize``'s obs stats).
+
+    ``residual_of``: the base law of a model trained under :class:`ResidualActions`.
+    """
     weights, biases, act = mlp_from_sb3(model)
     mean = std = None
     clip = 10.0
@@ -323,6 +422,7 @@ def build_policy(
         info=info,
         name=name,
         features=features,
+        residual_of=residual_of,
     )
 
 
@@ -335,9 +435,12 @@ def export_policy(
     env_kwargs: dict[str, Any],
     info: dict[str, Any],
     features: str = "raw",
+    residual_of: dict[str, Any] | None = None,
 ) -> MLPPolicy:
     """Build the numpy policy, save it to ``path`` and return it."""
-    pol = build_policy(model, vecnormalize, swarm_env, name, env_kwargs, info, features)
+    pol = build_policy(
+        model, vecnormalize, swarm_env, name, env_kwargs, info, features, residual_of
+    )
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     pol.save(path)
