@@ -199,6 +199,8 @@ class ProgressCallback(BaseCallback):
             self.best = (key, policy, dict(row))
         self.logger.record("eval/final_distance", final)
         self.logger.record("eval/auc", auc)
+        if extra:
+            self.logger.record("eval/time_to_floor", extra[0])
         if self.bar is not None:
             self.bar.set_postfix(final=f"{final:.4f}", floor=f"{floor:.4f}")
 

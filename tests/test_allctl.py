@@ -206,3 +206,25 @@ def test_shipped_residual_policy_matches_its_training_time_actions():
     assert (path / f"{SHIPPED}.npz").stat().st_size < 1_000_000
     # It is not the law: the learned correction changes the actions.
     assert np.abs(pol(obs) - AdvectionDiffusionLaw.for_env(env)(obs)).max() > 1e-3
+
+
+@pytest.mark.slow
+def test_es_training_end_to_end(tmp_path):
+    out = tmp_path / "es.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--generations", "2", "--pairs", "2", "--n-agents", "50"]
+    cmd += ["--swarms", "1", "--max-steps", "30", "--hidden", "4"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    assert pol.residual_of["window"] == 0.2 and pol.info["algorithm"].startswith("Open")
+    rows = (tmp_path / "es.csv").read_text().splitlines()
+    assert len(rows) == 3 and rows[0].startswith("generation")
+    probe = pol.info["probe"]
+    obs = np.array(probe["obs"])
+    np.testing.assert_allclose(pol(obs), np.array(probe["actions"]), atol=1e-5)
+    # After the window the policy is the stored law; before it, not (ES moved it).
+    law = residual_law(pol.residual_of, pol.observations, pol.controls, 2)
+    late = obs[:, 3] >= 0.2
+    np.testing.assert_allclose(pol(obs)[late], law(obs)[late], atol=2e-6)
+    assert np.abs(pol(obs)[~late] - law(obs)[~late]).max() > 1e-4
