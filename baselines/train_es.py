@@ -23,6 +23,9 @@ Run, e.g.::
     nice -n 19 .venv/bin/python baselines/train_es.py --out runs/es.npz
 
 Every generation's mean fitness and the centre's fitness go to ``<out>.csv``.
+``--end-weight w`` adds w times the mean distance over the window's last 20 % to
+the area (so that a fast start that drifts away again before the law takes over
+scores worse); ``--init`` continues from an earlier run's policy.
 """
 
 from __future__ import annotations
@@ -63,6 +66,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument("--bound", type=float, default=2.0)
     ap.add_argument("--max-steps", type=int, default=600)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--end-weight",
+        type=float,
+        default=0.0,
+        help="weight of the mean distance over the window's last 20 %% in the fitness",
+    )
+    ap.add_argument(
+        "--init", default=None, help="start from this policy's weights (.npz)"
+    )
     return ap.parse_args(argv)
 
 
@@ -158,13 +170,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         obs, *_ = env.step(act.reshape(obs.shape[0], obs.shape[1], -1))
     allobs = np.concatenate(seen)
     stats = (allobs.mean(0), allobs.std(0) + 1e-8)
+    if args.init:  # continue from an earlier run (same layout), its input statistics
+        start = MLPPolicy.load(args.init)
+        if start.residual_of != record or start.weights[0].shape[1] != args.hidden:
+            raise SystemExit(f"--init {args.init}: another layout or residual_of")
+        stats = (start.obs_mean, start.obs_std)
     net = Residual(probe, args.hidden, record, stats)
     theta = net.init(rng)
+    if args.init:
+        theta = np.concatenate(
+            [a.ravel() for wb in zip(start.weights, start.biases) for a in wb]
+        )
     m_adam, v_adam = np.zeros(net.n), np.zeros(net.n)
 
     def fitness(th: np.ndarray, seed: int) -> float:
         curve, floor = window_curve(net.policy(th), kw, args.swarms, seed, steps)
-        return -float(curve.mean()) / floor
+        end = float(curve[-max(1, steps // 5) :].mean())
+        return -(float(curve.mean()) + args.end_weight * end) / floor
 
     log_path = Path(args.out).with_suffix(".csv")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)

@@ -139,7 +139,10 @@ def test_shipped_policies_load_and_act_like_the_laws(name):
     from swarm_envs.envs.coverage import CoverageEnv
 
     pol = load_policy(name)
-    assert pol.env_kwargs and pol.info.get("script") == "baselines/train_ppo.py"
+    assert pol.env_kwargs and pol.info.get("script") in (
+        "baselines/train_ppo.py",
+        "baselines/train_es.py",
+    )
     env = CoverageEnv(**{**pol.env_kwargs, "n_agents": 50})
     assert pol.for_env(env) is pol
     obs, _ = env.reset(seed=0)
