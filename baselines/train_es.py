@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
 import sys
 import time
@@ -54,7 +55,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     """Command-line arguments."""
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="the exported policy (.npz)")
-    ap.add_argument("--field", default="case1")
+    ap.add_argument(
+        "--field",
+        default="case1",
+        help="a preset, or 'random': a new training field random:SEED (seeds "
+        "0-4999) every generation, the same for the whole population",
+    )
+    ap.add_argument(
+        "--law-params",
+        default=None,
+        help="c1,c2 of the base law (default: from the field's bounds)",
+    )
     ap.add_argument("--generations", type=int, default=60)
     ap.add_argument("--pairs", type=int, default=8, help="antithetic pairs")
     ap.add_argument("--sigma", type=float, default=0.05, help="weight noise std")
@@ -144,8 +155,16 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run ES; export the final centre as a numpy policy."""
     args = parse_args(argv)
     rng = np.random.default_rng(args.seed)
+    from swarm_envs.core.fields import random_field
+
+    @functools.lru_cache(maxsize=4)  # one field per generation: build it once
+    def field_of(gen: int) -> Any:
+        if args.field != "random":
+            return args.field
+        return random_field(seed=int(np.random.default_rng(gen).integers(5000)))
+
     kw = dict(
-        field=args.field,
+        field=field_of(-1 if args.field != "random" else 0),
         n_agents=args.n_agents,
         max_steps=args.max_steps,
         controls=CONTROLS,
@@ -153,6 +172,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     probe = CoverageVectorEnv(1, **kw)
     law = AdvectionDiffusionLaw.for_env(probe)
+    if args.law_params:
+        c1, c2 = (float(v) for v in args.law_params.split(","))
+        law = AdvectionDiffusionLaw(c1, c2, observations=OBSERVATIONS, controls=CONTROLS)
     record = {
         "law": "advection–diffusion law",
         "params": law.params,
@@ -184,7 +206,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     m_adam, v_adam = np.zeros(net.n), np.zeros(net.n)
 
     def fitness(th: np.ndarray, seed: int) -> float:
-        curve, floor = window_curve(net.policy(th), kw, args.swarms, seed, steps)
+        k = {**kw, "field": field_of(seed - TRAIN_SEED)}
+        curve, floor = window_curve(net.policy(th), k, args.swarms, seed, steps)
         end = float(curve[-max(1, steps // 5) :].mean())
         return -(float(curve.mean()) + args.end_weight * end) / floor
 
@@ -244,7 +267,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "train_seeds": [TRAIN_SEED, TRAIN_SEED + args.generations],
         "final": rows[-1],
     }
-    pol = net.policy(theta, env_kwargs=probe.task.config.to_dict(), info=info)
+    env_kwargs = probe.task.config.to_dict()
+    if args.field == "random":  # the family's preset name (as train_ppo.py records it)
+        env_kwargs["field"] = "random"
+    pol = net.policy(theta, env_kwargs=env_kwargs, info=info)
     pol.name = Path(args.out).stem
     pol.info["probe"] = {
         "obs": probe_obs.tolist(),
