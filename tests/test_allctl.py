@@ -228,3 +228,17 @@ def test_es_training_end_to_end(tmp_path):
     late = obs[:, 3] >= 0.2
     np.testing.assert_allclose(pol(obs)[late], law(obs)[late], atol=2e-6)
     assert np.abs(pol(obs)[~late] - law(obs)[~late]).max() > 1e-4
+
+
+@pytest.mark.slow
+def test_es_training_over_random_fields(tmp_path):
+    out = tmp_path / "rf.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--field", "random", "--law-params", "0,1", "--generations", "2"]
+    cmd += ["--pairs", "1", "--n-agents", "40", "--swarms", "1", "--max-steps", "20"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    assert pol.env_kwargs["field"] == "random"
+    assert pol.residual_of["params"] == {"c1": 0.0, "c2": 1.0}
+    assert pol.config is not None  # a valid config record
