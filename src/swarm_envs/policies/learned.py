@@ -166,7 +166,8 @@ class MLPPolicy(BatchPolicy):
             policy's base law ``{"law": name, "params": {...}, "bound": R}`` (see
             :func:`residual_law`): the normalised action is then
             clip(law(obs) + clip(net(obs), −R, R), −1, 1), the law's physical
-            actions normalised by the action bounds, as in training.
+            actions normalised by the action bounds, as in training; with
+            ``"window": w`` the law's alone once t/T ≥ w.
     """
 
     def __init__(
