@@ -23,6 +23,7 @@ LAYOUT = {
     "observations": ("field", "gradient", "time"),
 }
 SHIPPED = "all_controls_residual"
+PPO_SETTING = "all_controls_residual_ppo"
 
 
 def _obs(n=64, seed=3):
@@ -163,12 +164,12 @@ def test_residual_training_end_to_end(tmp_path):
 
     out = tmp_path / "p.npz"
     table = yaml.safe_load((ROOT / "baselines" / "hyperparams" / "ppo.yml").read_text())
-    table[SHIPPED]["eval_env"] = {"n_agents": 40, "max_steps": 20}
-    table[SHIPPED]["batch_size"] = 256
+    table[PPO_SETTING]["eval_env"] = {"n_agents": 40, "max_steps": 20}
+    table[PPO_SETTING]["batch_size"] = 256
     hp = tmp_path / "hp.yml"
     hp.write_text(yaml.safe_dump(table))
     cmd = [sys.executable, str(ROOT / "baselines" / "train_ppo.py")]
-    cmd += ["--setting", SHIPPED, "--total-timesteps", "6000", "--n-agents", "40"]
+    cmd += ["--setting", PPO_SETTING, "--total-timesteps", "6000", "--n-agents", "40"]
     cmd += ["--max-steps", "20", "--eval-swarms", "1", "--eval-every", "2000"]
     cmd += ["--run-dir", str(tmp_path / "runs"), "--run-name", "r", "--no-progress"]
     cmd += ["--export", str(out), "--hyperparams", str(hp)]

@@ -8,6 +8,9 @@
 # (train over seeded random fields: n_fields at once, train_seeds [lo, hi),
 # validation_seeds for checkpoint selection; seeds ≥ 10000 are held out) / eval_env
 # (env keywords of the evaluations that differ from training's).
+# residual ({law, bound, window}: the network corrects an analytic law, see
+# all_controls_residual_ppo) / select ("late": lowest late distance, the default;
+# "speed": soonest to 1.2× the floor among checkpoints ending within 1.1× of it).
 # Timesteps count agent-steps (one SB3 "env step" per agent slot).
 
 # Can PPO rediscover D ∝ 1/sqrt(F) from the field value alone?
@@ -162,8 +165,9 @@ diffusion_random_fields:
 # "speed" (soonest to 1.2× the floor among those whose late distance is within
 # 1.1× of it). Ablations (docs/learning.md, "All three controls"): the same without
 # the window (all_controls_residual_nowindow) and without the residual
-# (all_controls_direct).
-all_controls_residual:
+# (all_controls_direct). The shipped all_controls_residual policy is trained by
+# baselines/train_es.py instead (PPO never made this residual faster than the law).
+all_controls_residual_ppo:
   env:
     controls: [diffusion, drift, switching]
     observations: [field, gradient, time]
