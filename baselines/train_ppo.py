@@ -49,6 +49,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED, rollout
 from swarm_envs.core.fields import random_field
 from swarm_envs.envs.coverage import CoverageVectorEnv
+from swarm_envs.policies import AdvectionDiffusionLaw
 from swarm_envs.policies.learned import field_min_of
 from swarm_envs.tasks.config import CoverageConfig
 from swarm_envs.wrappers import AgentVecEnv
@@ -56,6 +57,7 @@ from swarm_envs.wrappers.sb3 import (
     LogActions,
     LogFeatures,
     RandomFieldVecEnv,
+    ResidualActions,
     build_policy,
     export_policy,
 )
@@ -129,8 +131,10 @@ class ProgressCallback(BaseCallback):
         every: int,
         evaluate,
         log_std_schedule=None,
+        select: str = "late",
     ) -> None:
         super().__init__()
+        self.select = select
         self.log_std_schedule = log_std_schedule
         self.total = total
         self.show = show
@@ -172,7 +176,7 @@ class ProgressCallback(BaseCallback):
 
     def _eval(self) -> None:
         t = time.perf_counter()
-        final, auc, floor, late, policy = self.evaluate(self.model)
+        final, auc, floor, late, policy, *extra = self.evaluate(self.model)
         row = {
             "agent_steps": self.num_timesteps,
             "wall_s": t - self.t0,
@@ -181,13 +185,24 @@ class ProgressCallback(BaseCallback):
             "auc": auc,
             "floor": floor,
         }
+        if extra:
+            row["time_to_floor"] = extra[0]
         self.rows.append(row)
         # Keep the best checkpoint (SB3's EvalCallback habit). The selection swarms
         # are seeded apart from the benchmark's, so this is not tuning on the test.
-        if self.best is None or late < self.best[0]:
-            self.best = (late, policy, dict(row))
+        # select "speed": the soonest to 1.2× the floor (mean time, every swarm) of
+        # the checkpoints whose late distance is within 1.1× the floor, then the
+        # smallest area under the curve; else the lowest late distance.
+        key: Any = late
+        if self.select == "speed":
+            ttf, far = extra[0], extra[1] > 1.1  # late distance in floors
+            key = (far, extra[1] if far else ttf, auc)
+        if self.best is None or key < self.best[0]:
+            self.best = (key, policy, dict(row))
         self.logger.record("eval/final_distance", final)
         self.logger.record("eval/auc", auc)
+        if extra:
+            self.logger.record("eval/time_to_floor", extra[0])
         if self.bar is not None:
             self.bar.set_postfix(final=f"{final:.4f}", floor=f"{floor:.4f}")
 
@@ -228,6 +243,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     output = hp.pop("output", "linear")
     output_scale = float(hp.pop("output_scale", 1.0))
     action_bias_init = hp.pop("action_bias_init", None)
+    residual = hp.pop("residual", None)
+    select = hp.pop("select", "late")
     if hp.pop("lr_schedule", "constant") == "linear":  # SB3 passes progress 1 -> 0
         lr0 = float(hp.get("learning_rate", 3e-4))
         hp["learning_rate"] = lambda progress: lr0 * progress
@@ -267,10 +284,26 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     else:
         venv = AgentVecEnv(n_swarms, **env_kwargs)
     venv.seed(args.seed)
+    # Residual policy learning: the network corrects an analytic law (its params
+    # from the training field's bounds unless the setting gives them).
+    residual_of: dict[str, Any] | None = None
+    base: Any = venv
+    if residual:
+        if output != "linear":
+            raise ValueError("a residual setting needs the linear output map")
+        params = residual.get("params") or AdvectionDiffusionLaw.for_env(venv).params
+        residual_of = {
+            "law": residual["law"],
+            "params": {k: float(v) for k, v in params.items()},
+            "bound": float(residual["bound"]),
+        }
+        if residual.get("window") is not None:
+            residual_of["window"] = float(residual["window"])
+        base = ResidualActions(venv, residual_of)
     inner: Any = (
-        LogFeatures(venv, relative=features == "log_rel")
+        LogFeatures(base, relative=features == "log_rel")
         if features in ("log", "log_rel")
-        else venv
+        else base
     )
     if output == "log":
         inner = LogActions(inner, output_scale)
@@ -295,6 +328,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         with torch.no_grad():
             for name, value in action_bias_init.items():
                 model.policy.action_net.bias[cols[name]] = float(value)
+    if residual_of is not None:  # start exactly at the law: zero residual
+        with torch.no_grad():
+            model.policy.action_net.weight.zero_()
+            model.policy.action_net.bias.zero_()
     formats = ["csv"] + (["tensorboard"] if args.tensorboard else [])
     model.set_logger(configure(str(run), formats))
     t0 = time.perf_counter()
@@ -332,12 +369,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         if normalize_obs:
             o = env.normalize_obs(o)
         u, _ = m.predict(o, deterministic=True)
+        if isinstance(base, ResidualActions):
+            return venv.physical_actions(base.compose(obs, u))
         u = np.clip(u, -1.0, 1.0)
         if output == "log":
             u = inner.to_env(u)
         return venv.physical_actions(u)
 
-    def evaluate(m: PPO) -> tuple[float, float, float, float, Any]:
+    def evaluate(m: PPO) -> tuple[float, float, float, float, Any, float, float]:
         pol = build_policy(
             m,
             env if normalize_obs else None,
@@ -346,8 +385,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             {},
             {},
             features,
-            output,
-            output_scale,
+            output=output,
+            output_scale=output_scale,
+            residual_of=residual_of,
         )
         pol.info = {
             "probe": {
@@ -357,7 +397,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         }
         if features == "log_rel":
             pol.info["probe"]["f_min"] = probe_f_min
-        finals, aucs, floors, lates = [], [], [], []
+        finals, aucs, floors, lates, ttfs, late_floors = [], [], [], [], [], []
         for f, f_min in zip(eval_fields, eval_f_mins):  # one or the validation fields
             acting = pol.with_f_min(f_min) if features == "log_rel" else pol
             curve, ev = rollout(
@@ -370,18 +410,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             # Late distance: the last 20 % of steps, in floors when over many fields.
             scale = float(ev.floor) if len(eval_fields) > 1 else 1.0
             lates.append(float(curve[-max(1, len(curve) // 5) :].mean()) / scale)
+            late_floors.append(
+                float(curve[-max(1, len(curve) // 5) :].mean()) / ev.floor
+            )
             finals.append(float(curve[-1].mean()))
             floors.append(float(ev.floor))
+            # Time to first reach 1.2× the floor, mean over swarms (inf: one never).
+            hit = curve <= 1.2 * ev.floor
+            first = np.where(hit.any(0), hit.argmax(0) * ev.dt, np.inf)
+            ttfs.append(float(first.mean()))
         return (
             float(np.mean(finals)),
             float(np.mean(aucs)),
             float(np.mean(floors)),
             float(np.mean(lates)),
             pol,
+            float(np.mean(ttfs)),
+            float(np.mean(late_floors)),
         )
 
     every = args.eval_every or max(total // 24, 1)
-    callback = ProgressCallback(total, args.progress, every, evaluate, log_std_schedule)
+    callback = ProgressCallback(
+        total, args.progress, every, evaluate, log_std_schedule, select
+    )
     model.learn(total_timesteps=total, callback=callback)
     wall = time.perf_counter() - t0
     model.save(run / "model.zip")
@@ -405,6 +456,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "wall_s": round(wall, 1),
         "hyperparams": table[args.setting],
     }
+    if residual_of is not None:
+        info["residual_of"] = residual_of
     if fields:
         info["fields"] = {
             "family": "random:SEED (swarm_envs.core.fields.random_field)",
@@ -439,6 +492,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         features=features,
         output=output,
         output_scale=output_scale,
+        residual_of=residual_of,
     )
     if args.export:
         best = callback.best[1]
