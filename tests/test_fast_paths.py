@@ -210,6 +210,29 @@ def test_v1_digests_do_not_depend_on_the_thread_count():
     assert DIGESTS["vec_v1_t1"] == DIGESTS["vec_v1_t2"]
 
 
+@pytest.mark.parametrize("case", ["vec_v1_t2", "vec_v1_impr", "agentvec_v1"])
+def test_worker_threads_give_the_recorded_trajectories(case, monkeypatch):
+    """With the thresholds at 1 every chunked pass runs on the pool, even for the
+    small swarms of these cases (which otherwise run inline): same digests."""
+    import swarm_envs.core.swarm as core_swarm
+    import swarm_envs.tasks.coverage as coverage_task
+
+    calls = []
+    pool_of = core_swarm._pool
+
+    def counting_pool(threads):
+        calls.append(threads)
+        return pool_of(threads)
+
+    monkeypatch.setattr(core_swarm, "STEP_MIN_CHUNKS", 1)
+    monkeypatch.setattr(coverage_task, "PASS_MIN_CHUNKS", 1)
+    monkeypatch.setattr(core_swarm, "_pool", counting_pool)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        assert CASES[case]() == DIGESTS[case]
+    assert calls and set(calls) == {2}
+
+
 if __name__ == "__main__":
     for name, digest in record().items():
         print(f'    "{name}": "{digest}",')

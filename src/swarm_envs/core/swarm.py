@@ -54,6 +54,8 @@ from swarm_envs.core.domain import Box
 __all__ = [
     "DEFAULT_CHUNK",
     "HOLD_BIAS_RATE",
+    "PASS_MIN_CHUNKS",
+    "STEP_MIN_CHUNKS",
     "STREAMS",
     "Swarm",
     "SwarmDomain",
@@ -93,15 +95,30 @@ def _pool(threads: int) -> ThreadPoolExecutor:
         return pool
 
 
-def run_chunks(job: Callable[[int], _T], n_chunks: int, threads: int) -> list[_T]:
+#: Fewest chunks for which :meth:`Swarm.step` hands its chunks to worker threads.
+#: Handing jobs to the pool and waking its threads costs ~100 µs per call (measured
+#: on the 2-core development machine: ``run_chunks`` of 2 no-op jobs), the step of
+#: one 16 384-agent chunk ~0.4 ms; below 4 chunks the threads cost more than they
+#: save (``docs/speed.md``). Results never depend on it: the cut into chunks does not.
+STEP_MIN_CHUNKS = 4
+
+#: The same for light per-chunk passes (the envs' cell lookup, action clipping),
+#: whose chunks cost ~0.1 ms each.
+PASS_MIN_CHUNKS = 16
+
+
+def run_chunks(
+    job: Callable[[int], _T], n_chunks: int, threads: int, min_chunks: int = 1
+) -> list[_T]:
     """``[job(j) for j in range(n_chunks)]``, on the shared pool of ``threads`` workers.
 
     The jobs must touch disjoint data (e.g. their own rows of an array); numpy
     releases the GIL in its ufuncs, random fills and ``take``, so chunks of a few
-    thousand agents or more run in parallel. One thread or one chunk runs inline.
-    A job's exception is re-raised here.
+    thousand agents or more run in parallel. One thread, or fewer than
+    ``min_chunks`` chunks (too little work to pay for the hand-off to the pool),
+    runs inline. A job's exception is re-raised here.
     """
-    if threads == 1 or n_chunks == 1:
+    if threads == 1 or n_chunks < max(2, min_chunks):
         return [job(j) for j in range(n_chunks)]
     return list(_pool(threads).map(job, range(n_chunks)))
 
@@ -556,7 +573,7 @@ class Swarm:
         job = _ChunkJob(
             walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
         )
-        run_chunks(job, n_chunks, self.threads)
+        run_chunks(job, n_chunks, self.threads, STEP_MIN_CHUNKS)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()

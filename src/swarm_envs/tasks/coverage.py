@@ -39,7 +39,13 @@ from swarm_envs.core.domain_presets import Domain, as_domain
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
-from swarm_envs.core.swarm import DEFAULT_CHUNK, Swarm, run_chunks, stationary_dt
+from swarm_envs.core.swarm import (
+    DEFAULT_CHUNK,
+    PASS_MIN_CHUNKS,
+    Swarm,
+    run_chunks,
+    stationary_dt,
+)
 from swarm_envs.core.validate import ArgumentTypeError, check_int
 from swarm_envs.tasks.base import Describe, Task, check_options
 from swarm_envs.tasks.config import CoverageConfig
@@ -549,7 +555,9 @@ class CoverageTask(Task):
             job = _ClipJob(
                 src.reshape(m, total), out.reshape(m, total), normalized, self
             )
-            run_chunks(job, -(-total // DEFAULT_CHUNK), self.swarm.threads)
+            run_chunks(
+                job, -(-total // DEFAULT_CHUNK), self.swarm.threads, PASS_MIN_CHUNKS
+            )
             return out
         if normalized:
             np.clip(src, np.float32(-1.0), np.float32(1.0), out=out)
@@ -637,7 +645,9 @@ class CoverageTask(Task):
             self._lk_obs = obs.reshape(total)
         size = DEFAULT_CHUNK
         chunks = -(-total // size)
-        parts = run_chunks(self._locate_chunk, chunks, self.swarm.threads)
+        parts = run_chunks(
+            self._locate_chunk, chunks, self.swarm.threads, PASS_MIN_CHUNKS
+        )
         counts = parts[0]
         for c in parts[1:]:
             counts += c
