@@ -174,7 +174,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     law = AdvectionDiffusionLaw.for_env(probe)
     if args.law_params:
         c1, c2 = (float(v) for v in args.law_params.split(","))
-        law = AdvectionDiffusionLaw(c1, c2, observations=OBSERVATIONS, controls=CONTROLS)
+        law = AdvectionDiffusionLaw(
+            c1, c2, observations=OBSERVATIONS, controls=CONTROLS
+        )
     record = {
         "law": "advection–diffusion law",
         "params": law.params,
