@@ -522,19 +522,11 @@ class OccupancyDomain(BoxBounded):
         jump: NDArray | None = None
         i0s, i1s = [], []
         for a in range(d):  # loop over axes (≤ 3), not agents
-            n_a = int(self._n[a])
-            t0 = self._scaled(s[:, a], a)
-            t1 = self._scaled(e[:, a], a)
-            off = np.less(t1, 0)
-            off |= np.greater(t1, n_a)
+            off, i0, i1 = self._axis_cells(s, e, a)
             if outside is None:
                 outside = off
             else:
                 outside |= off
-            i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
-            i1 = t1.astype(np.int32)
-            np.clip(i0, 0, n_a - 1, out=i0)
-            np.clip(i1, 0, n_a - 1, out=i1)
             flat = i0 * np.int32(self._cell_strides[a])
             if start_flat is None:
                 start_flat = flat
@@ -552,17 +544,44 @@ class OccupancyDomain(BoxBounded):
         unsure_mask = np.greater(jump, np.take(self._clear, start_flat))
         unsure_mask |= outside
         unsure = np.flatnonzero(unsure_mask)
+        keep = np.not_equal(self._blocked_in_boxes(i0s, i1s, unsure), 0)
+        keep |= np.take(outside, unsure)
+        return np.take(unsure, np.flatnonzero(keep)), start_flat
+
+    def _axis_cells(
+        self, s: NDArray, e: NDArray, a: int
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """Axis ``a`` of the steps s → e: ends off the box, start and end cells.
+
+        The cells are clipped into the array.
+        """
+        n_a = int(self._n[a])
+        t0 = self._scaled(s[:, a], a)
+        t1 = self._scaled(e[:, a], a)
+        off = np.less(t1, 0)
+        off |= np.greater(t1, n_a)
+        i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
+        i1 = t1.astype(np.int32)
+        np.clip(i0, 0, n_a - 1, out=i0)
+        np.clip(i1, 0, n_a - 1, out=i1)
+        return off, i0, i1
+
+    def _blocked_in_boxes(
+        self, i0s: list[NDArray], i1s: list[NDArray], rows: NDArray
+    ) -> NDArray:
+        """Blocked cells in the cell bounding box of each step of ``rows``.
+
+        Read from the summed-area table.
+        """
         lo, hi = [], []
-        for a in range(d):
-            i0 = np.take(i0s[a], unsure)
-            i1 = np.take(i1s[a], unsure)
+        for a in range(self.dim):
+            i0 = np.take(i0s[a], rows)
+            i1 = np.take(i1s[a], rows)
             lo.append(np.minimum(i0, i1))
             top = np.maximum(i0, i1)
             top += 1
             hi.append(top)
-        keep = np.not_equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
-        keep |= np.take(outside, unsure)
-        return np.take(unsure, np.flatnonzero(keep)), start_flat
+        return _sat_count(self._sat, self._sat_strides, lo, hi)
 
     def _meets_walls_window(
         self, s: NDArray, e: NDArray, fold: bool = True
@@ -582,19 +601,11 @@ class OccupancyDomain(BoxBounded):
         far: NDArray | None = None
         i0s, i1s = [], []
         for a in range(d):  # loop over axes (≤ 3), not agents
-            n_a = int(self._n[a])
-            t0 = self._scaled(s[:, a], a)
-            t1 = self._scaled(e[:, a], a)
-            off = np.less(t1, 0)
-            off |= np.greater(t1, n_a)
+            off, i0, i1 = self._axis_cells(s, e, a)
             if outside is None:
                 outside = off
             else:
                 outside |= off
-            i0 = t0.astype(np.int32)  # truncation = floor for t ≥ 0
-            i1 = t1.astype(np.int32)
-            np.clip(i0, 0, n_a - 1, out=i0)
-            np.clip(i1, 0, n_a - 1, out=i1)
             flat = i0 * np.int32(self._cell_strides[a])
             step = np.subtract(i1, i0)
             beyond = np.greater(np.abs(step), j)
@@ -629,15 +640,7 @@ class OccupancyDomain(BoxBounded):
         idx = np.flatnonzero(test)
         if idx.size:
             rows = np.take(cand, idx)
-            lo, hi = [], []
-            for a in range(d):
-                i0 = np.take(i0s[a], rows)
-                i1 = np.take(i1s[a], rows)
-                lo.append(np.minimum(i0, i1))
-                top = np.maximum(i0, i1)
-                top += 1
-                hi.append(top)
-            free = np.equal(_sat_count(self._sat, self._sat_strides, lo, hi), 0)
+            free = np.equal(self._blocked_in_boxes(i0s, i1s, rows), 0)
             keep[idx[free]] = False
         return cand[keep], start_flat
 
