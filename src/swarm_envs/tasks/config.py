@@ -75,6 +75,20 @@ def _check_dim(value: Any) -> int | None:
     return int(value)
 
 
+def _check_domain(domain: Any, options: Any) -> None:
+    """The checks of the ``domain`` / ``domain_options`` fields shared by the configs.
+
+    The domain itself is built (and fully checked) by the task; here only what can be
+    told without the field: a preset's name and the options' type.
+    """
+    if options is not None and not isinstance(options, Mapping):
+        raise ArgumentTypeError(
+            f"domain_options must be a dict, got {type(options).__name__}"
+        )
+    if isinstance(domain, str):
+        check_choice("domain preset", domain, ("rooms", "obstacles", "maze"))
+
+
 def _check_field_spec(value: Any, name: str = "field") -> Any:
     """A preset name, a ScalarField, a callable or a finite numeric array."""
     if isinstance(value, str):
@@ -333,14 +347,7 @@ class CoverageConfig(TaskConfig):
         check_choice("streams", self.streams, ("single", "chunked"))
         if self.threads is not None:
             self._set("threads", check_int("threads", self.threads, 1, 1024))
-        if self.domain_options is not None and not isinstance(
-            self.domain_options, Mapping
-        ):
-            raise ArgumentTypeError(
-                f"domain_options must be a dict, got {type(self.domain_options).__name__}"
-            )
-        if isinstance(self.domain, str):
-            check_choice("domain preset", self.domain, ("rooms", "obstacles", "maze"))
+        _check_domain(self.domain, self.domain_options)
         check_choice("metric", self.metric, list(METRICS))
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         check_choice("init", self.init, ("gaussian", "uniform"))
@@ -495,14 +502,7 @@ class FieldEstimationConfig(TaskConfig):
     def _validate(self) -> None:
         self._set("field", _check_field_spec(self.field))
         self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
-        if self.domain_options is not None and not isinstance(
-            self.domain_options, Mapping
-        ):
-            raise ArgumentTypeError(
-                f"domain_options must be a dict, got {type(self.domain_options).__name__}"
-            )
-        if isinstance(self.domain, str):
-            check_choice("domain preset", self.domain, ("rooms", "obstacles", "maze"))
+        _check_domain(self.domain, self.domain_options)
         self._set("t1", check_float("t1", self.t1, allow_low=True))
         self._set("t2", check_float("t2", self.t2))
         if self.t2 <= self.t1:
