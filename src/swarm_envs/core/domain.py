@@ -380,6 +380,32 @@ class BoxBounded:
     #: Only a :class:`Box` reflects by folding; these reflect along the path.
     is_box: ClassVar[bool] = False
 
+    def _segment_arrays(
+        self, start: ArrayLike, end: ArrayLike, out: NDArray | None
+    ) -> tuple[NDArray, NDArray, NDArray]:
+        """The arrays of ``reflect_segment``: ``out`` holding ``end``, and (m, d) rows.
+
+        Returns:
+            ``(out, s, e)``: ``out`` (a float copy of ``end`` if None), the starts
+            ``s`` and the ends ``e`` as (m, d) rows (``e`` a view of ``out`` when it is
+            contiguous; the caller copies it back otherwise).
+
+        Raises:
+            ValueError: ``start`` and ``end`` differ in shape or are not (..., d).
+        """
+        x0 = np.asarray(start)
+        if out is None:
+            out = np.array(end, copy=True, dtype=np.result_type(end, np.float32))
+        elif out is not end:
+            np.copyto(out, end)
+        d = self.dim
+        if x0.shape != out.shape or out.shape[-1] != d:
+            raise ValueError(
+                f"start and end must have the same shape (..., {d}), got "
+                f"{x0.shape} and {out.shape}"
+            )
+        return out, x0.reshape(-1, d), out.reshape(-1, d)
+
     @property
     def bounding_box(self) -> Box:
         """The box the domain lies in."""

@@ -440,19 +440,8 @@ class OccupancyDomain(BoxBounded):
         Returns:
             The reflected end positions, same shape and dtype as ``out``.
         """
-        x0 = np.asarray(start)
-        if out is None:
-            out = np.array(end, copy=True, dtype=np.result_type(end, np.float32))
-        elif out is not end:
-            np.copyto(out, end)
-        if x0.shape != out.shape or out.shape[-1] != self.dim:
-            raise ValueError(
-                f"start and end must have the same shape (..., {self.dim}), got "
-                f"{x0.shape} and {out.shape}"
-            )
+        out, s, e = self._segment_arrays(start, end, out)  # e: copied back below
         d = self.dim
-        s = x0.reshape(-1, d)
-        e = out.reshape(-1, d)  # a view for contiguous out; copied back otherwise
         # (with a bounce cap, for tests of approximate schemes, every wall counts)
         slow, start_flat = self._meets_walls(s, e, fold=max_bounces is None)
         if slow.size:

@@ -324,18 +324,7 @@ class PolygonDomain(BoxBounded):
         Returns:
             The reflected end positions, same shape and dtype as ``out``.
         """
-        x0 = np.asarray(start)
-        if out is None:
-            out = np.array(end, copy=True, dtype=np.result_type(end, np.float32))
-        elif out is not end:
-            np.copyto(out, end)
-        if x0.shape != out.shape or out.shape[-1] != 2:
-            raise ValueError(
-                f"start and end must have the same shape (..., 2), got {x0.shape} and "
-                f"{out.shape}"
-            )
-        s = x0.reshape(-1, 2)
-        e = out.reshape(-1, 2)
+        out, s, e = self._segment_arrays(start, end, out)
         c0 = self._raster_cells(s)
         c1 = self._raster_cells(e)
         inside = self.box.contains(e)
