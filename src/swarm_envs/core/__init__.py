@@ -8,6 +8,7 @@ from swarm_envs.core.domain import Box, CellGrid
 from swarm_envs.core.domain_presets import (
     DOMAIN_PRESETS,
     as_domain,
+    domain_for_field,
     maze_domain,
     obstacles_domain,
     rooms_domain,
@@ -52,6 +53,7 @@ __all__ = [
     "case2_field",
     "cell_distance",
     "constant_field",
+    "domain_for_field",
     "gaussian_mixture_field",
     "maze_domain",
     "obstacles_domain",

@@ -6,7 +6,7 @@ their walls are exactly the faces of blocked cells and their reflection is exact
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ __all__ = [
     "DOMAIN_PRESETS",
     "Domain",
     "as_domain",
+    "domain_for_field",
     "maze_domain",
     "obstacles_domain",
     "rooms_domain",
@@ -298,3 +299,31 @@ def as_domain(
         "domain must be a Box, an occupancy array (bool), polygons [outer, *holes], "
         f"or a preset name; got {type(spec).__name__}"
     )
+
+
+def domain_for_field(
+    spec: Any, field: Any, options: Mapping[str, Any] | None = None
+) -> Domain:
+    """The free space of a task's ``domain=`` / ``domain_options=`` on a field.
+
+    ``spec`` None gives the field's box; anything else goes to :func:`as_domain` over
+    that box, and a domain with walls must have F > 0 on its free space.
+
+    Args:
+        spec: The ``domain`` setting (see :func:`as_domain`).
+        field: The task's field (its ``domain`` is the box).
+        options: The ``domain_options`` setting (preset parameters), or None.
+
+    Raises:
+        ValueError: ``options`` without a domain, an unusable domain, or a field that
+            is not positive on the free space.
+    """
+    box = field.domain
+    if spec is None:
+        if options:
+            raise ValueError("domain_options given without a domain")
+        return box
+    domain = as_domain(spec, box, **dict(options or {}))
+    if not isinstance(domain, Box):  # (only a Box has is_box True)
+        domain.check_field(field)  # F > 0 on the free space
+    return domain

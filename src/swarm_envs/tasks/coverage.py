@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
-from swarm_envs.core.domain_presets import Domain, as_domain
+from swarm_envs.core.domain_presets import Domain, domain_for_field
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
@@ -257,15 +257,9 @@ class CoverageTask(Task):
         self.n_swarms = check_int("n_swarms", n_swarms, 1, 10**6)
         self.n_agents = cfg.n_agents
         self.field, self._field_spec = build_field(cfg.field, cfg.dim)
-        self.domain: Domain = self.field.domain
-        if cfg.domain is not None:
-            self.domain = as_domain(
-                cfg.domain, self.field.domain, **dict(cfg.domain_options or {})
-            )
-            if not isinstance(self.domain, Box):  # (only a Box has is_box True)
-                self.domain.check_field(self.field)  # F > 0 on the free space
-        elif cfg.domain_options:
-            raise ValueError("domain_options given without a domain")
+        self.domain: Domain = domain_for_field(
+            cfg.domain, self.field, cfg.domain_options
+        )
         self.dim = self.field.dim
         self.controls = cfg.controls
         self.observations = cfg.observations

@@ -17,7 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
-from swarm_envs.core.domain_presets import Domain, as_domain
+from swarm_envs.core.domain_presets import Domain, domain_for_field
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.metrics import free_cell_masses
 from swarm_envs.core.swarm import Swarm
@@ -80,15 +80,9 @@ class FieldEstimationTask:
         self.field: ScalarField = as_field(field, dim=dim)
         self.box: Box = self.field.domain
         #: The free space: the field's box, or a domain with walls inside it.
-        self.domain: Domain = self.box
-        if cfg.domain is not None:
-            self.domain = as_domain(
-                cfg.domain, self.box, **dict(cfg.domain_options or {})
-            )
-            if not isinstance(self.domain, Box):  # (only a Box has is_box True)
-                self.domain.check_field(self.field)  # F > 0 on the free space
-        elif cfg.domain_options:
-            raise ValueError("domain_options given without a domain")
+        self.domain: Domain = domain_for_field(
+            cfg.domain, self.field, cfg.domain_options
+        )
         d = self.domain.dim
         self.dim = d
         if observed is None:
