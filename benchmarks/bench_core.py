@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm_envs.core import Box, Swarm
+from swarm_envs.core import Box, Swarm, kernels
 
 
 def _time(fn: Callable[[], object], inner: int) -> tuple[float, float]:
@@ -106,7 +106,11 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--paths", nargs="*", default=None, help="paths to time")
     args = ap.parse_args()
-    print("2-D, float32, per-agent D and H (switching on), k = 1, no validation\n")
+    print(
+        "2-D, float32, per-agent D and H (switching on), k = 1, no validation, "
+        f"fused kernels {'on' if kernels.enabled() else 'off'} "
+        "(SWARM_ENVS_NUMBA=0 turns them off)\n"
+    )
     print(
         "| B × N | path | wall ms / step | agent-steps / s | × normals (wall) |"
         " CPU ms / step | × normals (CPU) |"

@@ -218,15 +218,15 @@ def test_worker_threads_give_the_recorded_trajectories(case, monkeypatch):
     import swarm_envs.tasks.coverage as coverage_task
 
     calls = []
-    pool_of = core_swarm._pool
+    team_of = core_swarm._team
 
-    def counting_pool(threads):
+    def counting_team(threads):
         calls.append(threads)
-        return pool_of(threads)
+        return team_of(threads)
 
     monkeypatch.setattr(core_swarm, "STEP_MIN_CHUNKS", 1)
     monkeypatch.setattr(coverage_task, "PASS_MIN_CHUNKS", 1)
-    monkeypatch.setattr(core_swarm, "_pool", counting_pool)
+    monkeypatch.setattr(core_swarm, "_team", counting_team)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert CASES[case]() == DIGESTS[case]

@@ -38,17 +38,18 @@ when no agent in a chunk can switch.
 
 from __future__ import annotations
 
+import itertools
 import math
 import os
 import threading
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar, cast
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import swarm_envs.core.kernels as kernels
 from swarm_envs.core.domain import Box
 
 __all__ = [
@@ -72,8 +73,8 @@ DEFAULT_CHUNK = 1 << 14
 
 _T = TypeVar("_T")
 
-_POOLS: dict[int, ThreadPoolExecutor] = {}
-_POOLS_LOCK = threading.Lock()
+_TEAMS: dict[int, _Team] = {}
+_TEAMS_LOCK = threading.Lock()
 _SCRATCH = threading.local()
 
 
@@ -85,14 +86,108 @@ def default_threads() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def _pool(threads: int) -> ThreadPoolExecutor:
-    """A process-wide worker pool per thread count (shared by all swarms)."""
-    with _POOLS_LOCK:
-        pool = _POOLS.get(threads)
-        if pool is None:
-            pool = ThreadPoolExecutor(threads, thread_name_prefix="swarm-step")
-            _POOLS[threads] = pool
-        return pool
+class _Run:
+    """One :func:`run_chunks` call: chunk indices handed out from a shared counter."""
+
+    def __init__(self, job: Callable[[int], Any], n: int) -> None:
+        self.job, self.n = job, n
+        self.next = itertools.count()  # (next() on it is atomic under the GIL)
+        self.results: list[Any] = [None] * n
+        self.error: BaseException | None = None
+        self.done = 0
+        self.finished = threading.Condition(threading.Lock())
+
+    def work(self) -> None:
+        """Take chunks until none is left (each exactly once, by whoever comes)."""
+        while True:
+            j = next(self.next)
+            if j >= self.n:
+                return
+            if self.error is None:
+                try:
+                    self.results[j] = self.job(j)
+                except BaseException as exc:  # re-raised by the caller
+                    self.error = self.error or exc
+            with self.finished:
+                self.done += 1
+                if self.done == self.n:
+                    self.finished.notify_all()
+
+
+class _Team:
+    """``threads − 1`` helper threads that join the calling thread on its chunks.
+
+    Why not ``concurrent.futures.ThreadPoolExecutor``: a ``map`` there wraps every
+    job in a future, puts it on a queue and leaves the caller waiting until a
+    worker has woken up (about 100 µs a call on the 2-core development VM, a
+    third of a 16 384-agent chunk). Here the caller starts on the first chunk at
+    once, the helpers take the next chunks as they wake up (dynamic, so a late
+    helper just takes fewer), and the caller only waits for the chunks still
+    running when none is left. Which thread runs a chunk never matters: chunks
+    have their own streams and disjoint agents.
+    """
+
+    def __init__(self, threads: int) -> None:
+        self.threads = threads
+        self._busy = threading.Lock()  # one run at a time; others run inline
+        self._wake = threading.Condition(threading.Lock())
+        self._epoch = 0
+        self._run: _Run | None = None
+        for i in range(threads - 1):
+            threading.Thread(
+                target=self._serve, name=f"swarm-step-{i}", daemon=True
+            ).start()
+
+    def _serve(self) -> None:
+        seen = 0
+        while True:
+            with self._wake:
+                while self._epoch == seen:
+                    self._wake.wait()
+                seen, run = self._epoch, self._run
+            if run is not None:
+                run.work()
+
+    def map(self, job: Callable[[int], _T], n: int) -> list[_T]:
+        """``[job(j) for j in range(n)]`` with the helpers (inline if they are busy)."""
+        if not self._busy.acquire(blocking=False):  # another thread's run
+            return [job(j) for j in range(n)]
+        try:
+            run = _Run(job, n)
+            with self._wake:
+                self._run = run
+                self._epoch += 1
+                self._wake.notify_all()
+            run.work()
+            with run.finished:
+                while run.done < n:
+                    run.finished.wait()
+            self._run = None
+        finally:
+            self._busy.release()
+        if run.error is not None:
+            raise run.error
+        return run.results
+
+
+def _team(threads: int) -> _Team:
+    """The process-wide team per thread count (shared by all swarms)."""
+    with _TEAMS_LOCK:
+        team = _TEAMS.get(threads)
+        if team is None:
+            team = _TEAMS[threads] = _Team(threads)
+        return team
+
+
+def _forget_teams() -> None:
+    """After a fork the helper threads are gone: start new ones when needed."""
+    global _TEAMS_LOCK
+    _TEAMS.clear()
+    _TEAMS_LOCK = threading.Lock()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_teams)
 
 
 #: Fewest chunks for which :meth:`Swarm.step` hands its chunks to worker threads.
@@ -120,7 +215,7 @@ def run_chunks(
     """
     if threads == 1 or n_chunks < max(2, min_chunks):
         return [job(j) for j in range(n_chunks)]
-    return list(_pool(threads).map(job, range(n_chunks)))
+    return _team(threads).map(job, n_chunks)
 
 
 def _scratch(dtype: np.dtype, dim: int, size: int) -> tuple[NDArray, ...]:
@@ -404,6 +499,7 @@ class Swarm:
         k: float = 0.0,
         check: bool = True,
         substeps: int = 1,
+        on_chunk: Callable[[NDArray, int, int], None] | None = None,
     ) -> None:
         """Advance all swarms by one control period ``dt`` in place.
 
@@ -421,6 +517,13 @@ class Swarm:
             check: Validate the inputs (NaN, sign, shape); turn off only in
                 trusted hot loops.
             substeps: Integration substeps per period, ≥ 1.
+            on_chunk: Called as ``on_chunk(x, i0, i1)`` once per chunk, in the
+                chunk's job right after its move (on the step's worker thread,
+                while the chunk is in cache), with ``x`` the (d, B·N) positions
+                and agents ``i0 … i1`` the chunk; chunks touch disjoint agents.
+                With a single stream it is called once, after the step, for all
+                agents (``x`` then a (d, B·N) copy). A consumer of the new
+                positions, e.g. the envs' cell lookup.
 
         Raises:
             ValueError: On a bad dt, k, substeps or control array (NaN/inf,
@@ -443,8 +546,13 @@ class Swarm:
             h = dt / substeps
             for _ in range(int(substeps)):
                 self._step_single(rng, h, diffusion, drift, switching, k)
+            if on_chunk is not None:
+                x = self.positions
+                on_chunk(x.reshape(-1, x.shape[2]).T.copy(), 0, x.shape[0] * x.shape[1])
         else:
-            self._step_chunked(rng, dt, diffusion, drift, switching, k, int(substeps))
+            self._step_chunked(
+                rng, dt, diffusion, drift, switching, k, int(substeps), on_chunk
+            )
         self.time += dt
 
     # ------------------------------------------------------- single stream
@@ -543,6 +651,7 @@ class Swarm:
         switching: Any,
         k: float,
         substeps: int,
+        on_chunk: Callable[[NDArray, int, int], None] | None = None,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
         if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
@@ -573,6 +682,7 @@ class Swarm:
         job = _ChunkJob(
             walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
         )
+        job.on_chunk = on_chunk
         run_chunks(job, n_chunks, self.threads, STEP_MIN_CHUNKS)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -581,6 +691,21 @@ class Swarm:
         state["_gens"] = []
         state["_walls"] = None
         return state
+
+
+def _broadcast_scratch(value: Any, slot: int, m: int) -> NDArray:
+    """A per-thread (m,) buffer filled with one value (slot 0: D, 1: H)."""
+    value = np.asarray(value)
+    key = ("broadcast", slot, value.dtype)
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None:
+        bufs = _SCRATCH.bufs = {}
+    buf = bufs.get(key)
+    if buf is None or buf.size < m:
+        buf = bufs[key] = np.empty(max(m, DEFAULT_CHUNK), dtype=value.dtype)
+    out = buf[:m]
+    out.fill(value)
+    return out
 
 
 def _axis_major(x: NDArray) -> NDArray:
@@ -618,6 +743,9 @@ class _Walls:
         self.domain = domain
         self.box = isinstance(domain, Box)
         self.segments = not getattr(domain, "is_box", True)
+        self.k_lo: NDArray | None = None  # (the walls as arrays, for the kernels)
+        self.k_two_lo: NDArray | None = None
+        self.k_two_hi: NDArray | None = None
         if self.box:
             t = dtype.type
             self.lo = [t(v) for v in domain.low]
@@ -649,10 +777,19 @@ class _ChunkJob:
         self.walls, self.domain, self.x, self.act = walls, walls.domain, x, act
         self.diffusion, self.drift, self.switching = diffusion, drift, switching
         self.k, self.size, self.gens = k, size, gens
+        self.on_chunk: Callable[[NDArray, int, int], None] | None = None
         self.h = dt / substeps
         self.substeps = substeps
 
     def __call__(self, j: int) -> None:
+        i0 = j * self.size
+        i1 = min(i0 + self.size, self.x.shape[1])
+        self._move(j)
+        if self.on_chunk is not None:
+            self.on_chunk(self.x, i0, i1)
+
+    def _move(self, j: int) -> None:
+        """Draws, move, reflection and switching of chunk j (all substeps)."""
         i0 = j * self.size
         i1 = min(i0 + self.size, self.x.shape[1])
         m = i1 - i0
@@ -665,6 +802,9 @@ class _ChunkJob:
         s, e, flip, rate, wbuf = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m], wbuf[:m]
         gen = self.gens[j]
         diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
+        if self.walls.box and kernels.enabled():
+            self._fused(x, act, z, e, rate, s, wbuf, gen, diff, i0, i1)
+            return
         drift = None if self.drift is None else self.drift[i0:i1]
         if drift is not None and not drift.any():  # e.g. a law without drift
             drift = None
@@ -744,6 +884,70 @@ class _ChunkJob:
                 self.domain.reflect(x.T, out=x.T)
             if w is not None:
                 act ^= flip
+
+    def _fused(
+        self,
+        x: NDArray,
+        act: NDArray,
+        z: NDArray,
+        e: NDArray,
+        rate: NDArray,
+        s: NDArray,
+        w: NDArray,
+        gen: np.random.Generator,
+        diff: NDArray,
+        i0: int,
+        i1: int,
+    ) -> None:
+        """The box step of one chunk through the fused kernels (same draws, same bits).
+
+        The draws and the two transcendental passes (log(1 − U)) stay in numpy; the
+        rest of each substep is one compiled loop (``core.kernels.move_box``).
+        """
+        dtype = x.dtype
+        t = dtype.type
+        walls = self.walls
+        if walls.k_lo is None:
+            walls.k_lo = np.array(walls.lo, dtype=dtype)
+            walls.k_two_lo = np.array(walls.two_lo, dtype=dtype)
+            walls.k_two_hi = np.array(walls.two_hi, dtype=dtype)
+        m = x.shape[1]
+        if diff.ndim == 0:  # (the kernel reads one value per agent)
+            diff = _broadcast_scratch(diff, 0, m)
+        if self.drift is None:
+            drift, has_drift = self.x, False  # (not read)
+        else:
+            drift, has_drift = self.drift.T, True  # (d, total): rows for the kernel
+        sw = self.switching
+        if sw is None:
+            sw1, sw_kind = _broadcast_scratch(np.zeros((), dtype=dtype), 1, 1), 0
+        elif sw.ndim == 0:
+            sw1, sw_kind = sw.reshape(1), 1
+        else:
+            sw1, sw_kind = sw[i0:i1], 2
+        h = self.h
+        k, mh, hh = t(self.k), t(-h), t(h)
+        c = t(math.sqrt(2.0 * h))
+        for _ in range(self.substeps):
+            all_active, any_rate = kernels.switch_rates(act, sw1, sw_kind, k, rate)
+            if not all_active:
+                r = rate
+            elif sw_kind == 1:
+                r = _broadcast_scratch(sw1[0], 1, m)
+            else:
+                r = sw1
+            if any_rate:
+                gen.random(dtype=dtype, out=e)
+                np.subtract(t(1), e, out=e)
+                np.log(e, out=e)
+            gen.standard_normal(dtype=dtype, out=z)
+            axis = kernels.move_box(
+                self.x, i0, z, act, diff, drift, has_drift, e, r,
+                any_rate, all_active, hh, mh, c,
+                walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
+            )  # fmt: skip
+            if axis >= 0:  # a move longer than the box: the exact fold
+                self.domain.reflect(x.T, out=x.T)
 
     def _reflect(self, x: NDArray) -> None:
         """Reflect a chunk (d, m) into the box: a mirror per wall, else the exact fold.

@@ -27,13 +27,14 @@ from __future__ import annotations
 
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from functools import lru_cache
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+import swarm_envs.core.kernels as kernels
 from swarm_envs.core.domain import Box, CellGrid
 from swarm_envs.core.domain_presets import Domain, domain_for_field
 from swarm_envs.core.fields import ScalarField, as_field
@@ -98,6 +99,24 @@ class _ClipJob:
             out += self.offset
         else:
             np.clip(src, self.low, self.high, out=out)
+
+
+class _ClipKernelJob:
+    """The fused finite check and clip of a run of agents (``kernels.clip_actions``)."""
+
+    def __init__(
+        self, src: NDArray, out: NDArray, bounds: tuple[NDArray, ...], normalized: bool
+    ) -> None:
+        self.src, self.out, self.bounds, self.normalized = src, out, bounds, normalized
+
+    def __call__(self, j: int) -> bool:
+        j0 = j * DEFAULT_CHUNK
+        j1 = min(j0 + DEFAULT_CHUNK, self.src.shape[0])
+        return bool(
+            kernels.clip_actions(
+                self.src, self.out, *self.bounds, self.normalized, j0, j1
+            )
+        )
 
 
 @lru_cache(maxsize=32)
@@ -404,6 +423,7 @@ class CoverageTask(Task):
         self._fractions = np.zeros((b, self.target.size))
         self._build_lookup()
         self._act = np.zeros((m, b, n), dtype=np.float32)
+        self._k_bounds: tuple[NDArray, ...] | None = None  # (kernels.clip_actions)
         self._act_low = self.act_low[:, None, None]
         self._act_high = self.act_high[:, None, None]
         self._act_scale = (0.5 * (self.act_high - self.act_low))[:, None, None]
@@ -538,12 +558,16 @@ class CoverageTask(Task):
             ValueError: On a wrong shape, a non-numeric dtype or NaN/inf, naming
                 the agent and the control.
         """
+        out = self._act
+        m, total = out.shape[0], out[0].size
+        if kernels.enabled():
+            fused = self._clip_fused(actions, batched, normalized, out)
+            if fused is not None:
+                return fused
         arr = self.check_actions_array(actions, batched=batched, describe=describe)
         # Axis-major buffer (m, B, N): each control is one contiguous (B, N) block,
         # which the core step reads several times faster than strided columns.
-        out = self._act
         src = arr.transpose(2, 0, 1)
-        m, total = out.shape[0], out[0].size
         if total > DEFAULT_CHUNK and arr.flags.c_contiguous:
             # Runs of agents (in cache, on the step's threads; the same arithmetic).
             job = _ClipJob(
@@ -560,6 +584,48 @@ class CoverageTask(Task):
         else:
             np.clip(src, self._act_low, self._act_high, out=out)
         return out
+
+    def _clip_fused(
+        self, actions: Any, batched: bool, normalized: bool, out: NDArray
+    ) -> NDArray[np.float32] | None:
+        """:meth:`check_actions` in one compiled pass, for C-ordered float32 input.
+
+        The finite check and the clip of ``core.kernels.clip_actions`` (the same
+        values as ``np.clip`` and the affine map). Returns None for any other input
+        (another dtype or shape, a strided array) or on NaN/inf, which the numpy
+        path then handles, with its error messages.
+        """
+        if not isinstance(actions, np.ndarray) or actions.dtype != np.float32:
+            return None
+        b, n, m = self.n_swarms, self.n_rows, self.action_size
+        expected = (b, n, m) if batched else (n, m)
+        if actions.shape != expected or not actions.flags.c_contiguous:
+            return None
+        src = actions.reshape(b * n, m)
+        flat = out.reshape(m, b * n)
+        if self._k_bounds is None:
+            self._k_bounds = tuple(
+                np.ascontiguousarray(v.reshape(m), dtype=np.float32)
+                for v in (
+                    self._act_low,
+                    self._act_high,
+                    self._act_scale,
+                    self._act_offset,
+                )
+            )
+        low, high, scale, offset = self._k_bounds
+        total = b * n
+        if total > DEFAULT_CHUNK:
+            job = _ClipKernelJob(src, flat, self._k_bounds, normalized)
+            ok = run_chunks(
+                job, -(-total // DEFAULT_CHUNK), self.swarm.threads, PASS_MIN_CHUNKS
+            )
+            return out if all(ok) else None
+        if kernels.clip_actions(
+            src, flat, low, high, scale, offset, normalized, 0, total
+        ):
+            return out
+        return None
 
     def step(self, rng: np.random.Generator, actions: NDArray[np.float32]) -> None:
         """Advance every swarm by one step of ``dt`` under physical actions.
@@ -579,9 +645,22 @@ class CoverageTask(Task):
         if "switching" in cols:
             switching = actions[cols["switching"].start]
         self._prev_distance[:] = self.distance
-        self.swarm.step(rng, self.dt, diffusion, drift, switching, self.k, check=False)
+        hook = self._locate_hook()
+        self.swarm.step(
+            rng,
+            self.dt,
+            diffusion,
+            drift,
+            switching,
+            self.k,
+            check=False,
+            on_chunk=hook,
+        )
         self.steps += 1
-        self._locate()
+        if hook is None:
+            self._locate()
+        else:
+            self._locate_done()
         self._measure()
         if self.record_history:
             for b, dist in enumerate(self.distance.tolist()):
@@ -614,6 +693,9 @@ class CoverageTask(Task):
         self._lk_shift = ratio.bit_length() - 1 if ratio & (ratio - 1) == 0 else None
         self._lk_ratio = itype(ratio)
         self._lk_field = self.observations == ("field",)
+        self._lk_values = self.table.values32.reshape(-1)
+        self._lk_xs: NDArray[np.float32] | None = None
+        self._lk_obs: NDArray[np.float32] | None = None
 
     def _locate(self) -> None:
         """Table cell and metric cell of every agent (after any move).
@@ -633,6 +715,8 @@ class CoverageTask(Task):
         total = b * n
         # Per-axis runs of all B·N agents (views for the swarm's layouts).
         self._lk_axes = [x[..., a].reshape(total) for a in range(d)]
+        xt = x.transpose(2, 0, 1)
+        self._lk_xs = xt.reshape(d, total) if xt.flags.c_contiguous else None
         obs = None
         if self._lk_field:
             obs = np.empty((b, n, 1), dtype=np.float32)
@@ -647,20 +731,84 @@ class CoverageTask(Task):
             counts += c
         self._counts = counts
         self._obs_next = obs
-        self._lk_axes, self._lk_obs = [], None
+        self._lk_axes, self._lk_obs, self._lk_xs = [], None, None
         self._tidx = self._lk_tidx.reshape(b, n)
         self._flat_cells = self._lk_cells.reshape(b, n)
         self._cells = self._flat_cells  # (the swarm offset included)
+
+    def _locate_fused(self, xs: NDArray, i0: int, i1: int) -> NDArray[np.intp]:
+        """Agents i0…i1 of :meth:`_locate_chunk` in one kernel (``kernels.locate``).
+
+        ``xs`` is the (d, B·N) positions; returns the chunk's cell counts.
+        """
+        counts = np.zeros(self.n_swarms * self.target.size, dtype=np.intp)
+        offsets = self._lk_offsets
+        shift = -1 if self._lk_shift is None else self._lk_shift
+        kernels.locate(
+            xs, i0, i1, self._lk_scale, self._lk_top, self._lk_res,
+            self._lk_m, shift, self._lk_ratio,
+            self._lk_tidx if offsets is None else offsets, offsets is not None,
+            self._lk_values, self._lk_field, self._lk_tidx, self._lk_cells,
+            self._lk_tidx if self._lk_obs is None else self._lk_obs, counts,
+        )  # fmt: skip
+        return counts
+
+    def _locate_hook(self) -> Callable[[NDArray, int, int], None] | None:
+        """The cell lookup as the step's per-chunk hook, when the kernels allow it.
+
+        With the fused kernels on, the fast lookup and the chunked streams, the
+        lookup of each chunk runs in the step's chunk job right after the move
+        (the positions still in cache, on the same worker thread, without a
+        second hand-off to the pool); :meth:`_locate_done` then sums the counts.
+        Otherwise None, and the step is followed by :meth:`_locate`.
+        """
+        if not (
+            self._fast_locate and self.swarm.streams == "chunked" and kernels.enabled()
+        ):
+            return None
+        b, n = self.n_swarms, self.n_agents
+        self._counts = None
+        self._obs_next = None
+        self._lk_pending = (
+            np.empty((b, n, 1), dtype=np.float32) if self._lk_field else None
+        )
+        self._lk_obs = (
+            None if self._lk_pending is None else self._lk_pending.reshape(-1)
+        )
+        self._lk_parts: dict[int, NDArray[np.intp]] = {}
+
+        def hook(xs: NDArray, i0: int, i1: int) -> None:
+            self._lk_parts[i0] = self._locate_fused(xs, i0, i1)
+
+        return hook
+
+    def _locate_done(self) -> None:
+        """Sum the per-chunk counts of the hook and publish the lookup's results."""
+        parts = [self._lk_parts[i] for i in sorted(self._lk_parts)]
+        counts = parts[0]
+        for c in parts[1:]:
+            counts += c
+        b, n = self.n_swarms, self.n_agents
+        self._counts = counts
+        self._obs_next = self._lk_pending
+        self._lk_obs, self._lk_pending, self._lk_parts = None, None, {}
+        self._tidx = self._lk_tidx.reshape(b, n)
+        self._flat_cells = self._lk_cells.reshape(b, n)
+        self._cells = self._flat_cells
 
     def _locate_chunk(self, j: int) -> NDArray[np.intp]:
         """Cells, cell counts and field values of the agents of chunk j.
 
         CellGrid.cell_index's float32 arithmetic per axis (scale, clip at the upper
-        wall, truncate: positions are inside the box), in place on the chunk.
+        wall, truncate: positions are inside the box), in place on the chunk; one
+        compiled loop when the fused kernels are on (``core.kernels.locate``, the
+        same integers and values).
         """
         size = DEFAULT_CHUNK
         i0 = j * size
         i1 = min(i0 + size, self._lk_tidx.size)
+        if kernels.enabled() and self._lk_xs is not None:
+            return self._locate_fused(self._lk_xs, i0, i1)
         t, ia = _lookup_scratch(size)
         t, ia = t[: i1 - i0], ia[: i1 - i0]
         tid = self._lk_tidx[i0:i1]
@@ -685,8 +833,10 @@ class CoverageTask(Task):
         if self._lk_offsets is not None:
             cel += self._lk_offsets[i0:i1]
         if self._lk_field:
+            obs = self._lk_obs
+            assert obs is not None  # (set by _locate when the field is observed)
             # mode="wrap" skips the bounds check (the indices are in range).
-            self.table.values32.take(tid, out=self._lk_obs[i0:i1], mode="wrap")
+            self.table.values32.take(tid, out=obs[i0:i1], mode="wrap")
         return np.bincount(cel, minlength=self.n_swarms * self.target.size)
 
     def _measure(self) -> None:

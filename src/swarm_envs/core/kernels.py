@@ -1,0 +1,360 @@
+"""Fused per-chunk kernels (numba), bit-identical to the numpy passes they replace.
+
+The chunked step (``Swarm(streams="chunked")``) and the coverage envs' cell lookup
+and action clipping each run a list of numpy passes over a chunk of agents: a
+scale, a multiply, an add, a mirror per wall, a compare, a truncation, a gather...
+Each pass is a separate trip over memory with its own call overhead, and on two
+threads each short pass hands the GIL back and forth (``docs/speed.md``). The
+kernels here do the same arithmetic in one compiled loop per chunk, without the
+GIL.
+
+They are optional. With numba installed (the ``fast`` extra) they are used, unless
+the environment variable ``SWARM_ENVS_NUMBA`` is ``0`` (read at import) or
+:func:`set_enabled` turns them off; without numba the numpy passes run. Both give
+the same trajectories bit for bit, so results never depend on whether numba is
+there: every float operation is one IEEE-754 operation on float32 (``*``, ``/``,
+``+``, ``-``, ``sqrt``, comparisons, truncation) in the numpy passes' order, with no
+fused multiply-add (numba contracts only under ``fastmath``, which is off), and the
+two transcendental functions of the step (the switching draw's ``log``, the
+rates' ``expm1``) stay in numpy, whose SIMD implementations numba does not share.
+``tests/test_kernels.py`` checks the kernels against the numpy passes on edge
+values, and ``tests/test_fast_paths.py`` checks the recorded digests of every face
+with the kernels on and off.
+
+Why numba and not C: it is a well-kept wheel for every platform numpy supports,
+compiles the same Python-syntax loops the numpy code documents, and caches the
+machine code on disk (``cache=True``), so a process pays the compile (about a
+second per kernel) once per installation.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import numpy as np
+
+__all__ = ["available", "enabled", "set_enabled"]
+
+try:  # the optional `fast` extra
+    import numba as _numba
+except ImportError:  # pragma: no cover - exercised where numba is absent
+    _numba = None  # type: ignore[assignment]
+
+_ENABLED = _numba is not None and os.environ.get("SWARM_ENVS_NUMBA", "1") != "0"
+
+
+def available() -> bool:
+    """Whether numba is importable (the ``fast`` extra is installed)."""
+    return _numba is not None
+
+
+def enabled() -> bool:
+    """Whether the fused kernels are used (numba available and not turned off)."""
+    return _ENABLED
+
+
+def set_enabled(flag: bool) -> bool:
+    """Turn the kernels on or off for this process; returns the previous setting.
+
+    Results do not change either way (the kernels are bit-identical to the numpy
+    passes); only speed does. Turning them on without numba raises.
+
+    Raises:
+        RuntimeError: If ``flag`` is true and numba is not installed.
+    """
+    global _ENABLED
+    if flag and _numba is None:
+        raise RuntimeError(
+            "the fused kernels need numba: pip install 'swarm-envs[fast]'"
+        )
+    previous, _ENABLED = _ENABLED, bool(flag)
+    return previous
+
+
+def _jit(fn: Any) -> Any:
+    """``numba.njit`` without the GIL, cached on disk, IEEE arithmetic.
+
+    No fastmath (so no contraction into fused multiply-adds, no reassociation);
+    numpy's error model (a division by zero gives inf/NaN, as in numpy, instead
+    of a check per division that stops LLVM from vectorising the loop).
+    """
+    if _numba is None:  # pragma: no cover
+        return fn
+    return _numba.njit(
+        nogil=True, cache=True, fastmath=False, error_model="numpy", boundscheck=False
+    )(fn)
+
+
+# --------------------------------------------------------------- swarm step
+@_jit
+def switch_rates(act, sw, sw_kind, k, rate):  # pragma: no cover - compiled
+    """Each agent's switching rate at the start of a substep, and what to draw.
+
+    ``sw_kind``: 0 no switching control, 1 one rate for all (``sw[0]``), 2 one per
+    agent. An active agent's rate is its H (0 without control), a passive one's
+    ``k``. Writes ``rate`` (only when some agent is passive) and returns
+    ``(all_active, any_rate)``; with ``all_active`` the rate is ``sw`` itself.
+    """
+    m = act.shape[0]
+    # Reductions as ORs over whole runs, without early exits: LLVM vectorises them.
+    passive = False
+    for i in range(m):
+        passive = passive | (not act[i])
+    all_active = not passive
+    any_rate = False
+    if all_active:
+        if sw_kind == 1:
+            any_rate = sw[0] != 0
+        elif sw_kind == 2:
+            for i in range(m):
+                any_rate = any_rate | (sw[i] != 0)
+        return all_active, any_rate
+    zero = k - k  # 0 in the dtype of the rates
+    for i in range(m):
+        if sw_kind == 0:
+            v = zero
+        elif sw_kind == 1:
+            v = sw[0]
+        else:
+            v = sw[i]
+        v = v if act[i] else k
+        rate[i] = v
+        any_rate = any_rate | (v != 0)
+    return all_active, any_rate
+
+
+@_jit
+def move_box(  # pragma: no cover - compiled
+    x,
+    i0,
+    z,
+    act,
+    diff,
+    drift,
+    has_drift,
+    e,
+    r,
+    has_switch,
+    all_active,
+    h,
+    mh,
+    c,
+    lo,
+    two_lo,
+    two_hi,
+    s,
+    w,
+):
+    """One substep of a chunk in a box: the move, the switch times, the mirrors.
+
+    The arithmetic of ``_ChunkJob.__call__`` and ``_ChunkJob._reflect`` for the box,
+    per agent and in the same order. ``x`` (d, total) all positions, the chunk
+    being columns ``i0 … i0 + m``; ``drift`` (d, total) likewise (any array when
+    ``has_drift`` is false). The chunk's own (m,) arrays: ``z`` (d, m) standard
+    normals, ``act`` flags, ``e`` log(1 − U) of the switching uniforms, ``r`` the
+    rates, ``diff`` D (one value per agent: a scalar is broadcast by the caller,
+    since a select between ``v[0]`` and ``v[i]`` is a load LLVM will not
+    speculate), ``s`` and ``w`` scratch. ``h``, ``mh`` = −h and ``c`` = sqrt(2h) in the state's dtype.
+
+    Written for LLVM's vectoriser: contiguous rows sliced inside the kernel and
+    indexed from 0 (the caller passes full C-ordered arrays and an offset: a
+    column slice of a 2-D array has a stride numba cannot know, and an index
+    ``i0 + i`` gets a wrap-around check), selects instead of branches (a select
+    keeps the bits of the side it picks), reductions as ORs without early exits.
+
+    Returns:
+        The first axis on which a point is still below the low wall after the
+        mirrors (a move longer than the box, for the exact fold), else −1.
+    """
+    d = x.shape[0]
+    m = act.shape[0]
+    one = np.float32(1.0)
+    zero = np.float32(0.0)
+    if has_drift:  # a drift of zeros is no drift (as `drift.any()`)
+        nonzero = False
+        for a in range(d):
+            da = drift[a, i0 : i0 + m]
+            for i in range(m):
+                nonzero = nonzero | (da[i] != 0)
+        has_drift = nonzero
+    # The step scale s and the active share w of each agent.
+    if has_switch:
+        for i in range(m):
+            q = r[i] * mh
+            ei = e[i]
+            flip = ei > q
+            t = ei / q  # τ / h (used where the agent switches)
+            ai = all_active or act[i]
+            w0 = one if ai else zero
+            wf = t if ai else one - t
+            wi = wf if flip else w0
+            w[i] = wi
+            si = np.sqrt(wi) * diff[i]
+            s[i] = si * c
+            act[i] = act[i] != flip
+    elif all_active:
+        for i in range(m):
+            s[i] = diff[i] * c
+    else:
+        for i in range(m):
+            ai = act[i]
+            s[i] = (diff[i] * c) * (one if ai else zero)
+            w[i] = one if ai else zero
+    weighted = has_switch or not all_active
+    for a in range(d):
+        xa = x[a, i0 : i0 + m]
+        za = z[a]
+        if has_drift and weighted:
+            da = drift[a, i0 : i0 + m]
+            for i in range(m):
+                ea = (da[i] * h) * w[i]
+                xa[i] = xa[i] + (za[i] * s[i] + ea)
+        elif has_drift:
+            da = drift[a, i0 : i0 + m]
+            for i in range(m):
+                xa[i] = xa[i] + (za[i] * s[i] + da[i] * h)
+        else:
+            for i in range(m):
+                xa[i] = xa[i] + za[i] * s[i]
+    for a in range(d):
+        xa = x[a, i0 : i0 + m]
+        low = lo[a]
+        hi2 = two_hi[a]
+        lo2 = two_lo[a]
+        below = False
+        if low == 0:
+            for i in range(m):
+                v = abs(xa[i])
+                t = hi2 - v
+                v = v if v <= t else t  # np.minimum (no NaN here)
+                xa[i] = v
+                below = below | (v < low)
+        else:
+            for i in range(m):
+                v = xa[i]
+                t = lo2 - v
+                v = v if v >= t else t  # np.maximum
+                t = hi2 - v
+                v = v if v <= t else t  # np.minimum
+                xa[i] = v
+                below = below | (v < low)
+        if below:
+            return a
+    return -1
+
+
+# ------------------------------------------------------------- cell lookup
+@_jit
+def locate(  # pragma: no cover - compiled
+    xs,
+    i0,
+    i1,
+    scale,
+    top,
+    res,
+    mcells,
+    shift,
+    ratio,
+    offsets,
+    has_offsets,
+    values,
+    want_obs,
+    tid,
+    cel,
+    obs,
+    counts,
+):
+    """Table cell, metric cell, field value and cell counts of agents i0…i1.
+
+    ``CoverageTask._locate_chunk``'s arithmetic per agent: per axis the float32
+    scale, the clip at the upper wall and the truncation; the table cell in
+    row-major order, the metric cell by a shift (``shift`` ≥ 0) or a division by
+    ``ratio``; the swarm's offset into the flat histogram; the field from the flat
+    table; ``counts`` (this chunk's own array) incremented. ``xs`` (d, total),
+    ``tid``, ``cel``, ``offsets`` and ``obs`` (total,) are full arrays. Three
+    loops: the index arithmetic (vectorised), the gather (a tight loop keeps many
+    cache misses of the table in flight), the histogram.
+    """
+    d = xs.shape[0]
+    m = i1 - i0
+    tc = tid[i0:i1]
+    cc = cel[i0:i1]
+    for a in range(d):
+        xa = xs[a, i0:i1]
+        # (one loop per case: loop-invariant branches inside a loop stop LLVM)
+        if a == 0 and shift >= 0:
+            for i in range(m):
+                t = xa[i] * scale
+                t = t if t <= top else top  # np.minimum (no NaN here)
+                ia = np.intp(t)  # truncation, as the unsafe cast
+                tc[i] = ia
+                cc[i] = ia >> shift
+        elif shift >= 0:
+            for i in range(m):
+                t = xa[i] * scale
+                t = t if t <= top else top
+                ia = np.intp(t)
+                tc[i] = tc[i] * res + ia
+                cc[i] = cc[i] * mcells + (ia >> shift)
+        else:
+            for i in range(m):
+                t = xa[i] * scale
+                t = t if t <= top else top
+                ia = np.intp(t)
+                ca = ia // ratio
+                tc[i] = ia if a == 0 else tc[i] * res + ia
+                cc[i] = ca if a == 0 else cc[i] * mcells + ca
+    if has_offsets:
+        oc = offsets[i0:i1]
+        for i in range(m):
+            cc[i] = cc[i] + oc[i]
+    if want_obs:
+        ob = obs[i0:i1]
+        for i in range(m):
+            ob[i] = values[tc[i]]
+    for i in range(m):
+        counts[cc[i]] += 1
+
+
+# ---------------------------------------------------------- action clipping
+@_jit
+def clip_actions(  # pragma: no cover - compiled
+    src, out, low, high, scale, offset, normalized, j0, j1
+):
+    """Finite check and clip of agents j0…j1 of (total, m) actions into (m, total).
+
+    ``np.clip``'s float rule (``max`` then ``min``, each keeping the first operand
+    unless the other wins strictly), then for normalised actions the affine map
+    ``v * scale + offset`` as two roundings. Control by control over contiguous
+    output rows, the finite check an OR over the run (no early exit).
+
+    Returns:
+        Whether every action of the run is finite (if not, the output is
+        incomplete and the caller raises its usual error).
+    """
+    m = src.shape[1]
+    n = j1 - j0
+    ok = True
+    for c in range(m):
+        sc = src[j0:j1, c]
+        oc = out[c, j0:j1]
+        if normalized:
+            g = scale[c]
+            f = offset[c]
+            for j in range(n):
+                v = sc[j]
+                ok = ok & np.isfinite(v)
+                v = v if v > np.float32(-1.0) else np.float32(-1.0)
+                v = v if v < np.float32(1.0) else np.float32(1.0)
+                oc[j] = (v * g) + f  # two roundings (no contraction)
+        else:
+            lo_ = low[c]
+            hi_ = high[c]
+            for j in range(n):
+                v = sc[j]
+                ok = ok & np.isfinite(v)
+                v = v if v > lo_ else lo_
+                v = v if v < hi_ else hi_
+                oc[j] = v
+    return ok

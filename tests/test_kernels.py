@@ -1,0 +1,256 @@
+"""The fused kernels (numba) give the numpy passes' results bit for bit.
+
+Each test runs the same seeded computation with the kernels on and off
+(``kernels.set_enabled``) and compares the bytes. Where numba is not installed
+(the RLlib venv), the kernel side cannot run: those tests check that the numpy
+path is what runs, and the bit-identity tests are not collected there.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import swarm_envs  # noqa: F401  (registers the ids)
+from swarm_envs.core import Box, Swarm, kernels
+from swarm_envs.core import swarm as core_swarm
+
+needs_numba = pytest.mark.skipif(
+    not kernels.available(), reason="numba (the `fast` extra) is not installed here"
+)
+
+
+@pytest.fixture
+def restore_kernels():
+    previous = kernels.enabled()
+    yield
+    kernels.set_enabled(previous)
+
+
+def _bits(a: np.ndarray) -> bytes:
+    return np.ascontiguousarray(a).tobytes()
+
+
+def _swarm_run(on, *, n, box, dtype, steps, dt, diff, drift, switch, passive, subs):
+    kernels.set_enabled(on)
+    rng = np.random.default_rng(7)
+    lo, hi = np.asarray(box.low), np.asarray(box.high)
+    x0 = lo + (hi - lo) * rng.random((2, n, box.dim))
+    active = rng.random((2, n)) > passive
+    s = Swarm(box, x0, active=active, dtype=dtype, streams="chunked", threads=1)
+    g = np.random.default_rng(11)
+    ctl = np.random.default_rng(12)
+    for _ in range(steps):
+        d = (
+            dtype(0.8)
+            if diff == "scalar"
+            else ctl.random((2, n)).astype(dtype) * dtype(1.5)
+        )
+        if drift == "none":
+            a = None
+        elif drift == "zero":
+            a = np.zeros((2, n, box.dim), dtype=dtype)
+        else:
+            a = (ctl.standard_normal((2, n, box.dim)) * 4).astype(dtype)
+        if switch == "none":
+            h = None
+        elif switch == "scalar":
+            h = dtype(25.0)
+        elif switch == "zero":
+            h = np.zeros((2, n), dtype=dtype)
+        else:
+            h = (ctl.random((2, n)) * 60).astype(dtype)
+        s.step(g, dt, d, a, h, k=15.0, substeps=subs)
+    return _bits(s.positions), _bits(s.active)
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(diff="array", drift="some", switch="array", passive=0.0),
+        dict(diff="array", drift="some", switch="array", passive=0.3),
+        dict(diff="scalar", drift="none", switch="none", passive=0.0),
+        dict(diff="scalar", drift="none", switch="none", passive=0.4),
+        dict(diff="array", drift="zero", switch="zero", passive=0.0),
+        dict(diff="array", drift="zero", switch="zero", passive=0.2),
+        dict(diff="array", drift="some", switch="scalar", passive=0.0),
+        dict(diff="scalar", drift="some", switch="scalar", passive=0.5),
+        dict(diff="array", drift="none", switch="array", passive=0.1, subs=3),
+    ],
+)
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_move_kernel_is_the_numpy_step(case, dtype, restore_kernels):
+    """Every branch of the chunked box step (switching, passive agents, drift,
+    scalar or per-agent controls, substeps), across chunk boundaries, on a box at
+    the origin and on one away from it."""
+    case = {"subs": 1, **case}
+    for box in (Box([0.0, 0.0], [1.0, 1.0]), Box([-1.0, 0.5], [2.0, 3.0])):
+        kw = dict(n=20_000, box=box, dtype=dtype, steps=6, dt=0.003, **case)
+        assert _swarm_run(True, **kw) == _swarm_run(False, **kw)
+
+
+@needs_numba
+def test_move_kernel_folds_moves_longer_than_the_box(restore_kernels):
+    """Steps much longer than the box: the kernel reports the axis, and the exact
+    fold then gives the numpy path's points (1-D and 3-D boxes too)."""
+    for box in (Box([0.0], [1.0]), Box([0.0, 0.0, 0.0], [1.0, 2.0, 0.5])):
+        kw = dict(
+            n=5000, box=box, dtype=np.float32, steps=3, dt=2.0, diff="array",
+            drift="some", switch="array", passive=0.2, subs=1,
+        )  # fmt: skip
+        on, off = _swarm_run(True, **kw), _swarm_run(False, **kw)
+        assert on == off
+        x = np.frombuffer(on[0], dtype=np.float32)
+        assert np.isfinite(x).all()
+
+
+def _env_run(on, env_id, steps=5, **kw):
+    kernels.set_enabled(on)
+    env = gym.make_vec(env_id, num_envs=2, **kw)
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(5)
+    low, high = env.single_action_space.low, env.single_action_space.high
+    out = [_bits(obs)]
+    for _ in range(steps):
+        # out-of-range actions too, so that the clip matters
+        act = low + (high - low) * rng.uniform(-0.2, 1.2, size=env.action_space.shape)
+        obs, rew, _, _, info = env.step(act.astype(np.float32))
+        out += [_bits(obs), _bits(rew), _bits(info["distance"])]
+    env.close()
+    return out
+
+
+@needs_numba
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(n_agents=20_000),
+        dict(n_agents=3000, dim=1),
+        dict(n_agents=3000, dim=3),
+        dict(n_agents=5000, observations=("field", "gradient", "state", "time")),
+        dict(n_agents=40_000, reward="difference", threads=2),
+    ],
+)
+def test_env_lookup_and_clip_kernels_are_the_numpy_passes(kw, restore_kernels):
+    """The fused cell lookup (table cell, metric cell, field value, counts, with
+    the swarm offsets of B = 2) and the fused action clip through the VectorEnv."""
+    on = _env_run(True, "swarm_envs/Coverage-v1", **kw)
+    off = _env_run(False, "swarm_envs/Coverage-v1", **kw)
+    assert on == off
+
+
+@needs_numba
+def test_clip_kernel_matches_np_clip_on_edge_values(restore_kernels):
+    """±0, values on the bounds and beyond them, normalised and physical."""
+    edge = np.array(
+        [-0.0, 0.0, -1.0, 1.0, -1.5, 1.5, 1e-45, -1e-45, 0.5, 3.4e38, -3.4e38],
+        dtype=np.float32,
+    )
+    m = 4
+    src = np.ascontiguousarray(np.resize(edge, (len(edge) * 3, m)).astype(np.float32))
+    low = np.array([0.0, -1.0, -0.0, 0.5], dtype=np.float32)
+    high = np.array([1.0, 1.0, 0.0, 0.5], dtype=np.float32)
+    scale, offset = (high - low) / 2, (high + low) / 2
+    for normalized in (False, True):
+        out = np.empty((m, src.shape[0]), dtype=np.float32)
+        assert kernels.clip_actions(
+            src, out, low, high, scale, offset, normalized, 0, src.shape[0]
+        )
+        if normalized:
+            ref = np.clip(src.T, np.float32(-1), np.float32(1)) * scale[:, None]
+            ref += offset[:, None]
+        else:
+            ref = np.clip(src.T, low[:, None], high[:, None])
+        assert _bits(out) == _bits(ref)
+    bad = src.copy()
+    bad[5, 2] = np.nan
+    assert not kernels.clip_actions(bad, out, low, high, scale, offset, False, 0, 33)
+
+
+@needs_numba
+def test_nan_actions_get_the_same_error_with_the_kernels(restore_kernels):
+    messages = []
+    for on in (True, False):
+        kernels.set_enabled(on)
+        env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=1, n_agents=30_000)
+        env.reset(seed=0)
+        act = np.full(env.action_space.shape, 0.5, dtype=np.float32)
+        act[0, 20_001, 1] = np.inf
+        with pytest.raises(ValueError) as err:
+            env.step(act)
+        messages.append(str(err.value))
+    assert messages[0] == messages[1]
+    assert "20001" in messages[0] and "inf" in messages[0]
+
+
+def test_turning_the_kernels_on_without_numba_raises(restore_kernels, monkeypatch):
+    monkeypatch.setattr(kernels, "_numba", None)
+    with pytest.raises(RuntimeError, match="numba"):
+        kernels.set_enabled(True)
+    assert kernels.set_enabled(False) in (True, False)
+    assert not kernels.enabled()
+
+
+def test_without_the_kernels_the_numpy_passes_run(restore_kernels, monkeypatch):
+    """With the kernels off no kernel is called (here: each replaced by a bomb)."""
+    kernels.set_enabled(False)
+
+    def bomb(*args):
+        raise AssertionError("kernel called")
+
+    for name in ("move_box", "switch_rates", "locate", "clip_actions"):
+        monkeypatch.setattr(kernels, name, bomb)
+    env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=2, n_agents=20_000)
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+
+
+# ------------------------------------------------------------ the thread team
+def test_team_runs_every_chunk_once_in_order_on_both_threads():
+    team = core_swarm._team(2)
+    names: list[str] = []
+
+    def job(j):
+        names.append(threading.current_thread().name)
+        time.sleep(0.01)  # long enough for the helper to wake and take chunks
+        return j * j
+
+    assert team.map(job, 12) == [j * j for j in range(12)]
+    assert len(names) == 12
+    assert any(n.startswith("swarm-step") for n in names)
+    assert threading.current_thread().name in names
+
+
+def test_team_reraises_a_job_error_after_every_chunk_is_accounted_for():
+    team = core_swarm._team(2)
+
+    def job(j):
+        if j == 3:
+            raise KeyError("chunk 3")
+        return j
+
+    with pytest.raises(KeyError, match="chunk 3"):
+        team.map(job, 8)
+    assert team.map(lambda j: -j, 5) == [0, -1, -2, -3, -4]  # still usable
+
+
+def test_team_calls_from_two_threads_at_once():
+    """A second caller while the team is busy runs its chunks inline: both
+    results are complete and right."""
+    team = core_swarm._team(2)
+    results: dict[int, list[int]] = {}
+
+    def caller(k):
+        results[k] = team.map(lambda j: (time.sleep(0.002), j + k)[1], 10)
+
+    threads = [threading.Thread(target=caller, args=(k,)) for k in (100, 200)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert results == {k: [j + k for j in range(10)] for k in (100, 200)}
