@@ -254,3 +254,27 @@ def test_team_calls_from_two_threads_at_once():
     for t in threads:
         t.join()
     assert results == {k: [j + k for j in range(10)] for k in (100, 200)}
+
+
+@needs_numba
+def test_lookup_runs_in_the_step_when_the_step_runs_on_threads(
+    restore_kernels, monkeypatch
+):
+    """The per-chunk hook path (the lookup inside the step's chunk jobs) is the
+    one taken on threads, and gives the inline passes' results."""
+    from swarm_envs.tasks.coverage import CoverageTask
+
+    calls = []
+    done = CoverageTask._locate_done
+
+    def spy(self):
+        calls.append(1)
+        return done(self)
+
+    monkeypatch.setattr(CoverageTask, "_locate_done", spy)
+    kw = dict(n_agents=40_000, threads=2, observations=("field", "time"))
+    on = _env_run(True, "swarm_envs/Coverage-v1", **kw)
+    assert len(calls) == 5  # every step of the two 40 000-agent swarms
+    one = _env_run(True, "swarm_envs/Coverage-v1", **{**kw, "threads": 1})
+    assert len(calls) == 5  # (one thread: separate passes)
+    assert on == one == _env_run(False, "swarm_envs/Coverage-v1", **kw)

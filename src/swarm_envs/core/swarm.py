@@ -780,6 +780,24 @@ class _ChunkJob:
         self.on_chunk: Callable[[NDArray, int, int], None] | None = None
         self.h = dt / substeps
         self.substeps = substeps
+        self.fused = walls.box and kernels.enabled()
+        if self.fused:  # the per-step constants of _fused, once for all chunks
+            t = x.dtype.type
+            self.k_consts = (t(k), t(-self.h), t(self.h), t(math.sqrt(2.0 * self.h)))
+            if walls.k_lo is None:
+                walls.k_lo = np.array(walls.lo, dtype=x.dtype)
+                walls.k_two_lo = np.array(walls.two_lo, dtype=x.dtype)
+                walls.k_two_hi = np.array(walls.two_hi, dtype=x.dtype)
+            # (d, total) rows for the kernel; any array when there is no drift
+            self.k_drift = x if drift is None else drift.T
+            self.k_sw_kind = (
+                0 if switching is None else (1 if switching.ndim == 0 else 2)
+            )
+            self.k_sw = (
+                np.zeros(1, dtype=x.dtype)
+                if switching is None
+                else (switching.reshape(1) if switching.ndim == 0 else switching)
+            )
 
     def __call__(self, j: int) -> None:
         i0 = j * self.size
@@ -802,7 +820,7 @@ class _ChunkJob:
         s, e, flip, rate, wbuf = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m], wbuf[:m]
         gen = self.gens[j]
         diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
-        if self.walls.box and kernels.enabled():
+        if self.fused:
             self._fused(x, act, z, e, rate, s, wbuf, gen, diff, i0, i1)
             return
         drift = None if self.drift is None else self.drift[i0:i1]
@@ -905,45 +923,29 @@ class _ChunkJob:
         rest of each substep is one compiled loop (``core.kernels.move_box``).
         """
         dtype = x.dtype
-        t = dtype.type
+        m = i1 - i0
         walls = self.walls
-        if walls.k_lo is None:
-            walls.k_lo = np.array(walls.lo, dtype=dtype)
-            walls.k_two_lo = np.array(walls.two_lo, dtype=dtype)
-            walls.k_two_hi = np.array(walls.two_hi, dtype=dtype)
-        m = x.shape[1]
         if diff.ndim == 0:  # (the kernel reads one value per agent)
             diff = _broadcast_scratch(diff, 0, m)
-        if self.drift is None:
-            drift, has_drift = self.x, False  # (not read)
-        else:
-            drift, has_drift = self.drift.T, True  # (d, total): rows for the kernel
-        sw = self.switching
-        if sw is None:
-            sw1, sw_kind = _broadcast_scratch(np.zeros((), dtype=dtype), 1, 1), 0
-        elif sw.ndim == 0:
-            sw1, sw_kind = sw.reshape(1), 1
-        else:
-            sw1, sw_kind = sw[i0:i1], 2
-        h = self.h
-        k, mh, hh = t(self.k), t(-h), t(h)
-        c = t(math.sqrt(2.0 * h))
+        sw_kind = self.k_sw_kind
+        sw = self.k_sw if sw_kind < 2 else self.k_sw[i0:i1]
+        k, mh, h, c = self.k_consts
         for _ in range(self.substeps):
-            all_active, any_rate = kernels.switch_rates(act, sw1, sw_kind, k, rate)
+            all_active, any_rate = kernels.switch_rates(act, sw, sw_kind, k, rate)
             if not all_active:
                 r = rate
             elif sw_kind == 1:
-                r = _broadcast_scratch(sw1[0], 1, m)
+                r = _broadcast_scratch(sw[0], 1, m)
             else:
-                r = sw1
+                r = sw
             if any_rate:
                 gen.random(dtype=dtype, out=e)
-                np.subtract(t(1), e, out=e)
+                np.subtract(dtype.type(1), e, out=e)
                 np.log(e, out=e)
             gen.standard_normal(dtype=dtype, out=z)
             axis = kernels.move_box(
-                self.x, i0, z, act, diff, drift, has_drift, e, r,
-                any_rate, all_active, hh, mh, c,
+                self.x, i0, z, act, diff, self.k_drift, self.drift is not None, e, r,
+                any_rate, all_active, h, mh, c,
                 walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
             )  # fmt: skip
             if axis >= 0:  # a move longer than the box: the exact fold

@@ -43,6 +43,7 @@ from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_mass
 from swarm_envs.core.swarm import (
     DEFAULT_CHUNK,
     PASS_MIN_CHUNKS,
+    STEP_MIN_CHUNKS,
     Swarm,
     run_chunks,
     stationary_dt,
@@ -756,15 +757,22 @@ class CoverageTask(Task):
     def _locate_hook(self) -> Callable[[NDArray, int, int], None] | None:
         """The cell lookup as the step's per-chunk hook, when the kernels allow it.
 
-        With the fused kernels on, the fast lookup and the chunked streams, the
-        lookup of each chunk runs in the step's chunk job right after the move
-        (the positions still in cache, on the same worker thread, without a
-        second hand-off to the pool); :meth:`_locate_done` then sums the counts.
-        Otherwise None, and the step is followed by :meth:`_locate`.
+        With the fused kernels on, the fast lookup and a chunked step that runs on
+        worker threads, the lookup of each chunk runs in the step's chunk job right
+        after the move (on the same thread, without a second hand-off to the
+        pool); :meth:`_locate_done` then sums the counts. Otherwise None, and the
+        step is followed by :meth:`_locate`. Same results either way.
         """
+        swarm = self.swarm
         if not (
-            self._fast_locate and self.swarm.streams == "chunked" and kernels.enabled()
+            self._fast_locate
+            and swarm.streams == "chunked"
+            and kernels.enabled()
+            and swarm.threads > 1
+            and swarm.n_chunks >= STEP_MIN_CHUNKS
         ):
+            # One thread, or a step that runs inline: two separate passes are
+            # faster (the table's cache lines outlive a pass, not a chunk's draws).
             return None
         b, n = self.n_swarms, self.n_agents
         self._counts = None
