@@ -278,3 +278,40 @@ def test_lookup_runs_in_the_step_when_the_step_runs_on_threads(
     one = _env_run(True, "swarm_envs/Coverage-v1", **{**kw, "threads": 1})
     assert len(calls) == 5  # (one thread: separate passes)
     assert on == one == _env_run(False, "swarm_envs/Coverage-v1", **kw)
+
+
+@needs_numba
+def test_act_clips_each_chunk_before_its_move(restore_kernels, monkeypatch):
+    """Task.act with C-ordered float32 actions takes the per-chunk clip (spied),
+    physical and normalised (AgentVecEnv), and gives the two-call path's bits."""
+    from swarm_envs.wrappers import AgentVecEnv
+
+    taken = []
+    finite = kernels.all_finite
+
+    def spy(src):
+        taken.append(src.shape)
+        return finite(src)
+
+    monkeypatch.setattr(kernels, "all_finite", spy)
+
+    def run(on):
+        kernels.set_enabled(on)
+        env = AgentVecEnv(2, n_agents=20_000, max_steps=50, version=1)
+        env.seed(4)
+        env.reset()
+        rng = np.random.default_rng(9)
+        out = []
+        for _ in range(4):
+            a = rng.uniform(-1.3, 1.3, size=(env.num_envs, env.action_space.shape[0]))
+            obs, rew, _, _ = env.step(a.astype(np.float32))
+            out += [_bits(obs), _bits(rew)]
+        return out
+
+    assert run(True) == run(False)
+    assert taken == [(40_000, 4)] * 4
+    taken.clear()
+    assert _env_run(True, "swarm_envs/Coverage-v1", n_agents=20_000) == _env_run(
+        False, "swarm_envs/Coverage-v1", n_agents=20_000
+    )
+    assert len(taken) == 5

@@ -260,10 +260,7 @@ class SwarmTorchEnv(EnvBase):
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         action = self._to_numpy(tensordict.get((self.group, "action")))
-        phys = self.task.check_actions(
-            action, batched=True, normalized=self.normalize_actions
-        )
-        self.task.step(self.rng, phys)
+        self.task.act(self.rng, action, batched=True, normalized=self.normalize_actions)
         return self._output(rewards=True)
 
     def _set_seed(self, seed: int | None) -> None:

@@ -319,6 +319,16 @@ def locate(  # pragma: no cover - compiled
 
 # ---------------------------------------------------------- action clipping
 @_jit
+def all_finite(src):  # pragma: no cover - compiled
+    """Whether every value of the C-ordered array ``src`` is finite (an OR pass)."""
+    flat = src.reshape(-1)
+    bad = False
+    for k in range(flat.shape[0]):
+        bad = bad | (not np.isfinite(flat[k]))
+    return not bad
+
+
+@_jit
 def clip_actions(  # pragma: no cover - compiled
     src, out, low, high, scale, offset, normalized, j0, j1
 ):

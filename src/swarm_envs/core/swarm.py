@@ -500,6 +500,7 @@ class Swarm:
         check: bool = True,
         substeps: int = 1,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
+        before_chunk: Callable[[NDArray, int, int], None] | None = None,
     ) -> None:
         """Advance all swarms by one control period ``dt`` in place.
 
@@ -524,6 +525,11 @@ class Swarm:
                 With a single stream it is called once, after the step, for all
                 agents (``x`` then a (d, B·N) copy). A consumer of the new
                 positions, e.g. the envs' cell lookup.
+            before_chunk: The same, called in the chunk's job before its move
+                (single stream: once, before the step), e.g. to fill the chunk's
+                part of the control arrays, which must then be views of the
+                arrays passed (float32 state: float32 controls of the swarm's
+                shapes).
 
         Raises:
             ValueError: On a bad dt, k, substeps or control array (NaN/inf,
@@ -543,6 +549,11 @@ class Swarm:
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
         if self.streams == "single":
+            if before_chunk is not None:
+                x = self.positions
+                before_chunk(
+                    x.reshape(-1, x.shape[2]).T.copy(), 0, x.shape[0] * x.shape[1]
+                )
             h = dt / substeps
             for _ in range(int(substeps)):
                 self._step_single(rng, h, diffusion, drift, switching, k)
@@ -551,7 +562,15 @@ class Swarm:
                 on_chunk(x.reshape(-1, x.shape[2]).T.copy(), 0, x.shape[0] * x.shape[1])
         else:
             self._step_chunked(
-                rng, dt, diffusion, drift, switching, k, int(substeps), on_chunk
+                rng,
+                dt,
+                diffusion,
+                drift,
+                switching,
+                k,
+                int(substeps),
+                on_chunk,
+                before_chunk,
             )
         self.time += dt
 
@@ -652,6 +671,7 @@ class Swarm:
         k: float,
         substeps: int,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
+        before_chunk: Callable[[NDArray, int, int], None] | None = None,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
         if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
@@ -682,7 +702,7 @@ class Swarm:
         job = _ChunkJob(
             walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
         )
-        job.on_chunk = on_chunk
+        job.on_chunk, job.before_chunk = on_chunk, before_chunk
         run_chunks(job, n_chunks, self.threads, STEP_MIN_CHUNKS)
 
     def __getstate__(self) -> dict[str, Any]:
@@ -778,6 +798,7 @@ class _ChunkJob:
         self.diffusion, self.drift, self.switching = diffusion, drift, switching
         self.k, self.size, self.gens = k, size, gens
         self.on_chunk: Callable[[NDArray, int, int], None] | None = None
+        self.before_chunk: Callable[[NDArray, int, int], None] | None = None
         self.h = dt / substeps
         self.substeps = substeps
         self.fused = walls.box and kernels.enabled()
@@ -802,6 +823,8 @@ class _ChunkJob:
     def __call__(self, j: int) -> None:
         i0 = j * self.size
         i1 = min(i0 + self.size, self.x.shape[1])
+        if self.before_chunk is not None:
+            self.before_chunk(self.x, i0, i1)
         self._move(j)
         if self.on_chunk is not None:
             self.on_chunk(self.x, i0, i1)

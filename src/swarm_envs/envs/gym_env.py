@@ -74,8 +74,7 @@ class TaskEnv(TaskFace, gym.Env):
         """One step of every agent; ``action`` has shape (R, m)."""
         self._check_can_step()
         t = self.task
-        a = t.check_actions(action, batched=False)
-        t.step(self.np_random, a)
+        t.act(self.np_random, action, batched=False)
         obs = t.observe()[0]
         reward = float(t.team_rewards()[0])
         if self.render_mode == "human":

@@ -169,8 +169,7 @@ class TaskVectorEnv(TaskFace, VectorEnv):
             done = np.zeros(b, dtype=bool)
             infos: dict[str, Any] = t.infos()
         else:
-            phys = t.check_actions(actions)
-            t.step(self.np_random, phys)
+            t.act(self.np_random, actions)
             rewards = t.team_rewards().copy()
             infos = {}
             if mode == AutoresetMode.NEXT_STEP and self._autoreset.any():

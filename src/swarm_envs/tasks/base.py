@@ -25,6 +25,7 @@ The protocol, in the order a face uses it:
 ``reset(rng, swarms, options)``  start swarms (all by default)
 ``check_actions(a, ...)``        validate and clip (B, R, m) actions
 ``step(rng, actions)``           advance every swarm by one step
+``act(rng, a, ...)``             both at once (what the faces call)
 ``observe()``                    observations (B, R, k), float32
 ``team_rewards()``               shared reward per swarm (B,)
 ``agent_rewards()``              per-row reward (B, R), float32
@@ -221,6 +222,26 @@ class Task(abc.ABC):
     @abc.abstractmethod
     def step(self, rng: np.random.Generator, actions: Any) -> None:
         """Advance every swarm by one step under :meth:`check_actions`'s result."""
+
+    def act(
+        self,
+        rng: np.random.Generator,
+        actions: ArrayLike,
+        *,
+        batched: bool = True,
+        normalized: bool = False,
+        describe: Describe | None = None,
+    ) -> None:
+        """:meth:`check_actions` then :meth:`step`: what a face does with its actions.
+
+        The same errors, before any state changes, and the same result as the two
+        calls; a task may do them in one go (the coverage task clips each chunk of
+        agents just before moving it).
+        """
+        phys = self.check_actions(
+            actions, batched=batched, normalized=normalized, describe=describe
+        )
+        self.step(rng, phys)
 
     @abc.abstractmethod
     def observe(self) -> NDArray[np.float32]:

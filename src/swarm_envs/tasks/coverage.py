@@ -605,15 +605,7 @@ class CoverageTask(Task):
         src = actions.reshape(b * n, m)
         flat = out.reshape(m, b * n)
         if self._k_bounds is None:
-            self._k_bounds = tuple(
-                np.ascontiguousarray(v.reshape(m), dtype=np.float32)
-                for v in (
-                    self._act_low,
-                    self._act_high,
-                    self._act_scale,
-                    self._act_offset,
-                )
-            )
+            self._k_bounds = self._kernel_bounds()
         low, high, scale, offset = self._k_bounds
         total = b * n
         if total > DEFAULT_CHUNK:
@@ -628,6 +620,69 @@ class CoverageTask(Task):
             return out
         return None
 
+    def act(
+        self,
+        rng: np.random.Generator,
+        actions: ArrayLike,
+        *,
+        batched: bool = True,
+        normalized: bool = False,
+        describe: Describe | None = None,
+    ) -> None:
+        """:meth:`check_actions` then :meth:`step`, the clip done chunk by chunk.
+
+        With the fused kernels and a chunked step, C-ordered float32 actions are
+        checked for NaN/inf in one read-only pass (any bad value: the usual error,
+        before anything moved), and each chunk's actions are clipped into the
+        axis-major buffer inside the step's chunk job, just before the move reads
+        them (in cache, and on the step's threads). The same values as
+        :meth:`check_actions`, so the same trajectory.
+        """
+        src = self._act_source(actions, batched)
+        if src is None:
+            super().act(
+                rng, actions, batched=batched, normalized=normalized, describe=describe
+            )
+            return
+        flat = self._act.reshape(self._act.shape[0], -1)
+        if self._k_bounds is None:
+            self._k_bounds = self._kernel_bounds()
+        bounds = self._k_bounds
+
+        def clip(_: NDArray, i0: int, i1: int) -> None:
+            kernels.clip_actions(src, flat, *bounds, normalized, i0, i1)
+
+        self._step(rng, self._act, clip)
+
+    def _act_source(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
+        """The (B·N, m) rows :meth:`act` clips per chunk, or None (the general path).
+
+        Only C-ordered float32 arrays of the exact shape, all finite, on the fused
+        kernels' chunked path; None for anything else, including NaN/inf (whose
+        error the general path raises).
+        """
+        if not (
+            kernels.enabled()
+            and self.swarm.streams == "chunked"
+            and isinstance(actions, np.ndarray)
+            and actions.dtype == np.float32
+            and actions.flags.c_contiguous
+        ):
+            return None
+        b, n, m = self.n_swarms, self.n_rows, self.action_size
+        if actions.shape != ((b, n, m) if batched else (n, m)):
+            return None
+        src = actions.reshape(b * n, m)
+        return src if kernels.all_finite(src) else None
+
+    def _kernel_bounds(self) -> tuple[NDArray[np.float32], ...]:
+        """(m,) low, high, scale and offset of the actions, for the clip kernel."""
+        m = self.action_size
+        return tuple(
+            np.ascontiguousarray(v.reshape(m), dtype=np.float32)
+            for v in (self._act_low, self._act_high, self._act_scale, self._act_offset)
+        )
+
     def step(self, rng: np.random.Generator, actions: NDArray[np.float32]) -> None:
         """Advance every swarm by one step of ``dt`` under physical actions.
 
@@ -636,6 +691,15 @@ class CoverageTask(Task):
             actions: Physical actions from :meth:`check_actions`, axis-major
                 (m, B, N).
         """
+        self._step(rng, actions, None)
+
+    def _step(
+        self,
+        rng: np.random.Generator,
+        actions: NDArray[np.float32],
+        before: Callable[[NDArray, int, int], None] | None,
+    ) -> None:
+        """The step, with ``before(x, i0, i1)`` run on each chunk before its move."""
         cols = self._act_cols
         diffusion: Any = 0.0
         drift = switching = None
@@ -655,6 +719,7 @@ class CoverageTask(Task):
             switching,
             self.k,
             check=False,
+            before_chunk=before,
             on_chunk=hook,
         )
         self.steps += 1

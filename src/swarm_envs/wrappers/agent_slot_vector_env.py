@@ -318,10 +318,12 @@ class AgentSlotVectorEnv(VectorEnv):
             rewards = np.zeros(self.num_envs, dtype=np.float32)
             done = np.zeros(self.n_swarms, dtype=bool)
         else:
-            phys = t.check_actions(
-                a.reshape(t.n_swarms, n, -1), normalized=True, describe=self._describe
+            t.act(
+                self.np_random,
+                a.reshape(t.n_swarms, n, -1),
+                normalized=True,
+                describe=self._describe,
             )
-            t.step(self.np_random, phys)
             if t.agent_reward_mode:
                 rewards = t.agent_rewards().reshape(-1)
             else:

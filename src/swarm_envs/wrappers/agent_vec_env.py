@@ -190,8 +190,7 @@ class AgentVecEnv(TaskFace, VecEnv):
         def describe(b: int, i: int) -> str:
             return f"slot {b * n + i} ({row} {i} of swarm {b})"
 
-        phys = t.check_actions(a, normalized=True, describe=describe)
-        t.step(self.np_random, phys)
+        t.act(self.np_random, a, normalized=True, describe=describe)
         obs = t.observe().reshape(self.num_envs, -1)
         if t.agent_reward_mode:
             rewards = t.agent_rewards().reshape(-1).astype(np.float32, copy=False)
