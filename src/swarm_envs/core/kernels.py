@@ -23,8 +23,9 @@ with the kernels on and off.
 
 Why numba and not C: it is a well-kept wheel for every platform numpy supports,
 compiles the same Python-syntax loops the numpy code documents, and caches the
-machine code on disk (``cache=True``), so a process pays the compile (about a
-second per kernel) once per installation.
+machine code on disk (``cache=True``): the first env step after installing compiles
+for 2–4 s (measured: 1.1 s in the first reset and 1.4 s in the first step of a
+``Coverage-v1`` VectorEnv), later processes load the cache in about 20 ms.
 """
 
 from __future__ import annotations
