@@ -424,3 +424,44 @@ def test_shipped_random_field_policy_matches_its_training_time_actions():
         np.testing.assert_allclose(
             pol.with_f_min(0.1)(0.1 * f), pol.with_f_min(0.3)(0.3 * f), rtol=1e-5
         )
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("time_input", [False, True])
+def test_es_over_random_fields_end_to_end(tmp_path, time_input):
+    out = tmp_path / "esf.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es_fields.py")]
+    cmd += ["--out", str(out), "--generations", "2", "--pairs", "1", "--fields", "2"]
+    cmd += ["--n-agents", "40", "--max-steps", "20", "--eval-every", "1"]
+    cmd += ["--eval-swarms", "1"] + (["--time"] if time_input else [])
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    want = ("field", "time") if time_input else ("field",)
+    assert pol.observations == want and pol.controls == ("diffusion",)
+    assert pol.env_kwargs["field"] == "random" and pol.config is not None
+    f = pol.info["fields"]
+    assert f["fields_seen"] == 4 and f["train_seeds"][1] <= HELD_OUT_FIELD_SEED
+    assert all(v < HELD_OUT_FIELD_SEED for v in f["validation_seeds"])
+    import csv
+
+    with open(tmp_path / "esf.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [int(r["generation"]) for r in rows] == [0, 1, 2]
+    assert float(rows[-1]["exponent"]) != 0.0  # ES moved θ from the constant start
+    chosen = rows[pol.info["selected_generation"]]
+    assert float(chosen["validation_late"]) == pol.info["selected_validation_late"]
+    probe = pol.info["probe"]
+    acting = pol.with_f_min(probe["f_min"])
+    np.testing.assert_allclose(
+        acting(np.array(probe["obs"])), np.array(probe["actions"]), atol=1e-6
+    )
+    # The numpy policy is the recorded power law, capped at d_max.
+    law = pol.info["law"]
+    assert law["exponent"] == pytest.approx(float(chosen["exponent"]))
+    u = np.array([1.0, 2.0, 5.0, 30.0])
+    tau = np.array([0.0, 0.3, 0.7, 1.0])
+    obs = np.c_[0.2 * u, tau] if time_input else (0.2 * u)[:, None]
+    gamma = law.get("log_gain_slope", 0.0) if time_input else 0.0
+    d = np.minimum(1.0, np.exp(law["log_gain"] + gamma * tau) * u ** law["exponent"])
+    np.testing.assert_allclose(pol.with_f_min(0.2)(obs)[:, 0], d, rtol=1e-5)
