@@ -18,15 +18,17 @@ crowding of the transient, and every PPO power law came out steeper than −½
 (docs/learning.md). Here the fitness is the team's: over ``--fields`` new training
 fields per generation (seeds 0–4999, a seeded draw), the swarm's distance to μ_F over
 the last ``--late`` fraction of the episode, in floors, plus ``--area-weight`` times
-the mean distance over the whole episode in floors (its area under the curve), on the
+the mean distance over the whole episode in floors (its area under the curve); with
+``--relative`` both as ratios to the diffusion law's on the same field and swarms
+(every field then counts alike, as in the benchmark's ratios); on the
 benchmark's task (3000 agents, 600 steps, the Gaussian start) by default. OpenAI-ES
 as in ``baselines/train_es.py`` (antithetic pairs, centred ranks, Adam), whose
 distance-curve rollout it imports; common random numbers within a generation (the
 same fields and swarms for the whole population).
 
 Every ``--eval-every`` generations the centre is evaluated on the validation fields
-random:5000 and random:5001 (late distance in floors, ``--eval-swarms`` swarms, batch
-seed 10000 + seed); the export is the validation-best centre. The benchmark's
+random:5000 and random:5001 (the late term: in floors, or the ratio to the law's with
+``--relative``; ``--eval-swarms`` swarms, batch seed 10000 + seed); the export is the validation-best centre. The benchmark's
 held-out fields (seeds ≥ 10000) are never seen.
 
 Run, e.g.::
@@ -53,7 +55,7 @@ from train_es import TRAIN_SEED, window_curve
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED
 from swarm_envs.core.fields import random_field
 from swarm_envs.envs.coverage import CoverageVectorEnv
-from swarm_envs.policies import MLPPolicy
+from swarm_envs.policies import DiffusionLaw, MLPPolicy
 
 #: Training field seeds [lo, hi) and the validation fields (apart from both).
 TRAIN_FIELDS = (0, 5000)
@@ -91,6 +93,12 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         type=float,
         default=0.1,
         help="weight of the mean distance over the episode (in floors)",
+    )
+    ap.add_argument(
+        "--relative",
+        action="store_true",
+        help="score each field's late distance and area as ratios to the diffusion "
+        "law's on the same field and swarms (every field counts alike)",
     )
     ap.add_argument("--output-scale", type=float, default=2.0, help="k of the output")
     ap.add_argument("--init-log-gain", type=float, default=-1.0)
@@ -163,9 +171,21 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     def policy(theta: np.ndarray, **meta: Any) -> MLPPolicy:
         return power_law_policy(theta, observations, low, high, k, **meta)
 
+    @functools.lru_cache(maxsize=64)
+    def law_scale(seed: int, swarm_seed: int, swarms: int) -> tuple[float, float]:
+        """The diffusion law's late and mean distance (floors) on these swarms."""
+        law_kw = {**kw, "field": field_of(seed), "observations": ("field",)}
+        law = DiffusionLaw.for_env(CoverageVectorEnv(1, **law_kw))
+        curve, floor = window_curve(law, law_kw, swarms, swarm_seed, args.max_steps)
+        return late_and_mean(curve, floor, args.late)
+
     def score(theta: np.ndarray, seeds: list[int], swarm_seed: int, swarms: int):
-        """(fitness to maximise, mean late distance in floors) over the fields."""
-        lates, means = [], []
+        """(fitness to maximise, mean late term) over the fields.
+
+        The late term is the late distance in floors, or with ``--relative`` its
+        ratio to the law's; the validation selects on it.
+        """
+        lates, terms = [], []
         pol = policy(theta)
         for fs in seeds:
             f = field_of(fs)
@@ -174,10 +194,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 acting, {**kw, "field": f}, swarms, swarm_seed, args.max_steps
             )
             lt, mn = late_and_mean(curve, floor, args.late)
-            lates.append(lt)
-            means.append(mn)
-        late, mean = float(np.mean(lates)), float(np.mean(means))
-        return -(late + args.area_weight * mean), late
+            ref = law_scale(fs, swarm_seed, swarms) if args.relative else (1.0, 1.0)
+            lates.append(lt / ref[0])
+            terms.append(lt / ref[0] + args.area_weight * mn / ref[1])
+        return -float(np.mean(terms)), float(np.mean(lates))
 
     n = 3 if args.time else 2
     theta = np.zeros(n)
@@ -264,15 +284,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "args": vars(args),
         "algorithm": "OpenAI-ES (antithetic, centred ranks, Adam), team fitness",
         "fitness": f"minus (mean distance over the last {args.late} of the episode "
-        f"+ {args.area_weight} x mean distance over the episode), in floors, mean "
-        f"over {args.fields} training fields per generation",
+        f"+ {args.area_weight} x mean distance over the episode), "
+        + ("each as a ratio to the diffusion law's" if args.relative else "in floors")
+        + f", mean over {args.fields} training fields per generation",
         "law": {p: float(v) for p, v in zip(PARAMS, theta_best)},
         "agent_steps": int(
             args.generations * steps_per_gen * args.n_agents * args.max_steps
         ),
         "wall_s": round(wall, 1),
         "selection": "validation-best centre: mean distance over the last "
-        f"{args.late} of the episode in floors on random:{val_seeds[0]}-"
+        f"{args.late} of the episode "
+        + ("over the law's" if args.relative else "in floors")
+        + f" on random:{val_seeds[0]}-"
         f"{val_seeds[-1]}, {args.eval_swarms} swarms (batch seed "
         f"{10_000 + args.seed}), every {args.eval_every} generations",
         "selected_generation": gen_best,

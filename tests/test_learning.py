@@ -415,14 +415,24 @@ def test_shipped_random_field_policy_matches_its_training_time_actions():
     CoverageConfig.from_dict(pol.env_kwargs)  # a complete, valid config record
     path = Path(__import__("swarm_envs").__file__).parent / "policies" / "weights"
     assert (path / "diffusion_random_fields.npz").stat().st_size < 1_000_000
-    # It acts as a decreasing function of F (the law's shape), on any field.
-    d = acting(np.array([[0.2], [0.5], [1.0], [2.0], [5.0]]))[:, 0]
-    assert np.all(np.diff(d) <= 1e-6) and d[0] > d[-1]
+
+    def obs_of(f, t=0.5):
+        """Observations of the policy's layout at field values f (and t/T = t)."""
+        cols = {"field": np.asarray(f, dtype=np.float64), "time": np.full(len(f), t)}
+        return np.stack([cols[o] for o in pol.observations], axis=1)
+
+    # It acts as a decreasing function of F (the law's shape), on any field, at
+    # any time of the episode.
+    for t in (0.0, 0.5, 1.0):
+        d = acting(obs_of([0.2, 0.5, 1.0, 2.0, 5.0], t))[:, 0]
+        assert np.all(np.diff(d) <= 1e-6) and d[0] > d[-1]
     if pol.features == "log_rel":
         # Told the field's minimum, it is a function of F / f_min alone.
-        f = np.array([[1.0], [2.0], [4.0]])
+        f = np.array([1.0, 2.0, 4.0])
         np.testing.assert_allclose(
-            pol.with_f_min(0.1)(0.1 * f), pol.with_f_min(0.3)(0.3 * f), rtol=1e-5
+            pol.with_f_min(0.1)(obs_of(0.1 * f)),
+            pol.with_f_min(0.3)(obs_of(0.3 * f)),
+            rtol=1e-5,
         )
 
 
