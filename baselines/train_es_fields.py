@@ -322,7 +322,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     pol.save(args.out)
     print(
         f"ES: {args.generations} generations in {wall:.0f} s, selected generation "
-        f"{gen_best} (validation late {val_best:.3f} floors) -> {args.out}"
+        f"{gen_best} (validation late term {val_best:.3f}) -> {args.out}"
     )
     return {"out": args.out, "wall_s": wall, "theta": theta_best.tolist()}
 
