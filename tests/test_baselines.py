@@ -142,6 +142,7 @@ def test_shipped_policies_load_and_act_like_the_laws(name):
     assert pol.env_kwargs and pol.info.get("script") in (
         "baselines/train_ppo.py",
         "baselines/train_es.py",
+        "baselines/train_es_fields.py",
     )
     env = CoverageEnv(**{**pol.env_kwargs, "n_agents": 50})
     acting = pol.for_env(env)
