@@ -43,7 +43,12 @@ import numpy as np
 
 from swarm_envs.envs.coverage import CoverageVectorEnv
 from swarm_envs.policies import AdvectionDiffusionLaw, MLPPolicy
-from swarm_envs.policies.learned import log_features
+from swarm_envs.policies.learned import (
+    PARAMS_FOR_ENV,
+    field_min_of,
+    log_features,
+    log_rel_features,
+)
 
 CONTROLS = ("diffusion", "drift", "switching")
 OBSERVATIONS = ("field", "gradient", "time")
@@ -64,13 +69,45 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--law-params",
         default=None,
-        help="c1,c2 of the base law (default: from the field's bounds)",
+        help="c1,c2 of the base law (default: from the training field's bounds), or "
+        "'for_env': no constants stored, the base law is the AD law of each field the "
+        "policy acts on (AdvectionDiffusionLaw.for_env)",
+    )
+    ap.add_argument(
+        "--features",
+        choices=("log", "log_rel"),
+        default="log",
+        help="network inputs: (log F, ∇F/F, t/T) or (log F/f_min, ∇F/F, t/T), f_min "
+        "the field's minimum (set per field by MLPPolicy.for_env)",
+    )
+    ap.add_argument(
+        "--fields-per-generation",
+        type=int,
+        default=1,
+        help="with --field random: fields per fitness evaluation (the same for "
+        "the whole population: common random numbers)",
+    )
+    ap.add_argument(
+        "--horizon",
+        type=float,
+        default=None,
+        help="fraction of the episode the fitness looks at (default: the window)",
+    )
+    ap.add_argument(
+        "--objective",
+        choices=("area", "soft-time"),
+        default="area",
+        help="area: mean distance in floors over the horizon; soft-time: mean over "
+        "the horizon of sigmoid((distance/floor - 1.2)/0.1), a smooth time above "
+        "1.2x the floor",
     )
     ap.add_argument("--generations", type=int, default=60)
     ap.add_argument("--pairs", type=int, default=8, help="antithetic pairs")
     ap.add_argument("--sigma", type=float, default=0.05, help="weight noise std")
     ap.add_argument("--lr", type=float, default=0.02, help="Adam step size")
-    ap.add_argument("--hidden", type=int, default=16)
+    ap.add_argument(
+        "--hidden", type=int, default=16, help="hidden width (0: a linear residual)"
+    )
     ap.add_argument("--n-agents", type=int, default=1000)
     ap.add_argument("--swarms", type=int, default=2, help="swarms per fitness")
     ap.add_argument("--window", type=float, default=0.2)
@@ -90,12 +127,22 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 
 class Residual:
-    """Flat weight vector <-> MLPPolicy (4 → h → h → m, tanh), last layer last."""
+    """Flat weight vector <-> MLPPolicy (4 → h → h → m, tanh; 4 → m if h = 0)."""
 
-    def __init__(self, env: Any, hidden: int, record: dict[str, Any], stats) -> None:
+    def __init__(
+        self,
+        env: Any,
+        hidden: int,
+        record: dict[str, Any],
+        stats,
+        features: str = "log",
+    ) -> None:
         k, m = env.task.obs_size, env.task.action_size
         self.shapes = [(k, hidden), (hidden,), (hidden, hidden), (hidden,)]
         self.shapes += [(hidden, m), (m,)]
+        if hidden == 0:
+            self.shapes = [(k, m), (m,)]
+        self.features = features
         self.sizes = [int(np.prod(s)) for s in self.shapes]
         self.n = sum(self.sizes)
         self.n_last = self.sizes[-2] + self.sizes[-1]
@@ -131,7 +178,7 @@ class Residual:
             self.stats[1],
             observations=OBSERVATIONS,
             controls=CONTROLS,
-            features="log",
+            features=self.features,
             residual_of=self.record,
             **meta,
         )
@@ -140,6 +187,7 @@ class Residual:
 def window_curve(policy: Any, kw: dict[str, Any], swarms: int, seed: int, steps: int):
     """Distance curve (steps + 1, swarms) over the first ``steps`` steps, and floor."""
     env = CoverageVectorEnv(swarms, **kw)
+    policy = policy.for_env(env)  # f_min and base law of this field, where needed
     obs, info = env.reset(seed=seed)
     b, n, k = obs.shape
     out = [info["distance"].copy()]
@@ -155,13 +203,23 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     """Run ES; export the final centre as a numpy policy."""
     args = parse_args(argv)
     rng = np.random.default_rng(args.seed)
-    from swarm_envs.core.fields import random_field
+    from swarm_envs.core.fields import as_field
 
-    @functools.lru_cache(maxsize=4)  # one field per generation: build it once
-    def field_of(gen: int) -> Any:
+    per_gen = args.fields_per_generation if args.field == "random" else 1
+    if per_gen < 1:
+        raise SystemExit("--fields-per-generation must be >= 1")
+
+    def field_name(gen: int, j: int = 0) -> str:
         if args.field != "random":
             return args.field
-        return random_field(seed=int(np.random.default_rng(gen).integers(5000)))
+        # Training seeds 0-4999 only (validation 5000+, held out 10000+).
+        rng_f = np.random.default_rng(gen if j == 0 else (gen, j))
+        return f"random:{int(rng_f.integers(5000))}"
+
+    @functools.lru_cache(maxsize=4 * per_gen)  # the generation's fields, built once
+    def field_of(gen: int, j: int = 0) -> Any:
+        name = field_name(gen, j)
+        return as_field(name) if args.field == "random" else name
 
     kw = dict(
         field=field_of(-1 if args.field != "random" else 0),
@@ -172,34 +230,57 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     )
     probe = CoverageVectorEnv(1, **kw)
     law = AdvectionDiffusionLaw.for_env(probe)
-    if args.law_params:
+    params: Any = law.params
+    if args.law_params == PARAMS_FOR_ENV:
+        params = PARAMS_FOR_ENV
+    elif args.law_params:
         c1, c2 = (float(v) for v in args.law_params.split(","))
         law = AdvectionDiffusionLaw(
             c1, c2, observations=OBSERVATIONS, controls=CONTROLS
         )
+        params = law.params
     record = {
         "law": "advection–diffusion law",
-        "params": law.params,
+        "params": params,
         "bound": args.bound,
         "window": args.window,
     }
     steps = int(np.ceil(args.window * args.max_steps))
-    # Fixed input normalisation: log-feature statistics along the law's transient.
-    env = CoverageVectorEnv(2, **kw)
-    obs, _ = env.reset(seed=TRAIN_SEED - 1)
+    horizon = args.horizon if args.horizon is not None else args.window
+    h_steps = int(np.ceil(horizon * args.max_steps))
+    if h_steps < steps:
+        raise SystemExit("--horizon must be >= --window")
+    # Fixed input normalisation: feature statistics along the law's transient
+    # (on the first generation's fields).
     seen = []
-    for _ in range(steps):
-        seen.append(log_features(obs.reshape(-1, 4), OBSERVATIONS, 2))
-        act = law(obs.reshape(-1, 4))
-        obs, *_ = env.step(act.reshape(obs.shape[0], obs.shape[1], -1))
+    for j in range(max(per_gen, 2) if args.field == "random" else 1):
+        env = CoverageVectorEnv(2, **{**kw, "field": field_of(0, j)})
+        base = law if params != PARAMS_FOR_ENV else AdvectionDiffusionLaw.for_env(env)
+        f_min = field_min_of(env.task)
+        obs, _ = env.reset(seed=TRAIN_SEED - 1 - j)
+        for _ in range(steps):
+            o = obs.reshape(-1, 4)
+            seen.append(
+                log_rel_features(o, OBSERVATIONS, 2, f_min)
+                if args.features == "log_rel"
+                else log_features(o, OBSERVATIONS, 2)
+            )
+            act = base(o)
+            obs, *_ = env.step(act.reshape(obs.shape[0], obs.shape[1], -1))
     allobs = np.concatenate(seen)
     stats = (allobs.mean(0), allobs.std(0) + 1e-8)
+    width = args.hidden
     if args.init:  # continue from an earlier run (same layout), its input statistics
         start = MLPPolicy.load(args.init)
-        if start.residual_of != record or start.weights[0].shape[1] != args.hidden:
+        width = 0 if len(start.weights) == 1 else start.weights[0].shape[1]
+        if (
+            start.residual_of != record
+            or width != args.hidden
+            or start.features != args.features
+        ):
             raise SystemExit(f"--init {args.init}: another layout or residual_of")
         stats = (start.obs_mean, start.obs_std)
-    net = Residual(probe, args.hidden, record, stats)
+    net = Residual(probe, args.hidden, record, stats, args.features)
     theta = net.init(rng)
     if args.init:
         theta = np.concatenate(
@@ -208,10 +289,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     m_adam, v_adam = np.zeros(net.n), np.zeros(net.n)
 
     def fitness(th: np.ndarray, seed: int) -> float:
-        k = {**kw, "field": field_of(seed - TRAIN_SEED)}
-        curve, floor = window_curve(net.policy(th), k, args.swarms, seed, steps)
-        end = float(curve[-max(1, steps // 5) :].mean())
-        return -(float(curve.mean()) + args.end_weight * end) / floor
+        total = 0.0
+        for j in range(per_gen):
+            k = {**kw, "field": field_of(seed - TRAIN_SEED, j)}
+            curve, floor = window_curve(
+                net.policy(th), k, args.swarms, seed + 7919 * j, h_steps
+            )
+            x = curve / floor
+            end = float(x[-max(1, h_steps // 5) :].mean())
+            if args.objective == "soft-time":
+                main = float(np.mean(1.0 / (1.0 + np.exp(-(x - 1.2) / 0.1))))
+            else:
+                main = float(x.mean())
+            total += main + args.end_weight * end
+        return -total / per_gen
 
     log_path = Path(args.out).with_suffix(".csv")
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -248,22 +339,29 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             w.writerows(rows)
     wall = time.perf_counter() - t0
     # The training-time actions on fixed probe observations, for the load test.
-    probe_obs, _ = CoverageVectorEnv(1, **{**kw, "n_agents": 64}).reset(seed=12_345)
+    # On the first training field (its name is recorded: a "for_env" or log_rel
+    # policy needs the field to act).
+    probe_env = CoverageVectorEnv(1, **{**kw, "n_agents": 64})
+    probe_obs, _ = probe_env.reset(seed=12_345)
     probe_obs = probe_obs[0]
-    probe_obs[:, 3] = np.linspace(0.0, 0.3, len(probe_obs))  # in and out of window
+    t_max = min(1.0, 1.5 * args.window)  # in and out of the window
+    probe_obs[:, 3] = np.linspace(0.0, t_max, len(probe_obs))
     info = {
         "script": "baselines/train_es.py",
         "command": "baselines/train_es.py "
         + " ".join(argv if argv is not None else sys.argv[1:]),
         "args": vars(args),
         "algorithm": "OpenAI-ES (antithetic, centred ranks, Adam), team fitness",
-        "fitness": "minus the mean distance to mu_F in floors over the window",
+        "fitness": f"minus the {args.objective} objective over the first "
+        f"{h_steps} steps (+ end weight {args.end_weight}), mean over {per_gen} "
+        "field(s) per generation",
         "agent_steps": int(
             args.generations
             * (2 * args.pairs + 1)
             * args.swarms
             * args.n_agents
-            * steps
+            * h_steps
+            * per_gen
         ),
         "wall_s": round(wall, 1),
         "train_seeds": [TRAIN_SEED, TRAIN_SEED + args.generations],
@@ -275,8 +373,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     pol = net.policy(theta, env_kwargs=env_kwargs, info=info)
     pol.name = Path(args.out).stem
     pol.info["probe"] = {
+        "field": field_name(-1 if args.field != "random" else 0),
         "obs": probe_obs.tolist(),
-        "actions": pol(probe_obs).tolist(),
+        "actions": pol.for_env(probe_env)(probe_obs).tolist(),
     }
     pol.save(args.out)
     print(f"ES: {args.generations} generations in {wall:.0f} s -> {args.out}")

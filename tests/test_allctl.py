@@ -243,3 +243,48 @@ def test_es_training_over_random_fields(tmp_path):
     assert pol.env_kwargs["field"] == "random"
     assert pol.residual_of["params"] == {"c1": 0.0, "c2": 1.0}
     assert pol.config is not None  # a valid config record
+
+
+def test_for_env_residual_takes_the_law_of_each_field():
+    """params 'for_env': no stored constants; the base law is each env's own."""
+    pol = _residual_policy("for_env", scale=0.0)
+    env, obs = _obs()
+    with pytest.raises(ValueError, match="for_env"):
+        pol(obs)
+    for field in ("case1", "random:5003"):
+        env = CoverageVectorEnv(1, n_agents=64, field=field, **LAYOUT)
+        obs, _ = env.reset(seed=1)
+        law = AdvectionDiffusionLaw.for_env(env)
+        got = pol.for_env(env)(obs[0])
+        np.testing.assert_allclose(got, law(obs[0]), rtol=0, atol=2e-6)
+    # The two fields' laws differ (case 1: c2 = 0.118; the family: c2 = 1), so the
+    # policy is not one fixed law.
+    a = pol.for_env(CoverageVectorEnv(1, n_agents=4, **LAYOUT))(obs[0])
+    assert np.abs(a - got).max() > 0.1
+    # An unknown params string is rejected.
+    with pytest.raises(ValueError, match="c1"):
+        _residual_policy("from_somewhere", scale=0.0)
+
+
+@pytest.mark.slow
+def test_es_training_for_env_log_rel_linear(tmp_path):
+    out = tmp_path / "lin.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--field", "random", "--law-params", "for_env", "--features", "log_rel"]
+    cmd += ["--hidden", "0", "--generations", "2", "--pairs", "2", "--n-agents", "40"]
+    cmd += ["--swarms", "1", "--max-steps", "20", "--window", "0.25"]
+    cmd += ["--horizon", "0.5", "--objective", "soft-time"]
+    cmd += ["--fields-per-generation", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    assert pol.residual_of["params"] == "for_env" and pol.features == "log_rel"
+    assert len(pol.weights) == 1  # a linear residual
+    probe = pol.info["probe"]
+    env = CoverageVectorEnv(1, n_agents=4, field=probe["field"], **LAYOUT)
+    obs = np.array(probe["obs"])
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs), np.array(probe["actions"]), atol=1e-5
+    )
+    rows = (tmp_path / "lin.csv").read_text().splitlines()
+    assert len(rows) == 3

@@ -36,6 +36,7 @@ from swarm_envs.policies.laws import (
 from swarm_envs.tasks.base import task_of
 
 __all__ = [
+    "PARAMS_FOR_ENV",
     "RESIDUAL_LAWS",
     "MLPPolicy",
     "available_policies",
@@ -128,11 +129,17 @@ def log_features_column(observations: Sequence[str], dim: int) -> int:
 RESIDUAL_LAWS = ("advection–diffusion law",)
 
 
+#: ``residual_of["params"]`` value meaning "the law's ``for_env`` parameters on the
+#: env the policy acts on" (set by :meth:`MLPPolicy.for_env`).
+PARAMS_FOR_ENV = "for_env"
+
+
 def residual_law(
     residual_of: Mapping[str, Any],
     observations: Sequence[str],
     controls: Sequence[str],
     dim: int,
+    env: Any = None,
 ) -> Any:
     """The analytic law (physical actions) named by a ``residual_of`` record.
 
@@ -140,10 +147,22 @@ def residual_law(
     ``"window": w``: the policy's action is clip(law_normalised(obs) + clip(net(obs),
     −R, R), −1, 1), and with a window the law's alone once the time observation
     t/T ≥ w (the residual shapes the transient only; needs the "time" observation).
+    ``"params": "for_env"`` (:data:`PARAMS_FOR_ENV`) stores no constants: the base
+    law is ``AdvectionDiffusionLaw.for_env(env)`` on each env the policy acts on
+    (the same law the benchmark compares with, on every field), so ``env`` must be
+    given.
+
+    Args:
+        residual_of: The record.
+        observations: Observation layout of the policy.
+        controls: Action layout of the policy.
+        dim: Spatial dimension.
+        env: The env whose law a ``"for_env"`` record takes (ignored otherwise).
 
     Raises:
-        ValueError: Unknown law, missing parameters, a bound ≤ 0, or a window
-            outside (0, 1] or without the time observation.
+        ValueError: Unknown law, missing parameters, a bound ≤ 0, a window
+            outside (0, 1] or without the time observation, or a ``"for_env"``
+            record without ``env``.
     """
     from swarm_envs.policies.laws import AdvectionDiffusionLaw
 
@@ -161,10 +180,28 @@ def residual_law(
             raise ValueError(f"residual_of['window'] must be in (0, 1], got {window!r}")
         if "time" not in observations:
             raise ValueError("residual_of['window'] needs the 'time' observation")
-    params = dict(residual_of.get("params") or {})
+    if residual_of.get("params") == PARAMS_FOR_ENV:
+        if env is None:
+            raise ValueError(
+                "residual_of['params'] is 'for_env': the base law is the env's own; "
+                "get the policy for an env with policy.for_env(env)"
+            )
+        law = AdvectionDiffusionLaw.for_env(env)
+        if tuple(law.observations) != tuple(observations) or tuple(
+            law.controls
+        ) != tuple(controls):
+            raise ValueError(
+                f"the env's layout {law.observations}/{law.controls} is not the "
+                f"policy's {tuple(observations)}/{tuple(controls)}"
+            )
+        law.action_transform = None  # physical actions: the policy normalises them
+        return law
+    raw = residual_of.get("params") or {}
+    params = dict(raw) if isinstance(raw, Mapping) else {}
     if set(params) != {"c1", "c2"}:
         raise ValueError(
-            f"residual_of['params'] of the {name} must be {{c1, c2}}, got {params}"
+            f"residual_of['params'] of the {name} must be {{c1, c2}} or "
+            f"{PARAMS_FOR_ENV!r}, got {raw!r}"
         )
     return AdvectionDiffusionLaw(
         float(params["c1"]),
@@ -207,7 +244,9 @@ class MLPPolicy(BatchPolicy):
             :func:`residual_law`): the normalised action is then
             clip(law(obs) + clip(net(obs), −R, R), −1, 1), the law's physical
             actions normalised by the action bounds, as in training; with
-            ``"window": w`` the law's alone once t/T ≥ w.
+            ``"window": w`` the law's alone once t/T ≥ w. With ``"params":
+            "for_env"`` the base law is the env's own (set by :meth:`for_env`,
+            which must be called before the policy acts).
     """
 
     def __init__(
@@ -300,11 +339,20 @@ class MLPPolicy(BatchPolicy):
                 f"output='linear', got output={output!r}"
             )
         self.residual_of = None if residual_of is None else dict(residual_of)
-        self._law = (
-            None
-            if residual_of is None
-            else residual_law(residual_of, self.observations, self.controls, self.dim)
-        )
+        self._law: Any = None
+        if residual_of is not None:
+            if residual_of.get("params") == PARAMS_FOR_ENV:
+                # Checks the record; the law itself comes with for_env.
+                residual_law(
+                    {**residual_of, "params": {"c1": 0.0, "c2": 1.0}},
+                    self.observations,
+                    self.controls,
+                    self.dim,
+                )
+            else:
+                self._law = residual_law(
+                    residual_of, self.observations, self.controls, self.dim
+                )
 
     @property
     def config(self) -> Any:
@@ -323,7 +371,13 @@ class MLPPolicy(BatchPolicy):
 
         A residual policy adds its clipped output to the base law's normalised action.
         """
-        if self._law is not None and self.residual_of is not None:
+        if self.residual_of is not None:
+            if self._law is None:
+                raise ValueError(
+                    f"policy {self.name!r} is a residual of the env's own "
+                    "advection–diffusion law (params 'for_env'): get it for an env "
+                    "with policy.for_env(env)"
+                )
             bound = float(self.residual_of["bound"])
             net = self._network(obs, -bound, bound)
             window = self.residual_of.get("window")
@@ -402,7 +456,9 @@ class MLPPolicy(BatchPolicy):
         For an env that takes normalised actions (``AgentVecEnv``) the result is a
         copy that emits them; a ``log_rel`` policy gets a copy with :attr:`f_min`
         the env's field minimum (where the analytic laws take it,
-        :func:`field_min_of`); otherwise the policy itself (physical actions).
+        :func:`field_min_of`), and a residual policy with ``"params": "for_env"``
+        a copy whose base law is ``AdvectionDiffusionLaw.for_env(env)``; otherwise
+        the policy itself (physical actions).
         """
         task, face = task_of(env)
         base: Any = task
@@ -421,6 +477,13 @@ class MLPPolicy(BatchPolicy):
         out = self
         if self.features == "log_rel":
             out = self.with_f_min(field_min_of(task))
+        if self.residual_of is not None and (
+            self.residual_of.get("params") == PARAMS_FOR_ENV
+        ):
+            out = copy.copy(out)
+            out._law = residual_law(
+                self.residual_of, self.observations, self.controls, self.dim, env
+            )
         if normalizer_of(face) is None:
             return out
         out = copy.copy(out)
