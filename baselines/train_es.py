@@ -123,6 +123,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     ap.add_argument(
         "--init", default=None, help="start from this policy's weights (.npz)"
     )
+    ap.add_argument(
+        "--init-drift-gain",
+        type=float,
+        default=None,
+        help="with --hidden 0: start from the residual that multiplies the base "
+        "law's drift ∇F/F by this gain in the window (for the family's law, c2 = 1)",
+    )
     return ap.parse_args(argv)
 
 
@@ -286,6 +293,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         theta = np.concatenate(
             [a.ravel() for wb in zip(start.weights, start.biases) for a in wb]
         )
+    if args.init_drift_gain is not None:
+        if args.hidden != 0 or args.init:
+            raise SystemExit("--init-drift-gain needs --hidden 0 and no --init")
+        # Linear residual r = W z + b on z = (x - mean) / std: the drift columns
+        # (1, 2) get (gain - 1)/v_max times the ∇F/F inputs (1, 2), un-normalised.
+        w = np.zeros((4, 4))
+        b = np.zeros(4)
+        scale = (args.init_drift_gain - 1.0) / probe.task.v_max
+        for i in (1, 2):
+            w[i, i] = scale * stats[1][i]
+            b[i] = scale * stats[0][i]
+        theta = np.concatenate([w.ravel(), b])
     m_adam, v_adam = np.zeros(net.n), np.zeros(net.n)
 
     def fitness(th: np.ndarray, seed: int) -> float:

@@ -288,3 +288,30 @@ def test_es_training_for_env_log_rel_linear(tmp_path):
     )
     rows = (tmp_path / "lin.csv").read_text().splitlines()
     assert len(rows) == 3
+
+
+RANDOM_SHIPPED = "all_controls_random_fields"
+
+
+@pytest.mark.skipif(RANDOM_SHIPPED not in available_policies(), reason="not shipped")
+def test_shipped_random_field_residual_matches_its_training_time_actions():
+    pol = load_policy(RANDOM_SHIPPED)
+    assert pol.residual_of["params"] == "for_env" and pol.features == "log_rel"
+    assert pol.controls == LAYOUT["controls"]
+    assert pol.observations == LAYOUT["observations"]
+    assert pol.env_kwargs["field"] == "random" and pol.config is not None
+    probe = pol.info["probe"]
+    env = CoverageVectorEnv(1, n_agents=4, field=probe["field"], **LAYOUT)
+    obs = np.array(probe["obs"])
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs), np.array(probe["actions"]), rtol=1e-4, atol=1e-5
+    )
+    path = Path(__import__("swarm_envs").__file__).parent / "policies" / "weights"
+    assert (path / f"{RANDOM_SHIPPED}.npz").stat().st_size < 1_000_000
+    # Before its window's end it is not the field's law; after it, it is.
+    law = AdvectionDiffusionLaw.for_env(env)
+    early = obs[:, 3] < pol.residual_of["window"]
+    assert np.abs(pol.for_env(env)(obs)[early] - law(obs)[early]).max() > 1e-3
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs)[~early], law(obs)[~early], rtol=0, atol=2e-6
+    )
