@@ -315,3 +315,24 @@ def test_shipped_random_field_residual_matches_its_training_time_actions():
     np.testing.assert_allclose(
         pol.for_env(env)(obs)[~early], law(obs)[~early], rtol=0, atol=2e-6
     )
+
+
+@pytest.mark.slow
+def test_es_init_drift_gain_starts_from_that_gain(tmp_path):
+    """--init-drift-gain g: in the window the drift is g times the law's (lr 0)."""
+    out = tmp_path / "g.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--field", "random", "--law-params", "for_env", "--features", "log_rel"]
+    cmd += ["--hidden", "0", "--init-drift-gain", "2", "--lr", "0"]
+    cmd += ["--generations", "1", "--pairs", "1", "--n-agents", "40", "--swarms", "1"]
+    cmd += ["--max-steps", "20", "--window", "0.25"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    env = CoverageVectorEnv(1, n_agents=4, field=pol.info["probe"]["field"], **LAYOUT)
+    obs = np.array(pol.info["probe"]["obs"])
+    act, law = pol.for_env(env)(obs), AdvectionDiffusionLaw.for_env(env)(obs)
+    early = obs[:, 3] < 0.25
+    np.testing.assert_allclose(act[early, 1:3], 2 * law[early, 1:3], atol=1e-4)
+    np.testing.assert_allclose(act[early][:, [0, 3]], law[early][:, [0, 3]], atol=1e-5)
+    np.testing.assert_allclose(act[~early], law[~early], atol=2e-6)
