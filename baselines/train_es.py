@@ -1,10 +1,15 @@
 """Evolution strategies on a residual of the advection–diffusion law (one readable script).
 
 The policy is the numpy :class:`~swarm_envs.policies.MLPPolicy` with
-``residual_of`` (the law's c1, c2 for the training field's bounds, a bound on the
-correction and a time window): action = clip(law + clip(net, ±bound), −1, 1) while
-t/T < window, the law afterwards. The network's last layer starts at zero, so the
-search starts at the law.
+``residual_of`` (the base law, a bound on the correction and a time window):
+action = clip(law + clip(net, ±bound), −1, 1) while t/T < window, the law
+afterwards. The base law is the AD law for the training field's bounds (c1, c2
+stored), given c1, c2 (``--law-params c1,c2``), or, with ``--law-params for_env``,
+no constants at all: the AD law of each field the policy acts on
+(``AdvectionDiffusionLaw.for_env``, set by ``MLPPolicy.for_env``). The network's
+last layer starts at zero, so the search starts at the law (or, with
+``--init-drift-gain g`` and a linear residual, ``--hidden 0``, at the law with its
+drift multiplied by g inside the window).
 
 Why ES and not PPO here: the quantity to improve — how fast the *swarm* reaches
 μ_F — is a team objective, and the per-agent difference reward that PPO needs for
@@ -13,8 +18,11 @@ credit assignment rewards crowding relief, not speed (measured in
 arXiv:1703.03864) optimises the team's episode return directly: antithetic Gaussian
 perturbations of the weights, centred-rank fitness shaping, Adam on the estimated
 gradient. Fitness is minus the mean distance to μ_F in floors over the window (the
-area under the distance curve), on swarms drawn from training seeds (common random
-numbers within a generation; new ones every generation). Written out (about 40
+area under the distance curve; ``--horizon`` looks further, ``--objective
+soft-time`` counts a smooth time above 1.2× the floor instead), on swarms drawn
+from training seeds (common random numbers within a generation: the same swarms
+and, with ``--field random``, the same ``--fields-per-generation`` training fields
+for the whole population; new ones every generation). Written out (about 40
 lines) rather than taken from a library: no maintained numpy ES package is a
 dependency of this project, and the update needs the batched env anyway.
 
@@ -23,8 +31,8 @@ Run, e.g.::
     nice -n 19 .venv/bin/python baselines/train_es.py --out runs/es.npz
 
 Every generation's mean fitness and the centre's fitness go to ``<out>.csv``.
-``--end-weight w`` adds w times the mean distance over the window's last 20 % to
-the area (so that a fast start that drifts away again before the law takes over
+``--end-weight w`` adds w times the mean distance over the horizon's last 20 % to
+the fitness (so that a fast start that drifts away again before the law takes over
 scores worse); ``--init`` continues from an earlier run's policy.
 """
 
