@@ -243,3 +243,96 @@ def test_es_training_over_random_fields(tmp_path):
     assert pol.env_kwargs["field"] == "random"
     assert pol.residual_of["params"] == {"c1": 0.0, "c2": 1.0}
     assert pol.config is not None  # a valid config record
+
+
+def test_for_env_residual_takes_the_law_of_each_field():
+    """params 'for_env': no stored constants; the base law is each env's own."""
+    pol = _residual_policy("for_env", scale=0.0)
+    env, obs = _obs()
+    with pytest.raises(ValueError, match="for_env"):
+        pol(obs)
+    for field in ("case1", "random:5003"):
+        env = CoverageVectorEnv(1, n_agents=64, field=field, **LAYOUT)
+        obs, _ = env.reset(seed=1)
+        law = AdvectionDiffusionLaw.for_env(env)
+        got = pol.for_env(env)(obs[0])
+        np.testing.assert_allclose(got, law(obs[0]), rtol=0, atol=2e-6)
+    # The two fields' laws differ (case 1: c2 = 0.118; the family: c2 = 1), so the
+    # policy is not one fixed law.
+    a = pol.for_env(CoverageVectorEnv(1, n_agents=4, **LAYOUT))(obs[0])
+    assert np.abs(a - got).max() > 0.1
+    # An unknown params string is rejected.
+    with pytest.raises(ValueError, match="c1"):
+        _residual_policy("from_somewhere", scale=0.0)
+
+
+@pytest.mark.slow
+def test_es_training_for_env_log_rel_linear(tmp_path):
+    out = tmp_path / "lin.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--field", "random", "--law-params", "for_env", "--features", "log_rel"]
+    cmd += ["--hidden", "0", "--generations", "2", "--pairs", "2", "--n-agents", "40"]
+    cmd += ["--swarms", "1", "--max-steps", "20", "--window", "0.25"]
+    cmd += ["--horizon", "0.5", "--objective", "soft-time"]
+    cmd += ["--fields-per-generation", "2"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    assert pol.residual_of["params"] == "for_env" and pol.features == "log_rel"
+    assert len(pol.weights) == 1  # a linear residual
+    probe = pol.info["probe"]
+    env = CoverageVectorEnv(1, n_agents=4, field=probe["field"], **LAYOUT)
+    obs = np.array(probe["obs"])
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs), np.array(probe["actions"]), atol=1e-5
+    )
+    rows = (tmp_path / "lin.csv").read_text().splitlines()
+    assert len(rows) == 3
+
+
+RANDOM_SHIPPED = "all_controls_random_fields"
+
+
+@pytest.mark.skipif(RANDOM_SHIPPED not in available_policies(), reason="not shipped")
+def test_shipped_random_field_residual_matches_its_training_time_actions():
+    pol = load_policy(RANDOM_SHIPPED)
+    assert pol.residual_of["params"] == "for_env" and pol.features == "log_rel"
+    assert pol.controls == LAYOUT["controls"]
+    assert pol.observations == LAYOUT["observations"]
+    assert pol.env_kwargs["field"] == "random" and pol.config is not None
+    probe = pol.info["probe"]
+    env = CoverageVectorEnv(1, n_agents=4, field=probe["field"], **LAYOUT)
+    obs = np.array(probe["obs"])
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs), np.array(probe["actions"]), rtol=1e-4, atol=1e-5
+    )
+    path = Path(__import__("swarm_envs").__file__).parent / "policies" / "weights"
+    assert (path / f"{RANDOM_SHIPPED}.npz").stat().st_size < 1_000_000
+    # Before its window's end it is not the field's law; after it, it is.
+    law = AdvectionDiffusionLaw.for_env(env)
+    early = obs[:, 3] < pol.residual_of["window"]
+    assert np.abs(pol.for_env(env)(obs)[early] - law(obs)[early]).max() > 1e-3
+    np.testing.assert_allclose(
+        pol.for_env(env)(obs)[~early], law(obs)[~early], rtol=0, atol=2e-6
+    )
+
+
+@pytest.mark.slow
+def test_es_init_drift_gain_starts_from_that_gain(tmp_path):
+    """--init-drift-gain g: in the window the drift is g times the law's (lr 0)."""
+    out = tmp_path / "g.npz"
+    cmd = [sys.executable, str(ROOT / "baselines" / "train_es.py"), "--out", str(out)]
+    cmd += ["--field", "random", "--law-params", "for_env", "--features", "log_rel"]
+    cmd += ["--hidden", "0", "--init-drift-gain", "2", "--lr", "0"]
+    cmd += ["--generations", "1", "--pairs", "1", "--n-agents", "40", "--swarms", "1"]
+    cmd += ["--max-steps", "20", "--window", "0.25"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    pol = load_policy(out)
+    env = CoverageVectorEnv(1, n_agents=4, field=pol.info["probe"]["field"], **LAYOUT)
+    obs = np.array(pol.info["probe"]["obs"])
+    act, law = pol.for_env(env)(obs), AdvectionDiffusionLaw.for_env(env)(obs)
+    early = obs[:, 3] < 0.25
+    np.testing.assert_allclose(act[early, 1:3], 2 * law[early, 1:3], atol=1e-4)
+    np.testing.assert_allclose(act[early][:, [0, 3]], law[early][:, [0, 3]], atol=1e-5)
+    np.testing.assert_allclose(act[~early], law[~early], atol=2e-6)
