@@ -199,6 +199,35 @@ class Residual:
         )
 
 
+def es_step(
+    theta: np.ndarray,
+    eps: np.ndarray,
+    f_pos: np.ndarray,
+    f_neg: np.ndarray,
+    adam: tuple[np.ndarray, np.ndarray],
+    gen: int,
+    sigma: float,
+    lr: float,
+) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """One OpenAI-ES ascent step from antithetic fitnesses, with Adam.
+
+    Centred ranks over the whole population (robust to the fitness scale), the
+    antithetic gradient estimate, then Adam (β = 0.9, 0.999) at rate ``lr``.
+    Returns the new parameters and Adam's moments.
+    """
+    pairs = len(eps)
+    ranks = np.empty(2 * pairs)
+    ranks[np.argsort(np.concatenate([f_pos, f_neg]))] = np.arange(2 * pairs)
+    ranks = ranks / (2 * pairs - 1) - 0.5
+    grad = (ranks[:pairs] - ranks[pairs:]) @ eps / (2 * pairs)
+    grad /= sigma
+    m_adam, v_adam = adam
+    m_adam = 0.9 * m_adam + 0.1 * grad
+    v_adam = 0.999 * v_adam + 0.001 * grad**2
+    mh, vh = m_adam / (1 - 0.9 ** (gen + 1)), v_adam / (1 - 0.999 ** (gen + 1))
+    return theta + lr * mh / (np.sqrt(vh) + 1e-8), (m_adam, v_adam)
+
+
 def window_curve(policy: Any, kw: dict[str, Any], swarms: int, seed: int, steps: int):
     """Distance curve (steps + 1, swarms) over the first ``steps`` steps, and floor."""
     env = CoverageVectorEnv(swarms, **kw)
@@ -340,17 +369,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         eps = rng.normal(size=(args.pairs, net.n))
         f_pos = np.array([fitness(theta + args.sigma * e, seed) for e in eps])
         f_neg = np.array([fitness(theta - args.sigma * e, seed) for e in eps])
-        # Centred ranks over the whole population (robust to the fitness scale).
-        ranks = np.empty(2 * args.pairs)
-        ranks[np.argsort(np.concatenate([f_pos, f_neg]))] = np.arange(2 * args.pairs)
-        ranks = ranks / (2 * args.pairs - 1) - 0.5
-        grad = (ranks[: args.pairs] - ranks[args.pairs :]) @ eps / (2 * args.pairs)
-        grad /= args.sigma
-        # Adam ascent.
-        m_adam = 0.9 * m_adam + 0.1 * grad
-        v_adam = 0.999 * v_adam + 0.001 * grad**2
-        mh, vh = m_adam / (1 - 0.9 ** (gen + 1)), v_adam / (1 - 0.999 ** (gen + 1))
-        theta = theta + args.lr * mh / (np.sqrt(vh) + 1e-8)
+        theta, (m_adam, v_adam) = es_step(
+            theta, eps, f_pos, f_neg, (m_adam, v_adam), gen, args.sigma, args.lr
+        )
         row = {
             "generation": gen,
             "wall_s": round(time.perf_counter() - t0, 1),

@@ -50,7 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from train_es import TRAIN_SEED, window_curve
+from train_es import TRAIN_SEED, es_step, window_curve
 
 from swarm_envs.benchmark import HELD_OUT_FIELD_SEED
 from swarm_envs.core.fields import random_field
@@ -240,16 +240,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 for e in eps
             ]
         )
-        # Centred ranks over the whole population (robust to the fitness scale).
-        ranks = np.empty(2 * args.pairs)
-        ranks[np.argsort(np.concatenate([f_pos, f_neg]))] = np.arange(2 * args.pairs)
-        ranks = ranks / max(1, 2 * args.pairs - 1) - 0.5
-        grad = (ranks[: args.pairs] - ranks[args.pairs :]) @ eps / (2 * args.pairs)
-        grad /= args.sigma
-        m_adam = 0.9 * m_adam + 0.1 * grad
-        v_adam = 0.999 * v_adam + 0.001 * grad**2
-        mh, vh = m_adam / (1 - 0.9 ** (gen + 1)), v_adam / (1 - 0.999 ** (gen + 1))
-        theta = theta + args.lr * mh / (np.sqrt(vh) + 1e-8)
+        theta, (m_adam, v_adam) = es_step(
+            theta, eps, f_pos, f_neg, (m_adam, v_adam), gen, args.sigma, args.lr
+        )
         row["population_mean"] = float(np.mean(np.r_[f_pos, f_neg]))
         row["population_best"] = float(np.max(np.r_[f_pos, f_neg]))
         row["wall_s"] = round(time.perf_counter() - t0, 1)
