@@ -149,14 +149,15 @@ def move_box(  # pragma: no cover - compiled
 ):
     """One substep of a chunk in a box: the move, the switch times, the mirrors.
 
-    The arithmetic of ``_ChunkJob.__call__`` and ``_ChunkJob._reflect`` for the box,
+    The arithmetic of ``_ChunkJob._move`` and ``_ChunkJob._reflect`` for the box,
     per agent and in the same order. ``x`` (d, total) all positions, the chunk
     being columns ``i0 … i0 + m``; ``drift`` (d, total) likewise (any array when
     ``has_drift`` is false). The chunk's own (m,) arrays: ``z`` (d, m) standard
     normals, ``act`` flags, ``e`` log(1 − U) of the switching uniforms, ``r`` the
     rates, ``diff`` D (one value per agent: a scalar is broadcast by the caller,
     since a select between ``v[0]`` and ``v[i]`` is a load LLVM will not
-    speculate), ``s`` and ``w`` scratch. ``h``, ``mh`` = −h and ``c`` = sqrt(2h) in the state's dtype.
+    speculate), ``s`` and ``w`` scratch. ``h``, ``mh`` = −h and ``c`` = sqrt(2h)
+    in the state's dtype.
 
     Written for LLVM's vectoriser: contiguous rows sliced inside the kernel and
     indexed from 0 (the caller passes full C-ordered arrays and an offset: a
