@@ -596,20 +596,15 @@ class CoverageTask(Task):
         (another dtype or shape, a strided array) or on NaN/inf, which the numpy
         path then handles, with its error messages.
         """
-        if not isinstance(actions, np.ndarray) or actions.dtype != np.float32:
+        src = self._kernel_rows(actions, batched)
+        if src is None:
             return None
-        b, n, m = self.n_swarms, self.n_rows, self.action_size
-        expected = (b, n, m) if batched else (n, m)
-        if actions.shape != expected or not actions.flags.c_contiguous:
-            return None
-        src = actions.reshape(b * n, m)
-        flat = out.reshape(m, b * n)
-        if self._k_bounds is None:
-            self._k_bounds = self._kernel_bounds()
-        low, high, scale, offset = self._k_bounds
-        total = b * n
+        total, m = src.shape
+        flat = out.reshape(m, total)
+        bounds = self._kernel_bounds()
+        low, high, scale, offset = bounds
         if total > DEFAULT_CHUNK:
-            job = _ClipKernelJob(src, flat, self._k_bounds, normalized)
+            job = _ClipKernelJob(src, flat, bounds, normalized)
             ok = run_chunks(
                 job, -(-total // DEFAULT_CHUNK), self.swarm.threads, PASS_MIN_CHUNKS
             )
@@ -645,9 +640,7 @@ class CoverageTask(Task):
             )
             return
         flat = self._act.reshape(self._act.shape[0], -1)
-        if self._k_bounds is None:
-            self._k_bounds = self._kernel_bounds()
-        bounds = self._k_bounds
+        bounds = self._kernel_bounds()
 
         def clip(_: NDArray, i0: int, i1: int) -> None:
             kernels.clip_actions(src, flat, *bounds, normalized, i0, i1)
@@ -661,10 +654,15 @@ class CoverageTask(Task):
         kernels' chunked path; None for anything else, including NaN/inf (whose
         error the general path raises).
         """
+        if not (kernels.enabled() and self.swarm.streams == "chunked"):
+            return None
+        src = self._kernel_rows(actions, batched)
+        return src if src is not None and kernels.all_finite(src) else None
+
+    def _kernel_rows(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
+        """C-ordered float32 actions of the exact shape as (B·N, m) rows, else None."""
         if not (
-            kernels.enabled()
-            and self.swarm.streams == "chunked"
-            and isinstance(actions, np.ndarray)
+            isinstance(actions, np.ndarray)
             and actions.dtype == np.float32
             and actions.flags.c_contiguous
         ):
@@ -672,16 +670,22 @@ class CoverageTask(Task):
         b, n, m = self.n_swarms, self.n_rows, self.action_size
         if actions.shape != ((b, n, m) if batched else (n, m)):
             return None
-        src = actions.reshape(b * n, m)
-        return src if kernels.all_finite(src) else None
+        return actions.reshape(b * n, m)
 
     def _kernel_bounds(self) -> tuple[NDArray[np.float32], ...]:
         """(m,) low, high, scale and offset of the actions, for the clip kernel."""
-        m = self.action_size
-        return tuple(
-            np.ascontiguousarray(v.reshape(m), dtype=np.float32)
-            for v in (self._act_low, self._act_high, self._act_scale, self._act_offset)
-        )
+        if self._k_bounds is None:
+            m = self.action_size
+            self._k_bounds = tuple(
+                np.ascontiguousarray(v.reshape(m), dtype=np.float32)
+                for v in (
+                    self._act_low,
+                    self._act_high,
+                    self._act_scale,
+                    self._act_offset,
+                )
+            )
+        return self._k_bounds
 
     def step(self, rng: np.random.Generator, actions: NDArray[np.float32]) -> None:
         """Advance every swarm by one step of ``dt`` under physical actions.
