@@ -315,3 +315,13 @@ def test_act_clips_each_chunk_before_its_move(restore_kernels, monkeypatch):
         False, "swarm_envs/Coverage-v1", n_agents=20_000
     )
     assert len(taken) == 5
+
+
+def test_chunk_hooks_need_chunked_streams():
+    """A single stream has no chunks: a hook is refused before anything moves."""
+    s = Swarm(Box([0.0, 0.0], [1.0, 1.0]), np.full((1, 10, 2), 0.5), streams="single")
+    before = s.positions.copy()
+    for kw in ({"on_chunk": lambda x, i0, i1: None}, {"before_chunk": print}):
+        with pytest.raises(ValueError, match="chunked"):
+            s.step(np.random.default_rng(0), 0.01, 1.0, **kw)
+    assert np.array_equal(s.positions, before) and s.time == 0.0

@@ -522,18 +522,17 @@ class Swarm:
                 chunk's job right after its move (on the step's worker thread,
                 while the chunk is in cache), with ``x`` the (d, B·N) positions
                 and agents ``i0 … i1`` the chunk; chunks touch disjoint agents.
-                With a single stream it is called once, after the step, for all
-                agents (``x`` then a (d, B·N) copy). A consumer of the new
-                positions, e.g. the envs' cell lookup.
-            before_chunk: The same, called in the chunk's job before its move
-                (single stream: once, before the step), e.g. to fill the chunk's
-                part of the control arrays, which must then be views of the
-                arrays passed (float32 state: float32 controls of the swarm's
-                shapes).
+                A consumer of the new positions, e.g. the envs' cell lookup.
+                Chunked streams only.
+            before_chunk: The same, called in the chunk's job before its move,
+                e.g. to fill the chunk's part of the control arrays, which must
+                then be views of the arrays passed (float32 state: float32
+                controls of the swarm's shapes). Chunked streams only.
 
         Raises:
             ValueError: On a bad dt, k, substeps or control array (NaN/inf,
-                negative rates, wrong shapes).
+                negative rates, wrong shapes), or a chunk hook with a single
+                stream.
         """
         bn = self.positions.shape[:2]
         if check:
@@ -549,17 +548,14 @@ class Swarm:
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
         if self.streams == "single":
-            if before_chunk is not None:
-                x = self.positions
-                before_chunk(
-                    x.reshape(-1, x.shape[2]).T.copy(), 0, x.shape[0] * x.shape[1]
+            if on_chunk is not None or before_chunk is not None:
+                raise ValueError(
+                    "on_chunk and before_chunk need streams='chunked' (a single "
+                    "stream has no chunks)"
                 )
             h = dt / substeps
             for _ in range(int(substeps)):
                 self._step_single(rng, h, diffusion, drift, switching, k)
-            if on_chunk is not None:
-                x = self.positions
-                on_chunk(x.reshape(-1, x.shape[2]).T.copy(), 0, x.shape[0] * x.shape[1])
         else:
             self._step_chunked(
                 rng,
