@@ -159,7 +159,7 @@ def test_clip_kernel_matches_np_clip_on_edge_values(restore_kernels):
     for normalized in (False, True):
         out = np.empty((m, src.shape[0]), dtype=np.float32)
         assert kernels.clip_actions(
-            src, out, low, high, scale, offset, normalized, 0, src.shape[0]
+            src, out, low, high, scale, offset, normalized, 0, src.shape[0], 0
         )
         if normalized:
             ref = np.clip(src.T, np.float32(-1), np.float32(1)) * scale[:, None]
@@ -169,7 +169,7 @@ def test_clip_kernel_matches_np_clip_on_edge_values(restore_kernels):
         assert _bits(out) == _bits(ref)
     bad = src.copy()
     bad[5, 2] = np.nan
-    assert not kernels.clip_actions(bad, out, low, high, scale, offset, False, 0, 33)
+    assert not kernels.clip_actions(bad, out, low, high, scale, offset, False, 0, 33, 0)
 
 
 @needs_numba

@@ -133,6 +133,7 @@ def move_box(  # pragma: no cover - compiled
     act,
     diff,
     drift,
+    d0,
     has_drift,
     e,
     r,
@@ -151,8 +152,10 @@ def move_box(  # pragma: no cover - compiled
 
     The arithmetic of ``_ChunkJob._move`` and ``_ChunkJob._reflect`` for the box,
     per agent and in the same order. ``x`` (d, total) all positions, the chunk
-    being columns ``i0 … i0 + m``; ``drift`` (d, total) likewise (any array when
-    ``has_drift`` is false). The chunk's own (m,) arrays: ``z`` (d, m) standard
+    being columns ``i0 … i0 + m``; ``drift`` (d, ·) rows whose columns
+    ``d0 … d0 + m`` are the chunk's (the step's rows with ``d0 = i0``, or the
+    chunk's own with 0; any array when ``has_drift`` is false). The chunk's own
+    (m,) arrays: ``z`` (d, m) standard
     normals, ``act`` flags, ``e`` log(1 − U) of the switching uniforms, ``r`` the
     rates, ``diff`` D (one value per agent: a scalar is broadcast by the caller,
     since a select between ``v[0]`` and ``v[i]`` is a load LLVM will not
@@ -176,7 +179,7 @@ def move_box(  # pragma: no cover - compiled
     if has_drift:  # a drift of zeros is no drift (as `drift.any()`)
         nonzero = False
         for a in range(d):
-            da = drift[a, i0 : i0 + m]
+            da = drift[a, d0 : d0 + m]
             for i in range(m):
                 nonzero = nonzero | (da[i] != 0)
         has_drift = nonzero
@@ -208,12 +211,12 @@ def move_box(  # pragma: no cover - compiled
         xa = x[a, i0 : i0 + m]
         za = z[a]
         if has_drift and weighted:
-            da = drift[a, i0 : i0 + m]
+            da = drift[a, d0 : d0 + m]
             for i in range(m):
                 ea = (da[i] * h) * w[i]
                 xa[i] = xa[i] + (za[i] * s[i] + ea)
         elif has_drift:
-            da = drift[a, i0 : i0 + m]
+            da = drift[a, d0 : d0 + m]
             for i in range(m):
                 xa[i] = xa[i] + (za[i] * s[i] + da[i] * h)
         else:
@@ -247,6 +250,11 @@ def move_box(  # pragma: no cover - compiled
 
 
 # ------------------------------------------------------------- cell lookup
+#: Agents per block of :func:`locate` when the cells are not stored: the block's
+#: indices stay in L1 between the index arithmetic and the gather.
+LOCATE_BLOCK = 512
+
+
 @_jit
 def locate(  # pragma: no cover - compiled
     xs,
@@ -262,6 +270,7 @@ def locate(  # pragma: no cover - compiled
     has_offsets,
     values,
     want_obs,
+    store,
     tid,
     cel,
     obs,
@@ -274,49 +283,59 @@ def locate(  # pragma: no cover - compiled
     row-major order, the metric cell by a shift (``shift`` ≥ 0) or a division by
     ``ratio``; the swarm's offset into the flat histogram; the field from the flat
     table; ``counts`` (this chunk's own array) incremented. ``xs`` (d, total),
-    ``tid``, ``cel``, ``offsets`` and ``obs`` (total,) are full arrays. Three
-    loops: the index arithmetic (vectorised), the gather (a tight loop keeps many
-    cache misses of the table in flight), the histogram.
+    ``tid``, ``cel``, ``offsets`` and ``obs`` (total,) are full arrays; the two
+    cell indices are written to ``tid`` and ``cel`` only with ``store`` (else
+    they live in a block buffer: 1.6 MB fewer written at N = 10⁵). Per block of
+    agents, three loops: the index arithmetic (vectorised), the gather (a tight
+    loop keeps many cache misses of the table in flight), the histogram.
     """
     d = xs.shape[0]
-    m = i1 - i0
-    tc = tid[i0:i1]
-    cc = cel[i0:i1]
-    for a in range(d):
-        xa = xs[a, i0:i1]
-        # (one loop per case: loop-invariant branches inside a loop stop LLVM)
-        if a == 0 and shift >= 0:
-            for i in range(m):
-                t = xa[i] * scale
-                t = t if t <= top else top  # np.minimum (no NaN here)
-                ia = np.intp(t)  # truncation, as the unsafe cast
-                tc[i] = ia
-                cc[i] = ia >> shift
-        elif shift >= 0:
-            for i in range(m):
-                t = xa[i] * scale
-                t = t if t <= top else top
-                ia = np.intp(t)
-                tc[i] = tc[i] * res + ia
-                cc[i] = cc[i] * mcells + (ia >> shift)
+    tb = np.empty(LOCATE_BLOCK, dtype=np.intp)
+    cb = np.empty(LOCATE_BLOCK, dtype=np.intp)
+    for b0 in range(i0, i1, LOCATE_BLOCK):
+        b1 = min(b0 + LOCATE_BLOCK, i1)
+        m = b1 - b0
+        if store:
+            tc = tid[b0:b1]
+            cc = cel[b0:b1]
         else:
+            tc = tb[:m]
+            cc = cb[:m]
+        for a in range(d):
+            xa = xs[a, b0:b1]
+            # (one loop per case: loop-invariant branches inside a loop stop LLVM)
+            if a == 0 and shift >= 0:
+                for i in range(m):
+                    t = xa[i] * scale
+                    t = t if t <= top else top  # np.minimum (no NaN here)
+                    ia = np.intp(t)  # truncation, as the unsafe cast
+                    tc[i] = ia
+                    cc[i] = ia >> shift
+            elif shift >= 0:
+                for i in range(m):
+                    t = xa[i] * scale
+                    t = t if t <= top else top
+                    ia = np.intp(t)
+                    tc[i] = tc[i] * res + ia
+                    cc[i] = cc[i] * mcells + (ia >> shift)
+            else:
+                for i in range(m):
+                    t = xa[i] * scale
+                    t = t if t <= top else top
+                    ia = np.intp(t)
+                    ca = ia // ratio
+                    tc[i] = ia if a == 0 else tc[i] * res + ia
+                    cc[i] = ca if a == 0 else cc[i] * mcells + ca
+        if has_offsets:
+            oc = offsets[b0:b1]
             for i in range(m):
-                t = xa[i] * scale
-                t = t if t <= top else top
-                ia = np.intp(t)
-                ca = ia // ratio
-                tc[i] = ia if a == 0 else tc[i] * res + ia
-                cc[i] = ca if a == 0 else cc[i] * mcells + ca
-    if has_offsets:
-        oc = offsets[i0:i1]
+                cc[i] = cc[i] + oc[i]
+        if want_obs:
+            ob = obs[b0:b1]
+            for i in range(m):
+                ob[i] = values[tc[i]]
         for i in range(m):
-            cc[i] = cc[i] + oc[i]
-    if want_obs:
-        ob = obs[i0:i1]
-        for i in range(m):
-            ob[i] = values[tc[i]]
-    for i in range(m):
-        counts[cc[i]] += 1
+            counts[cc[i]] += 1
 
 
 # ---------------------------------------------------------- action clipping
@@ -330,43 +349,85 @@ def all_finite(src):  # pragma: no cover - compiled
     return not bad
 
 
-@_jit
-def clip_actions(  # pragma: no cover - compiled
-    src, out, low, high, scale, offset, normalized, j0, j1
-):
-    """Finite check and clip of agents j0…j1 of (total, m) actions into (m, total).
+def clip_actions(
+    src: Any,
+    out: Any,
+    low: Any,
+    high: Any,
+    scale: Any,
+    offset: Any,
+    normalized: bool,
+    j0: int,
+    j1: int,
+    o0: int,
+) -> bool:
+    """Finite check and clip of agents j0…j1 of (total, m) actions into (m, ·).
 
+    Agent ``j0 + j`` goes to column ``o0 + j`` of ``out``: ``o0 = j0`` fills the
+    axis-major (m, total) actions, ``o0 = 0`` a chunk's own (m, j1 − j0) rows.
     ``np.clip``'s float rule (``max`` then ``min``, each keeping the first operand
     unless the other wins strictly), then for normalised actions the affine map
-    ``v * scale + offset`` as two roundings. Control by control over contiguous
-    output rows, the finite check an OR over the run (no early exit).
+    ``v * scale + offset`` as two roundings. ``src`` C-ordered float32.
 
     Returns:
         Whether every action of the run is finite (if not, the output is
         incomplete and the caller raises its usual error).
     """
-    m = src.shape[1]
+    kernel = _clip_kernel(src.shape[1])
     n = j1 - j0
-    ok = True
-    for c in range(m):
-        sc = src[j0:j1, c]
-        oc = out[c, j0:j1]
-        if normalized:
-            g = scale[c]
-            f = offset[c]
-            for j in range(n):
-                v = sc[j]
-                ok = ok & np.isfinite(v)
-                v = v if v > np.float32(-1.0) else np.float32(-1.0)
-                v = v if v < np.float32(1.0) else np.float32(1.0)
-                oc[j] = (v * g) + f  # two roundings (no contraction)
-        else:
-            lo_ = low[c]
-            hi_ = high[c]
-            for j in range(n):
-                v = sc[j]
-                ok = ok & np.isfinite(v)
-                v = v if v > lo_ else lo_
-                v = v if v < hi_ else hi_
-                oc[j] = v
+    if o0 == 0:
+        return bool(kernel(src, out, low, high, scale, offset, normalized, j0, j1))
+    # An output offset (an index o0 + j) would stop the vectoriser: clip into a
+    # chunk's rows, then copy them into place.
+    rows = np.empty((out.shape[0], n), dtype=out.dtype)
+    ok = bool(kernel(src, rows, low, high, scale, offset, normalized, j0, j1))
+    out[:, o0 : o0 + n] = rows
     return ok
+
+
+_CLIP_KERNELS: dict[int, Any] = {}
+
+
+def _clip_kernel(m: int) -> Any:
+    """The compiled clip of rows of m actions (one per m: m is a constant in it).
+
+    With the row length known when compiling, LLVM reads each agent's m values as
+    one interleaved group and vectorises the transposition into m output rows:
+    6.8 µs per 16 384 agents with m = 4, against 30 µs for a loop per control
+    over strided columns (one thread, in L2).
+    """
+    kernel = _CLIP_KERNELS.get(m)
+    if kernel is None:
+        kernel = _CLIP_KERNELS[m] = _make_clip_kernel(m)
+    return kernel
+
+
+def _make_clip_kernel(m: int) -> Any:
+    @_jit
+    def clip_rows(  # pragma: no cover - compiled
+        src, out, low, high, scale, offset, normalized, j0, j1
+    ):
+        n = j1 - j0
+        flat = src.reshape(-1)[m * j0 : m * j1]  # the stride m, a constant here
+        ok = True
+        if normalized:
+            for j in range(n):
+                for c in range(m):
+                    v = flat[m * j + c]
+                    ok = ok & np.isfinite(v)
+                    v = v if v > np.float32(-1.0) else np.float32(-1.0)
+                    v = v if v < np.float32(1.0) else np.float32(1.0)
+                    out[c, j] = (v * scale[c]) + offset[c]  # two roundings
+        else:
+            for j in range(n):
+                for c in range(m):
+                    v = flat[m * j + c]
+                    ok = ok & np.isfinite(v)
+                    lo_ = low[c]
+                    hi_ = high[c]
+                    v = v if v > lo_ else lo_
+                    v = v if v < hi_ else hi_
+                    out[c, j] = v
+        return ok
+
+    return clip_rows

@@ -500,7 +500,7 @@ class Swarm:
         check: bool = True,
         substeps: int = 1,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
-        before_chunk: Callable[[NDArray, int, int], None] | None = None,
+        before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None,
     ) -> None:
         """Advance all swarms by one control period ``dt`` in place.
 
@@ -524,10 +524,16 @@ class Swarm:
                 and agents ``i0 … i1`` the chunk; chunks touch disjoint agents.
                 A consumer of the new positions, e.g. the envs' cell lookup.
                 Chunked streams only.
-            before_chunk: The same, called in the chunk's job before its move,
-                e.g. to fill the chunk's part of the control arrays, which must
-                then be views of the arrays passed (float32 state: float32
-                controls of the swarm's shapes). Chunked streams only.
+            before_chunk: The same, called in the chunk's job before its move.
+                It either fills the chunk's part of the control arrays passed
+                (which must then be views of them: float32 state, float32
+                controls of the swarm's shapes) and returns None, or returns the
+                chunk's own controls ``(diffusion, drift, switching)``: C-ordered
+                arrays in the state's dtype of shapes (m,), (d, m) and (m,) for
+                the m = i1 − i0 agents, each where the step has a per-agent
+                array and None where not; the move reads those, and the step's
+                arrays only give the kinds (e.g. the envs' per-chunk clip into
+                a buffer that stays in cache). Chunked streams only.
 
         Raises:
             ValueError: On a bad dt, k, substeps or control array (NaN/inf,
@@ -667,7 +673,7 @@ class Swarm:
         k: float,
         substeps: int,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
-        before_chunk: Callable[[NDArray, int, int], None] | None = None,
+        before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
         if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
@@ -794,7 +800,7 @@ class _ChunkJob:
         self.diffusion, self.drift, self.switching = diffusion, drift, switching
         self.k, self.size, self.gens = k, size, gens
         self.on_chunk: Callable[[NDArray, int, int], None] | None = None
-        self.before_chunk: Callable[[NDArray, int, int], None] | None = None
+        self.before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None
         self.h = dt / substeps
         self.substeps = substeps
         self.fused = walls.box and kernels.enabled()
@@ -819,14 +825,50 @@ class _ChunkJob:
     def __call__(self, j: int) -> None:
         i0 = j * self.size
         i1 = min(i0 + self.size, self.x.shape[1])
+        ctl = None
         if self.before_chunk is not None:
-            self.before_chunk(self.x, i0, i1)
-        self._move(j)
+            ctl = self.before_chunk(self.x, i0, i1)
+            if ctl is not None:
+                self._check_chunk_controls(ctl, i1 - i0)
+        self._move(j, ctl)
         if self.on_chunk is not None:
             self.on_chunk(self.x, i0, i1)
 
-    def _move(self, j: int) -> None:
-        """Draws, move, reflection and switching of chunk j (all substeps)."""
+    def _check_chunk_controls(self, ctl: Any, m: int) -> None:
+        """The controls a ``before_chunk`` hook returned match the step's kinds."""
+        d = self.x.shape[0]
+        ok = isinstance(ctl, tuple) and len(ctl) == 3
+        if ok:
+            diff, drift, sw = ctl
+            want = (
+                (diff, self.diffusion.ndim > 0, (m,)),
+                (drift, self.drift is not None, (d, m)),
+                (sw, self.switching is not None and self.switching.ndim > 0, (m,)),
+            )
+            for arr, given, shape in want:
+                if given and not (
+                    isinstance(arr, np.ndarray)
+                    and arr.shape == shape
+                    and arr.dtype == self.x.dtype
+                    and arr.flags.c_contiguous
+                ):
+                    ok = False
+                elif not given and arr is not None:
+                    ok = False
+        if not ok:
+            raise ValueError(
+                "before_chunk must return None or the chunk's (diffusion, drift, "
+                f"switching) as C-ordered {self.x.dtype} arrays of shapes ({m},), "
+                f"({d}, {m}), ({m},), each where the step has a per-agent array "
+                "(else None)"
+            )
+
+    def _move(self, j: int, ctl: tuple | None = None) -> None:
+        """Draws, move, reflection and switching of chunk j (all substeps).
+
+        ``ctl``: the chunk's own (diffusion, drift (d, m), switching) arrays from
+        the ``before_chunk`` hook, read instead of the step's.
+        """
         i0 = j * self.size
         i1 = min(i0 + self.size, self.x.shape[1])
         m = i1 - i0
@@ -838,16 +880,27 @@ class _ChunkJob:
         z = zbuf[: d * m].reshape(d, m)
         s, e, flip, rate, wbuf = sbuf[:m], ebuf[:m], fbuf[:m], rbuf[:m], wbuf[:m]
         gen = self.gens[j]
-        diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
+        if ctl is not None:
+            diff, drift_rows, sw = ctl
+            if self.diffusion.ndim == 0:
+                diff = self.diffusion
+            if sw is None:
+                sw = self.switching
+        else:
+            diff = self.diffusion if self.diffusion.ndim == 0 else self.diffusion[i0:i1]
+            drift_rows = None
+            sw = self.switching
+            if sw is not None and sw.ndim:
+                sw = sw[i0:i1]
         if self.fused:
-            self._fused(x, act, z, e, rate, s, wbuf, gen, diff, i0, i1)
+            self._fused(x, act, z, e, rate, s, wbuf, gen, diff, drift_rows, sw, i0, i1)
             return
-        drift = None if self.drift is None else self.drift[i0:i1]
+        if ctl is not None:
+            drift = None if drift_rows is None else drift_rows.T
+        else:
+            drift = None if self.drift is None else self.drift[i0:i1]
         if drift is not None and not drift.any():  # e.g. a law without drift
             drift = None
-        sw = self.switching
-        if sw is not None and sw.ndim:
-            sw = sw[i0:i1]
         h = self.h
         walls = self.walls
         c = dtype.type(math.sqrt(2.0 * h))
@@ -933,6 +986,8 @@ class _ChunkJob:
         w: NDArray,
         gen: np.random.Generator,
         diff: NDArray,
+        drift_rows: NDArray | None,
+        sw: NDArray | None,
         i0: int,
         i1: int,
     ) -> None:
@@ -940,6 +995,8 @@ class _ChunkJob:
 
         The draws and the two transcendental passes (log(1 − U)) stay in numpy; the
         rest of each substep is one compiled loop (``core.kernels.move_box``).
+        ``drift_rows`` (d, m) and ``sw`` are the chunk's own controls (from the
+        ``before_chunk`` hook), else None and the step's rows are read.
         """
         dtype = x.dtype
         m = i1 - i0
@@ -947,7 +1004,11 @@ class _ChunkJob:
         if diff.ndim == 0:  # (the kernel reads one value per agent)
             diff = _broadcast_scratch(diff, 0, m)
         sw_kind = self.k_sw_kind
-        sw = self.k_sw if sw_kind < 2 else self.k_sw[i0:i1]
+        if sw_kind < 2:
+            sw = self.k_sw
+        elif sw is None:
+            sw = self.k_sw[i0:i1]
+        drift, d0 = (self.k_drift, i0) if drift_rows is None else (drift_rows, 0)
         k, mh, h, c = self.k_consts
         for _ in range(self.substeps):
             all_active, any_rate = kernels.switch_rates(act, sw, sw_kind, k, rate)
@@ -963,7 +1024,7 @@ class _ChunkJob:
                 np.log(e, out=e)
             gen.standard_normal(dtype=dtype, out=z)
             axis = kernels.move_box(
-                self.x, i0, z, act, diff, self.k_drift, self.drift is not None, e, r,
+                self.x, i0, z, act, diff, drift, d0, self.drift is not None, e, r,
                 any_rate, all_active, h, mh, c,
                 walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
             )  # fmt: skip

@@ -82,6 +82,15 @@ def _lookup_scratch(size: int) -> tuple[NDArray[np.float32], NDArray[np.intp]]:
     return bufs
 
 
+def _control_scratch(size: int) -> NDArray[np.float32]:
+    """A per-thread float32 buffer for one chunk's clipped controls (in cache)."""
+    buf = getattr(_LOOKUP_SCRATCH, "controls", None)
+    if buf is None or buf.size < size:
+        buf = np.empty(max(size, 4 * DEFAULT_CHUNK), dtype=np.float32)
+        _LOOKUP_SCRATCH.controls = buf
+    return buf
+
+
 class _ClipJob:
     """Clipping (and the affine map of normalised actions) of a run of agents."""
 
@@ -115,7 +124,7 @@ class _ClipKernelJob:
         j1 = min(j0 + DEFAULT_CHUNK, self.src.shape[0])
         return bool(
             kernels.clip_actions(
-                self.src, self.out, *self.bounds, self.normalized, j0, j1
+                self.src, self.out, *self.bounds, self.normalized, j0, j1, j0
             )
         )
 
@@ -521,7 +530,7 @@ class CoverageTask(Task):
         self.swarm.positions[idx] = x
         self.swarm.active[idx] = True
         self.steps[idx] = 0
-        self._locate()
+        self._locate(store=True)
         self._measure()
         self._prev_distance[idx] = self.distance[idx]
         if self.record_history:
@@ -610,7 +619,7 @@ class CoverageTask(Task):
             )
             return out if all(ok) else None
         if kernels.clip_actions(
-            src, flat, low, high, scale, offset, normalized, 0, total
+            src, flat, low, high, scale, offset, normalized, 0, total, 0
         ):
             return out
         return None
@@ -628,10 +637,11 @@ class CoverageTask(Task):
 
         With the fused kernels and a chunked step, C-ordered float32 actions are
         checked for NaN/inf in one read-only pass (any bad value: the usual error,
-        before anything moved), and each chunk's actions are clipped into the
-        axis-major buffer inside the step's chunk job, just before the move reads
-        them (in cache, and on the step's threads). The same values as
-        :meth:`check_actions`, so the same trajectory.
+        before anything moved), and each chunk's actions are clipped inside the
+        step's chunk job, just before the move reads them, into the chunk's own
+        rows of a per-thread buffer (in cache; the (m, B·N) physical actions are
+        never written, 1.6 MB fewer at N = 10⁵ with 4 controls). The same values
+        as :meth:`check_actions`, so the same trajectory.
         """
         src = self._act_source(actions, batched)
         if src is None:
@@ -639,12 +649,22 @@ class CoverageTask(Task):
                 rng, actions, batched=batched, normalized=normalized, describe=describe
             )
             return
-        flat = self._act.reshape(self._act.shape[0], -1)
         bounds = self._kernel_bounds()
+        rows = self.action_size
+        cols = self._act_cols
+        sl_d, sl_a, sl_h = (cols.get(k) for k in ("diffusion", "drift", "switching"))
 
-        def clip(_: NDArray, i0: int, i1: int) -> None:
-            kernels.clip_actions(src, flat, *bounds, normalized, i0, i1)
+        def clip(_: NDArray, i0: int, i1: int) -> tuple:
+            m = i1 - i0
+            out = _control_scratch(rows * m)[: rows * m].reshape(rows, m)
+            kernels.clip_actions(src, out, *bounds, normalized, i0, i1, 0)
+            return (
+                None if sl_d is None else out[sl_d.start],
+                None if sl_a is None else out[sl_a],
+                None if sl_h is None else out[sl_h.start],
+            )
 
+        # (self._act gives the step the controls' shapes; the hook their values)
         self._step(rng, self._act, clip)
 
     def _act_source(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
@@ -701,9 +721,11 @@ class CoverageTask(Task):
         self,
         rng: np.random.Generator,
         actions: NDArray[np.float32],
-        before: Callable[[NDArray, int, int], None] | None,
+        before: Callable[[NDArray, int, int], tuple | None] | None,
     ) -> None:
-        """The step, with ``before(x, i0, i1)`` run on each chunk before its move."""
+        """The step, with ``before(x, i0, i1)`` run on each chunk before its move
+        (the ``before_chunk`` hook of ``Swarm.step``: it may return the chunk's
+        controls)."""
         cols = self._act_cols
         diffusion: Any = 0.0
         drift = switching = None
@@ -742,6 +764,13 @@ class CoverageTask(Task):
         nc = self.target.size
         self._obs_next: NDArray[np.float32] | None = None
         self._counts: NDArray[np.intp] | None = None
+        # The kernel lookup of a step stores the agents' cell indices only once
+        # someone has asked for them (per-agent rewards, a gradient observation):
+        # until then they are recomputed on demand from the positions, which only
+        # a step or a reset moves (see _cell_indices).
+        self._lk_store = False
+        self._lk_keep = True
+        self._lk_stale = False
         if not self._fast_locate:
             return
         res = self.table.grid.shape[0]
@@ -767,16 +796,19 @@ class CoverageTask(Task):
         self._lk_xs: NDArray[np.float32] | None = None
         self._lk_obs: NDArray[np.float32] | None = None
 
-    def _locate(self) -> None:
+    def _locate(self, store: bool | None = None) -> None:
         """Table cell and metric cell of every agent (after any move).
 
         On the fast path (see :meth:`_build_metric`) this also counts the agents
         per metric cell and reads the field observation, chunk by chunk on the
         swarm's worker threads, while each chunk's cell indices are in cache.
+        With the kernels, the indices themselves are kept only with ``store``
+        (default: once they have been asked for, see :meth:`_cell_indices`).
         """
         x = self.swarm.positions
         self._counts = None
         self._obs_next = None
+        self._lk_keep = self._lk_store if store is None else store
         if not self._fast_locate:
             self._tidx = self.table.grid.cell_index(x)
             self._cells = self.coverage_metric.grid.cell_index(x)
@@ -801,25 +833,48 @@ class CoverageTask(Task):
             counts += c
         self._counts = counts
         self._obs_next = obs
+        self._lk_stale = kernels.enabled() and self._lk_xs is not None
+        self._lk_stale = self._lk_stale and not self._lk_keep
         self._lk_axes, self._lk_obs, self._lk_xs = [], None, None
         self._tidx = self._lk_tidx.reshape(b, n)
         self._flat_cells = self._lk_cells.reshape(b, n)
         self._cells = self._flat_cells  # (the swarm offset included)
 
-    def _locate_fused(self, xs: NDArray, i0: int, i1: int) -> NDArray[np.intp]:
+    def _cell_indices(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        """The agents' table cells and flat metric cells (B, N), current.
+
+        When the last lookup did not store them (the kernel path, until now nobody
+        asked), one more kernel pass computes them from the unchanged positions:
+        the same integers. From then on the lookup of every step stores them.
+        """
+        if self._lk_stale:
+            x = self.swarm.positions
+            b, n, d = x.shape
+            xs = x.transpose(2, 0, 1).reshape(d, b * n)  # (C-ordered: checked)
+            self._lk_keep = self._lk_store = True
+            self._locate_fused(xs, 0, b * n, want_obs=False)
+            self._lk_stale = False
+        return self._tidx, self._flat_cells
+
+    def _locate_fused(
+        self, xs: NDArray, i0: int, i1: int, want_obs: bool = True
+    ) -> NDArray[np.intp]:
         """Agents i0…i1 of :meth:`_locate_chunk` in one kernel (``kernels.locate``).
 
-        ``xs`` is the (d, B·N) positions; returns the chunk's cell counts.
+        ``xs`` is the (d, B·N) positions; returns the chunk's cell counts. The cell
+        indices are stored when the lookup keeps them (``_lk_keep``).
         """
         counts = np.zeros(self.n_swarms * self.target.size, dtype=np.intp)
         offsets = self._lk_offsets
         shift = -1 if self._lk_shift is None else self._lk_shift
+        obs = self._lk_obs if want_obs else None
         kernels.locate(
             xs, i0, i1, self._lk_scale, self._lk_top, self._lk_res,
             self._lk_m, shift, self._lk_ratio,
             self._lk_tidx if offsets is None else offsets, offsets is not None,
-            self._lk_values, self._lk_field, self._lk_tidx, self._lk_cells,
-            self._lk_tidx if self._lk_obs is None else self._lk_obs, counts,
+            self._lk_values, self._lk_field and want_obs, self._lk_keep,
+            self._lk_tidx, self._lk_cells,
+            self._lk_values if obs is None else obs, counts,
         )  # fmt: skip
         return counts
 
@@ -846,6 +901,7 @@ class CoverageTask(Task):
         b, n = self.n_swarms, self.n_agents
         self._counts = None
         self._obs_next = None
+        self._lk_keep = self._lk_store
         self._lk_pending = (
             np.empty((b, n, 1), dtype=np.float32) if self._lk_field else None
         )
@@ -869,6 +925,7 @@ class CoverageTask(Task):
         self._counts = counts
         self._obs_next = self._lk_pending
         self._lk_obs, self._lk_pending, self._lk_parts = None, None, {}
+        self._lk_stale = not self._lk_keep
         self._tidx = self._lk_tidx.reshape(b, n)
         self._flat_cells = self._lk_cells.reshape(b, n)
         self._cells = self._flat_cells
@@ -942,7 +999,7 @@ class CoverageTask(Task):
             obs, self._obs_next = self._obs_next, None
             return obs
         table = self.table
-        tidx = self._tidx
+        tidx = self._cell_indices()[0]
         obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
         cols = self._obs_cols
         for name, sl in cols.items():
@@ -973,7 +1030,7 @@ class CoverageTask(Task):
             team = self.team_rewards().astype(np.float32)
             return np.repeat(team[:, None], self.n_agents, axis=1)
         per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
-        return np.take(per_cell.ravel(), self._flat_cells)
+        return np.take(per_cell.ravel(), self._cell_indices()[1])
 
     def team_rewards(self) -> NDArray[np.float64]:
         """The shared reward of each swarm (B,).
