@@ -723,9 +723,11 @@ class CoverageTask(Task):
         actions: NDArray[np.float32],
         before: Callable[[NDArray, int, int], tuple | None] | None,
     ) -> None:
-        """The step, with ``before(x, i0, i1)`` run on each chunk before its move
-        (the ``before_chunk`` hook of ``Swarm.step``: it may return the chunk's
-        controls)."""
+        """The step, with ``before(x, i0, i1)`` run on each chunk before its move.
+
+        ``before`` is the ``before_chunk`` hook of ``Swarm.step``: it may return the
+        chunk's controls.
+        """
         cols = self._act_cols
         diffusion: Any = 0.0
         drift = switching = None
