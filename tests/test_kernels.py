@@ -203,7 +203,7 @@ def test_without_the_kernels_the_numpy_passes_run(restore_kernels, monkeypatch):
     def bomb(*args):
         raise AssertionError("kernel called")
 
-    for name in ("move_box", "switch_rates", "locate", "clip_actions"):
+    for name in ("move_box", "step_box", "switch_rates", "locate", "clip_actions"):
         monkeypatch.setattr(kernels, name, bomb)
     env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=2, n_agents=20_000)
     env.reset(seed=0)
@@ -325,3 +325,123 @@ def test_chunk_hooks_need_chunked_streams():
         with pytest.raises(ValueError, match="chunked"):
             s.step(np.random.default_rng(0), 0.01, 1.0, **kw)
     assert np.array_equal(s.positions, before) and s.time == 0.0
+
+
+# ------------------------------------------- numpy's normal fill in the kernel
+@needs_numba
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_normal_fill_is_numpys_own(dtype):
+    """The C fill the step kernel calls gives Generator.standard_normal's numbers
+    and leaves the same generator state, also when calls alternate between the
+    two (odd counts leave half of a 64-bit word buffered)."""
+    fill = kernels.normal_fill(dtype)
+    if fill is None:  # (a platform whose numpy does not export the symbol)
+        pytest.skip("numpy's random library does not export its normal fill here")
+    ours = np.random.Generator(np.random.SFC64(99))
+    theirs = np.random.Generator(np.random.SFC64(99))
+    state = ours.bit_generator.ctypes.bit_generator.value
+    for n in (1, 3, 16_384, 5, 2):
+        z = np.empty(n, dtype=dtype)
+        kernels._fill_once(fill, state, z)
+        assert np.array_equal(z, theirs.standard_normal(n, dtype=dtype))
+        both = (
+            ours.standard_normal(7, dtype=dtype),
+            theirs.standard_normal(7, dtype=dtype),
+        )
+        assert np.array_equal(*both)
+    assert str(ours.bit_generator.state) == str(theirs.bit_generator.state)
+
+
+@needs_numba
+def test_step_kernel_is_the_numpy_draws_and_move(restore_kernels, monkeypatch):
+    """The one-call substep (numpy's fill inside the kernel) and the numpy draw
+    between the kernels give the same bits, switching and substeps included."""
+    kw = dict(
+        n=20_000, box=Box([0.0, 0.0], [1.0, 1.0]), dtype=np.float32, steps=4,
+        dt=0.003, diff="array", drift="some", switch="array", passive=0.3, subs=2,
+    )  # fmt: skip
+    fused = _swarm_run(True, **kw)
+    monkeypatch.setattr(kernels, "normal_fill", lambda dtype: None)
+    assert _swarm_run(True, **kw) == fused == _swarm_run(False, **kw)
+
+
+# ---------------------------------------------- controls from the chunk hook
+@pytest.mark.parametrize("on", [False, True])
+def test_before_chunk_may_return_the_chunks_controls(on, restore_kernels):
+    """A hook that returns each chunk's controls moves the swarm as passing them
+    to the step does (the step's arrays then only give the kinds); a return of
+    the wrong shape is an error naming the hook."""
+    if on and not kernels.available():
+        pytest.skip("numba (the `fast` extra) is not installed here")
+    kernels.set_enabled(on)
+    box = Box([0.0, 0.0], [1.0, 1.0])
+    b, n = 2, 20_000
+    x0 = np.random.default_rng(1).random((b, n, 2))
+    ctl = np.random.default_rng(2)
+    d = ctl.random((b, n)).astype(np.float32)
+    a = ctl.standard_normal((b, n, 2)).astype(np.float32)
+    h = (ctl.random((b, n)) * 30).astype(np.float32)
+
+    def run(hooked):
+        s = Swarm(box, x0, dtype=np.float32, streams="chunked", threads=1)
+        rows_d, rows_a, rows_h = d.reshape(-1), a.reshape(-1, 2).T, h.reshape(-1)
+
+        def hook(_x, i0, i1):
+            return (
+                rows_d[i0:i1].copy(),
+                np.ascontiguousarray(rows_a[:, i0:i1]),
+                rows_h[i0:i1].copy(),
+            )
+
+        g = np.random.default_rng(3)
+        for _ in range(3):
+            if hooked:
+                zd, za, zh = np.zeros_like(d), np.zeros_like(a), np.zeros_like(h)
+                s.step(g, 0.002, zd, za, zh, k=10.0, check=False, before_chunk=hook)
+            else:
+                s.step(g, 0.002, d, a, h, k=10.0)
+        return _bits(s.positions), _bits(s.active)
+
+    assert run(True) == run(False)
+    s = Swarm(box, x0, dtype=np.float32, streams="chunked", threads=1)
+    with pytest.raises(ValueError, match="before_chunk must return"):
+        s.step(
+            np.random.default_rng(0), 0.002, d, a, h,
+            before_chunk=lambda _x, i0, i1: (d.reshape(-1)[i0:i1], None, None),
+        )  # fmt: skip
+
+
+# -------------------------------------------------- cell indices on demand
+@needs_numba
+def test_cell_indices_are_computed_when_first_asked(restore_kernels):
+    """The kernel lookup of a step does not write the agents' cells until
+    someone asks for them; then they are the numpy passes' cells, and the
+    lookups of later steps store them."""
+    from swarm_envs.wrappers import AgentVecEnv
+
+    out = {}
+    for on in (True, False):
+        kernels.set_enabled(on)
+        env = AgentVecEnv(1, n_agents=40_000, max_steps=50, version=1, threads=1)
+        env.seed(4)
+        env.reset()
+        task = env.task
+        act = np.zeros((40_000, task.action_size), dtype=np.float32)
+        env.step_async(act)
+        env.step_wait()  # (difference rewards: the cells were asked for)
+        env.step_async(act)
+        _, rew, _, _ = env.step_wait()
+        if on:
+            assert task._lk_store and not task._lk_stale
+        out[on] = (_bits(rew), _bits(task.agent_rewards()), _bits(task.observe()))
+    assert out[True] == out[False]
+    kernels.set_enabled(True)
+    vec = gym.make_vec("swarm_envs/Coverage-v1", num_envs=1, n_agents=40_000)
+    vec.reset(seed=0)
+    vec.step(np.zeros(vec.action_space.shape, dtype=np.float32))
+    task = vec.unwrapped.task
+    assert task._lk_stale  # (the VectorEnv's team rewards need no cells)
+    kernels.set_enabled(False)
+    cells = task._cell_indices()[1].copy()
+    x = task.swarm.positions.reshape(-1, 2)
+    assert np.array_equal(cells.ravel(), task.coverage_metric.grid.cell_index(x))

@@ -249,6 +249,127 @@ def move_box(  # pragma: no cover - compiled
     return -1
 
 
+@_jit
+def step_box(  # pragma: no cover - compiled
+    fill,
+    state,
+    ready,
+    act,
+    sw,
+    sw_kind,
+    k,
+    rate,
+    x,
+    i0,
+    z,
+    diff,
+    drift,
+    d0,
+    has_drift,
+    e,
+    h,
+    mh,
+    c,
+    lo,
+    two_lo,
+    two_hi,
+    s,
+    w,
+):
+    """A whole substep of a chunk in a box: rates, normal draws, move, mirrors.
+
+    :func:`switch_rates`, then numpy's own C fill of the chunk's standard normals
+    (``fill(state, count, out)``, the function ``Generator.standard_normal``
+    runs, called on the chunk generator's ``bitgen_t``: the same numbers and the
+    same generator state after), then :func:`move_box`. One call without the GIL
+    instead of three with Python between them (on two threads each return to
+    Python waits for the other thread's Python).
+
+    When some agent can switch, the switching uniforms come first and their
+    ``log`` must be numpy's: without ``ready`` the kernel then returns −2 before
+    drawing anything, the caller fills ``e`` with log(1 − U) and calls again with
+    ``ready``. Else it returns what :func:`move_box` returns.
+    """
+    all_active, any_rate = switch_rates(act, sw, sw_kind, k, rate)
+    if any_rate and not ready:
+        return -2
+    if not all_active:
+        r = rate
+    elif sw_kind == 1:
+        m = act.shape[0]
+        v = sw[0]
+        for i in range(m):
+            rate[i] = v
+        r = rate
+    else:
+        r = sw if sw_kind == 2 else rate
+    fill(state, z.size, z.ctypes.data)
+    return move_box(
+        x, i0, z, act, diff, drift, d0, has_drift, e, r, any_rate, all_active,
+        h, mh, c, lo, two_lo, two_hi, s, w,
+    )  # fmt: skip
+
+
+# ------------------------------------------- numpy's C fill of normal numbers
+_FILLS: dict[Any, Any] = {}
+
+
+def normal_fill(dtype: Any) -> Any:
+    """The C function of numpy that fills an array with standard normals, or None.
+
+    ``Generator.standard_normal(dtype=..., out=...)`` runs
+    ``random_standard_normal_fill_f`` (float32) or ``random_standard_normal_fill``
+    (float64) of numpy's random C library on the generator's ``bitgen_t``; the
+    library's ``_generator`` extension exports both symbols on Linux and macOS.
+    Reached through ``ctypes``, the kernels can call it without returning to
+    Python (:func:`step_box`). Used only if it gives exactly the numbers of
+    ``Generator.standard_normal`` (checked once per process on SFC64 and PCG64
+    streams, odd and even counts); None where the symbol is missing or differs
+    (then the step calls numpy as before: the same trajectories either way).
+    """
+    key = np.dtype(dtype)
+    if key not in _FILLS:
+        _FILLS[key] = _find_fill(key)
+    return _FILLS[key]
+
+
+def _find_fill(dtype: np.dtype) -> Any:
+    if _numba is None or dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
+        return None
+    import ctypes
+
+    try:
+        import numpy.random._generator as gen_mod
+
+        lib = ctypes.CDLL(gen_mod.__file__)
+        name = "random_standard_normal_fill"
+        fill = getattr(lib, name + ("_f" if dtype == np.float32 else ""))
+    except (ImportError, OSError, AttributeError):
+        return None
+    fill.restype = None
+    fill.argtypes = [ctypes.c_void_p, ctypes.c_ssize_t, ctypes.c_void_p]
+    try:
+        for bits in (np.random.SFC64, np.random.PCG64):
+            ours = np.random.Generator(bits(20240607))
+            theirs = np.random.Generator(bits(20240607))
+            for n in (1, 7, 1000, 4097):
+                z = np.empty(n, dtype=dtype)
+                _fill_once(fill, ours.bit_generator.ctypes.bit_generator.value, z)
+                want = theirs.standard_normal(n, dtype=dtype)
+                if not np.array_equal(z, want):
+                    return None
+            if str(ours.bit_generator.state) != str(theirs.bit_generator.state):
+                return None
+    except Exception:  # any failure: numpy's own call instead
+        return None
+    return fill
+
+
+@_jit
+def _fill_once(fill, state, z):  # pragma: no cover - compiled
+    fill(state, z.size, z.ctypes.data)
+
+
 # ------------------------------------------------------------- cell lookup
 #: Agents per block of :func:`locate` when the cells are not stored: the block's
 #: indices stay in L1 between the index arithmetic and the gather.

@@ -821,6 +821,14 @@ class _ChunkJob:
                 if switching is None
                 else (switching.reshape(1) if switching.ndim == 0 else switching)
             )
+            # numpy's C normal fill, called inside the step kernel on the chunks'
+            # own generators (not on the caller's, whose lock numpy would take).
+            self.k_fill = kernels.normal_fill(x.dtype) if len(gens) > 1 else None
+            self.k_states = (
+                [g.bit_generator.ctypes.bit_generator.value for g in gens]
+                if self.k_fill is not None
+                else []
+            )
 
     def __call__(self, j: int) -> None:
         i0 = j * self.size
@@ -1010,6 +1018,23 @@ class _ChunkJob:
             sw = self.k_sw[i0:i1]
         drift, d0 = (self.k_drift, i0) if drift_rows is None else (drift_rows, 0)
         k, mh, h, c = self.k_consts
+        if self.k_fill is not None:  # the whole substep in one kernel
+            state = self.k_states[i0 // self.size]
+            for _ in range(self.substeps):
+                args = (
+                    act, sw, sw_kind, k, rate, self.x, i0, z, diff, drift, d0,
+                    self.drift is not None, e, h, mh, c,
+                    walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
+                )  # fmt: skip
+                axis = kernels.step_box(self.k_fill, state, False, *args)
+                if axis == -2:  # some agent can switch: numpy's uniforms and log
+                    gen.random(dtype=dtype, out=e)
+                    np.subtract(dtype.type(1), e, out=e)
+                    np.log(e, out=e)
+                    axis = kernels.step_box(self.k_fill, state, True, *args)
+                if axis >= 0:  # a move longer than the box: the exact fold
+                    self.domain.reflect(x.T, out=x.T)
+            return
         for _ in range(self.substeps):
             all_active, any_rate = kernels.switch_rates(act, sw, sw_kind, k, rate)
             if not all_active:

@@ -72,6 +72,11 @@ _F32_RESOLUTION = 1e-3
 
 _LOOKUP_SCRATCH = threading.local()
 
+#: (m,) low, high, scale and offset of the actions, as the clip kernel reads them.
+_Bounds = tuple[
+    NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]
+]
+
 
 def _lookup_scratch(size: int) -> tuple[NDArray[np.float32], NDArray[np.intp]]:
     """Per-thread work buffers of the chunked cell lookup (reused, so in cache)."""
@@ -115,7 +120,7 @@ class _ClipKernelJob:
     """The fused finite check and clip of a run of agents (``kernels.clip_actions``)."""
 
     def __init__(
-        self, src: NDArray, out: NDArray, bounds: tuple[NDArray, ...], normalized: bool
+        self, src: NDArray, out: NDArray, bounds: _Bounds, normalized: bool
     ) -> None:
         self.src, self.out, self.bounds, self.normalized = src, out, bounds, normalized
 
@@ -433,7 +438,7 @@ class CoverageTask(Task):
         self._fractions = np.zeros((b, self.target.size))
         self._build_lookup()
         self._act = np.zeros((m, b, n), dtype=np.float32)
-        self._k_bounds: tuple[NDArray, ...] | None = None  # (kernels.clip_actions)
+        self._k_bounds: _Bounds | None = None  # (kernels.clip_actions)
         self._act_low = self.act_low[:, None, None]
         self._act_high = self.act_high[:, None, None]
         self._act_scale = (0.5 * (self.act_high - self.act_low))[:, None, None]
@@ -692,18 +697,19 @@ class CoverageTask(Task):
             return None
         return actions.reshape(b * n, m)
 
-    def _kernel_bounds(self) -> tuple[NDArray[np.float32], ...]:
+    def _kernel_bounds(self) -> _Bounds:
         """(m,) low, high, scale and offset of the actions, for the clip kernel."""
         if self._k_bounds is None:
             m = self.action_size
-            self._k_bounds = tuple(
-                np.ascontiguousarray(v.reshape(m), dtype=np.float32)
-                for v in (
-                    self._act_low,
-                    self._act_high,
-                    self._act_scale,
-                    self._act_offset,
-                )
+
+            def row(v: NDArray) -> NDArray[np.float32]:
+                return np.ascontiguousarray(v.reshape(m), dtype=np.float32)
+
+            self._k_bounds = (
+                row(self._act_low),
+                row(self._act_high),
+                row(self._act_scale),
+                row(self._act_offset),
             )
         return self._k_bounds
 
