@@ -203,7 +203,8 @@ def test_without_the_kernels_the_numpy_passes_run(restore_kernels, monkeypatch):
     def bomb(*args):
         raise AssertionError("kernel called")
 
-    for name in ("move_box", "step_box", "switch_rates", "locate", "clip_actions"):
+    names = ("move_box", "step_box", "step_box_sfc64", "switch_rates", "locate")
+    for name in (*names, "clip_actions"):
         monkeypatch.setattr(kernels, name, bomb)
     env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=2, n_agents=20_000)
     env.reset(seed=0)
@@ -354,15 +355,41 @@ def test_normal_fill_is_numpys_own(dtype):
 
 @needs_numba
 def test_step_kernel_is_the_numpy_draws_and_move(restore_kernels, monkeypatch):
-    """The one-call substep (numpy's fill inside the kernel) and the numpy draw
-    between the kernels give the same bits, switching and substeps included."""
+    """The one-call substep (normals drawn inline, or by numpy's fill inside the
+    kernel) and the numpy draw between the kernels give the same bits, switching
+    and substeps included."""
     kw = dict(
         n=20_000, box=Box([0.0, 0.0], [1.0, 1.0]), dtype=np.float32, steps=4,
         dt=0.003, diff="array", drift="some", switch="array", passive=0.3, subs=2,
     )  # fmt: skip
-    fused = _swarm_run(True, **kw)
+    inline = _swarm_run(True, **kw)
+    monkeypatch.setattr(kernels, "sfc64_port", lambda: None)
+    fill = _swarm_run(True, **kw)
     monkeypatch.setattr(kernels, "normal_fill", lambda dtype: None)
-    assert _swarm_run(True, **kw) == fused == _swarm_run(False, **kw)
+    assert _swarm_run(True, **kw) == fill == inline == _swarm_run(False, **kw)
+
+
+@needs_numba
+def test_inline_sfc64_normals_are_numpys():
+    """The inline draws give Generator(SFC64).standard_normal's float32 numbers
+    and state: a million normals in pieces of odd and even sizes (about 7000 of
+    them off the ziggurat's fast path, where numpy's own code draws), with
+    numpy's draws from the same generator in between."""
+    port = kernels.sfc64_port()
+    if port is None:  # (a platform where numpy does not export its functions)
+        pytest.skip("numpy's random library does not export its normal here")
+    for seed in (0, 12345):
+        ours = np.random.Generator(np.random.SFC64(seed))
+        theirs = np.random.Generator(np.random.SFC64(seed))
+        words = kernels.SFC64Port.words(ours)
+        bitgen = ours.bit_generator.ctypes.bit_generator.value
+        for n in (1, 32_768, 3, 400_001, 2, 567_225):
+            z = np.empty(n, dtype=np.float32)
+            kernels.sfc64_normals(words, z, port.ki, port.wi, port.one, bitgen)
+            assert np.array_equal(z, theirs.standard_normal(n, dtype=np.float32))
+            u = ours.random(3, dtype=np.float32), theirs.random(3, dtype=np.float32)
+            assert np.array_equal(*u)
+        assert str(ours.bit_generator.state) == str(theirs.bit_generator.state)
 
 
 # ---------------------------------------------- controls from the chunk hook

@@ -250,6 +250,22 @@ def move_box(  # pragma: no cover - compiled
 
 
 @_jit
+def _substep_rates(act, sw, sw_kind, k, rate):  # pragma: no cover - compiled
+    """:func:`switch_rates` and the rate array :func:`move_box` reads."""
+    all_active, any_rate = switch_rates(act, sw, sw_kind, k, rate)
+    if not all_active:
+        r = rate
+    elif sw_kind == 1:
+        v = sw[0]
+        for i in range(act.shape[0]):
+            rate[i] = v
+        r = rate
+    else:
+        r = sw if sw_kind == 2 else rate
+    return all_active, any_rate, r
+
+
+@_jit
 def step_box(  # pragma: no cover - compiled
     fill,
     state,
@@ -290,24 +306,116 @@ def step_box(  # pragma: no cover - compiled
     drawing anything, the caller fills ``e`` with log(1 − U) and calls again with
     ``ready``. Else it returns what :func:`move_box` returns.
     """
-    all_active, any_rate = switch_rates(act, sw, sw_kind, k, rate)
+    all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
     if any_rate and not ready:
         return -2
-    if not all_active:
-        r = rate
-    elif sw_kind == 1:
-        m = act.shape[0]
-        v = sw[0]
-        for i in range(m):
-            rate[i] = v
-        r = rate
-    else:
-        r = sw if sw_kind == 2 else rate
     fill(state, z.size, z.ctypes.data)
     return move_box(
         x, i0, z, act, diff, drift, d0, has_drift, e, r, any_rate, all_active,
         h, mh, c, lo, two_lo, two_hi, s, w,
     )  # fmt: skip
+
+
+@_jit
+def step_box_sfc64(  # pragma: no cover - compiled
+    words,
+    ki,
+    wi,
+    one,
+    state,
+    ready,
+    act,
+    sw,
+    sw_kind,
+    k,
+    rate,
+    x,
+    i0,
+    z,
+    diff,
+    drift,
+    d0,
+    has_drift,
+    e,
+    h,
+    mh,
+    c,
+    lo,
+    two_lo,
+    two_hi,
+    s,
+    w,
+):
+    """:func:`step_box` with the normals drawn by :func:`sfc64_normals`."""
+    all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
+    if any_rate and not ready:
+        return -2
+    sfc64_normals(words, z, ki, wi, one, state)
+    return move_box(
+        x, i0, z, act, diff, drift, d0, has_drift, e, r, any_rate, all_active,
+        h, mh, c, lo, two_lo, two_hi, s, w,
+    )  # fmt: skip
+
+
+_U1 = np.uint64(1)
+_U3 = np.uint64(3)
+_U11 = np.uint64(11)
+_U24 = np.uint64(24)
+_U32 = np.uint64(32)
+_U40 = np.uint64(40)
+_LOW32 = np.uint64(0xFFFFFFFF)
+
+
+@_jit
+def sfc64_normals(words, z, ki, wi, one, state):  # pragma: no cover - compiled
+    """The float32 standard normals of numpy's SFC64 generator, drawn inline.
+
+    The same numbers as ``Generator(SFC64).standard_normal(dtype=np.float32)``,
+    3.2 times faster (84 against 266 µs per 32 768 normals, one thread): numpy's
+    ziggurat calls the bit generator through a function pointer for every 32
+    bits, here SFC64's four-word step and its buffered upper half run in
+    registers. ``words`` is the generator's own state (``sfc64_state``: the four
+    64-bit words, then ``has_uint32`` and ``uinteger`` read as one word), read
+    at the start and written back at the end. The ziggurat's fast path (99.3 %
+    of draws: an integer compare and one float32 product, exact) is numpy's
+    ``random_standard_normal_f`` line for line with numpy's tables ``ki``,
+    ``wi``; any other draw rewinds the state to before its 32 bits and calls
+    numpy's own ``random_standard_normal_f`` (``one`` on the generator's
+    ``bitgen_t`` ``state``), so the wedge and tail are numpy's code, whatever
+    its compiler did with them. :func:`sfc64_port` checks it all once per
+    process.
+    """
+    s0 = words[0]
+    s1 = words[1]
+    s2 = words[2]
+    s3 = words[3]
+    hw = words[4]
+    flat = z.reshape(-1)
+    for i in range(flat.size):
+        p0, p1, p2, p3, ph = s0, s1, s2, s3, hw
+        if hw & _U1:  # the upper half of the last 64 bits, buffered
+            r = np.uint32(hw >> _U32)
+            hw = np.uint64(0)
+        else:
+            tmp = s0 + s1 + s3
+            s3 = s3 + _U1
+            s0 = s1 ^ (s1 >> _U11)
+            s1 = s2 + (s2 << _U3)
+            s2 = ((s2 << _U24) | (s2 >> _U40)) + tmp
+            hw = _U1 | ((tmp >> _U32) << _U32)
+            r = np.uint32(tmp & _LOW32)
+        idx = r & np.uint32(0xFF)
+        rabs = (r >> np.uint32(9)) & np.uint32(0x7FFFFF)
+        v = np.float32(rabs) * wi[idx]
+        if (r >> np.uint32(8)) & np.uint32(1):
+            v = -v
+        if rabs < ki[idx]:
+            flat[i] = v
+        else:  # numpy's own code from the state before these 32 bits
+            words[0], words[1], words[2], words[3], words[4] = p0, p1, p2, p3, ph
+            flat[i] = one(state)
+            s0, s1, s2, s3, hw = words[0], words[1], words[2], words[3], words[4]
+    words[0], words[1], words[2], words[3], words[4] = s0, s1, s2, s3, hw
 
 
 # ------------------------------------------- numpy's C fill of normal numbers
@@ -368,6 +476,84 @@ def _find_fill(dtype: np.dtype) -> Any:
 @_jit
 def _fill_once(fill, state, z):  # pragma: no cover - compiled
     fill(state, z.size, z.ctypes.data)
+
+
+class SFC64Port:
+    """What :func:`sfc64_normals` needs besides a generator (from :func:`sfc64_port`)."""
+
+    def __init__(self, ki: Any, wi: Any, one: Any) -> None:
+        self.ki, self.wi, self.one = ki, wi, one
+
+    @staticmethod
+    def words(gen: np.random.Generator) -> Any:
+        """A uint64 view of the SFC64 generator's state struct (its own memory)."""
+        import ctypes
+
+        addr = gen.bit_generator.ctypes.state.value
+        return np.ctypeslib.as_array((ctypes.c_uint64 * 5).from_address(addr))
+
+
+_PORT: list[Any] = []
+
+
+def sfc64_port() -> SFC64Port | None:
+    """The inline SFC64 normals (:func:`sfc64_normals`) if they are numpy's, else None.
+
+    Needs numba, a little-endian machine, numpy's ``random_standard_normal_f``
+    exported by its ``_generator`` extension (Linux, macOS) and numpy's ziggurat
+    tables (numba ships a copy, ``numba.np.random._constants``). Checked once
+    per process: the state struct read as words matches ``bit_generator.state``,
+    and 10⁶ normals drawn in pieces of odd and even sizes, alternating with
+    numpy's own draws, are numpy's numbers and leave numpy's state. Else None,
+    and the step uses :func:`normal_fill` (same numbers, slower).
+    """
+    if not _PORT:
+        _PORT.append(_find_port())
+    return _PORT[0]
+
+
+def _find_port() -> SFC64Port | None:
+    import sys
+
+    if _numba is None or sys.byteorder != "little" or normal_fill(np.float32) is None:
+        return None
+    import ctypes
+
+    try:
+        import numpy.random._generator as gen_mod
+        from numba.np.random._constants import ki_float, wi_float
+
+        one = ctypes.CDLL(gen_mod.__file__).random_standard_normal_f
+        one.restype = ctypes.c_float
+        one.argtypes = [ctypes.c_void_p]
+        port = SFC64Port(
+            np.ascontiguousarray(ki_float, dtype=np.uint32),
+            np.ascontiguousarray(wi_float, dtype=np.float32),
+            one,
+        )
+        if port.ki.shape != (256,) or port.wi.shape != (256,):
+            return None
+        ours = np.random.Generator(np.random.SFC64(20240607))
+        theirs = np.random.Generator(np.random.SFC64(20240607))
+        words = SFC64Port.words(ours)
+        bitgen = ours.bit_generator.ctypes.bit_generator.value
+        for n in (1, 2, 3, 16_384, 5, 250_001, 7, 750_000):
+            st = ours.bit_generator.state
+            want = [*st["state"]["state"], st["has_uint32"] | st["uinteger"] << 32]
+            if [int(v) for v in words] != [int(v) for v in want]:
+                return None
+            z = np.empty(n, dtype=np.float32)
+            sfc64_normals(words, z, port.ki, port.wi, one, bitgen)
+            if not np.array_equal(z, theirs.standard_normal(n, dtype=np.float32)):
+                return None
+            a = ours.standard_normal(3, dtype=np.float32)
+            if not np.array_equal(a, theirs.standard_normal(3, dtype=np.float32)):
+                return None
+        if str(ours.bit_generator.state) != str(theirs.bit_generator.state):
+            return None
+    except Exception:  # any failure: numpy's fill instead
+        return None
+    return port
 
 
 # ------------------------------------------------------------- cell lookup

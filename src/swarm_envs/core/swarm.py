@@ -821,12 +821,23 @@ class _ChunkJob:
                 if switching is None
                 else (switching.reshape(1) if switching.ndim == 0 else switching)
             )
-            # numpy's C normal fill, called inside the step kernel on the chunks'
-            # own generators (not on the caller's, whose lock numpy would take).
+            # The normals drawn inside the step kernel on the chunks' own SFC64
+            # generators (not on the caller's, whose lock numpy would take):
+            # inline (float32, kernels.sfc64_port) or by numpy's C fill.
             self.k_fill = kernels.normal_fill(x.dtype) if len(gens) > 1 else None
+            self.k_port = (
+                kernels.sfc64_port()
+                if self.k_fill is not None and x.dtype == np.float32
+                else None
+            )
             self.k_states = (
                 [g.bit_generator.ctypes.bit_generator.value for g in gens]
                 if self.k_fill is not None
+                else []
+            )
+            self.k_words = (
+                [kernels.SFC64Port.words(g) for g in gens]
+                if self.k_port is not None
                 else []
             )
 
@@ -1020,18 +1031,25 @@ class _ChunkJob:
         k, mh, h, c = self.k_consts
         if self.k_fill is not None:  # the whole substep in one kernel
             state = self.k_states[i0 // self.size]
+            port = self.k_port
+            head: tuple[Any, ...]
+            if port is not None:
+                draw = kernels.step_box_sfc64
+                head = (self.k_words[i0 // self.size], port.ki, port.wi, port.one)
+            else:
+                draw, head = kernels.step_box, (self.k_fill,)
             for _ in range(self.substeps):
                 args = (
                     act, sw, sw_kind, k, rate, self.x, i0, z, diff, drift, d0,
                     self.drift is not None, e, h, mh, c,
                     walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
                 )  # fmt: skip
-                axis = kernels.step_box(self.k_fill, state, False, *args)
+                axis = draw(*head, state, False, *args)
                 if axis == -2:  # some agent can switch: numpy's uniforms and log
                     gen.random(dtype=dtype, out=e)
                     np.subtract(dtype.type(1), e, out=e)
                     np.log(e, out=e)
-                    axis = kernels.step_box(self.k_fill, state, True, *args)
+                    axis = draw(*head, state, True, *args)
                 if axis >= 0:  # a move longer than the box: the exact fold
                     self.domain.reflect(x.T, out=x.T)
             return
