@@ -478,6 +478,26 @@ def _fill_once(fill, state, z):  # pragma: no cover - compiled
     fill(state, z.size, z.ctypes.data)
 
 
+@_jit
+def sfc64_seed(words, seed):  # pragma: no cover - compiled
+    """Seed an SFC64 state the way numpy does, from three 64-bit words.
+
+    numpy's ``sfc64_set_seed``: the words, a counter of 1, then 12 outputs
+    discarded; and no buffered half-word. ``words`` as in :func:`sfc64_normals`.
+    """
+    s0 = seed[0]
+    s1 = seed[1]
+    s2 = seed[2]
+    s3 = _U1
+    for _ in range(12):
+        tmp = s0 + s1 + s3
+        s3 = s3 + _U1
+        s0 = s1 ^ (s1 >> _U11)
+        s1 = s2 + (s2 << _U3)
+        s2 = ((s2 << _U24) | (s2 >> _U40)) + tmp
+    words[0], words[1], words[2], words[3], words[4] = s0, s1, s2, s3, np.uint64(0)
+
+
 class SFC64Port:
     """What :func:`sfc64_normals` needs besides a generator (from :func:`sfc64_port`)."""
 
@@ -503,7 +523,8 @@ def sfc64_port() -> SFC64Port | None:
     exported by its ``_generator`` extension (Linux, macOS) and numpy's ziggurat
     tables (numba ships a copy, ``numba.np.random._constants``). Checked once
     per process: the state struct read as words matches ``bit_generator.state``,
-    and 10⁶ normals drawn in pieces of odd and even sizes, alternating with
+    :func:`sfc64_seed` seeds as numpy's state setter and 12 discarded outputs
+    do, and 10⁶ normals drawn in pieces of odd and even sizes, alternating with
     numpy's own draws, are numpy's numbers and leave numpy's state. Else None,
     and the step uses :func:`normal_fill` (same numbers, slower).
     """
@@ -537,6 +558,16 @@ def _find_port() -> SFC64Port | None:
         theirs = np.random.Generator(np.random.SFC64(20240607))
         words = SFC64Port.words(ours)
         bitgen = ours.bit_generator.ctypes.bit_generator.value
+        ours.standard_normal(1, dtype=np.float32)  # (a half-word left buffered)
+        seed = np.array([12345, 2**63 + 99, 2**64 - 7], dtype=np.uint64)
+        sfc64_seed(words, seed)
+        theirs.bit_generator.state = {
+            "bit_generator": "SFC64",
+            "state": {"state": np.array([*seed, 1], dtype=np.uint64)},
+            "has_uint32": 0,
+            "uinteger": 0,
+        }
+        theirs.bit_generator.random_raw(12)
         for n in (1, 2, 3, 16_384, 5, 250_001, 7, 750_000):
             st = ours.bit_generator.state
             want = [*st["state"]["state"], st["has_uint32"] | st["uinteger"] << 32]
@@ -738,3 +769,103 @@ def _make_clip_kernel(m: int) -> Any:
         return ok
 
     return clip_rows
+
+
+# ------------------------------------------- a coverage chunk in one kernel call
+class ChunkHooks:
+    """A task's per-chunk work as data, for the step to run inside its kernel.
+
+    The clip of a chunk's actions before its move (``kernels.clip_actions`` of
+    ``src`` into the chunk's control rows) and the cell lookup after it
+    (:func:`locate`), given as the arguments those kernels take; the fused box
+    step (``Swarm.step(chunk_hooks=...)``) then runs clip, draws, move and
+    lookup of a chunk in one call without the GIL (:func:`_make_chunk_kernel`).
+    Where it cannot (no inline draws, substeps, a move longer than the box),
+    the step calls the Python hooks ``before_chunk``/``on_chunk`` instead.
+
+    Args:
+        src: The (total, m) C-ordered float32 actions, finite.
+        bounds: (m,) low, high, scale and offset of the clip.
+        normalized: Whether ``src`` holds actions in [−1, 1].
+        rows: The control rows of the clipped actions: (diffusion row, first
+            drift row, switching row), −1 where a control is absent.
+        lookup: :func:`locate`'s arguments after ``i0, i1`` and before
+            ``counts``, or None for no lookup in the step.
+        counts: (n_chunks, cells) per-chunk cell counts, written when looking up.
+    """
+
+    def __init__(
+        self,
+        src: Any,
+        bounds: tuple[Any, Any, Any, Any],
+        normalized: bool,
+        rows: tuple[int, int, int],
+        lookup: tuple | None,
+        counts: Any,
+    ) -> None:
+        self.m = int(src.shape[1])
+        self.clip = (src, *bounds, bool(normalized), *rows)
+        self.lookup = (1, *lookup) if lookup is not None else _NO_LOOKUP
+        self.counts = counts if counts is not None else np.zeros((1, 1), np.intp)
+        self.kernel = _chunk_kernel(self.m)
+
+
+#: The lookup arguments of :class:`ChunkHooks` without a lookup (flag 0; typed).
+_NO_LOOKUP = (
+    0, np.float32(1), np.float32(0), np.intp(1), np.intp(1), -1, np.intp(1),
+    np.zeros(1, dtype=np.intp), False, np.zeros(1, dtype=np.float32), False,
+    False, np.zeros(1, dtype=np.intp), np.zeros(1, dtype=np.intp),
+    np.zeros(1, dtype=np.float32),
+)  # fmt: skip
+
+
+_CHUNK_KERNELS: dict[int, Any] = {}
+
+
+def _chunk_kernel(m: int) -> Any:
+    kernel = _CHUNK_KERNELS.get(m)
+    if kernel is None:
+        kernel = _CHUNK_KERNELS[m] = _make_chunk_kernel(m)
+    return kernel
+
+
+def _make_chunk_kernel(m: int) -> Any:
+    """Clip, draws, move and cell lookup of one chunk (m action columns)."""
+    clip = _clip_kernel(m)
+
+    @_jit
+    def chunk(  # pragma: no cover - compiled
+        ready, i0, i1, words, state, ctl, counts, z, e, rate, s, w, dflt, cl, st, lk
+    ):
+        """One chunk; returns −2, an axis ≥ 0 or −1 (done).
+
+        −2: uniforms wanted, as in :func:`step_box` (the clip is done); an axis:
+        a move longer than the box (the caller folds, then looks up).
+        """
+        src, low, high, scale, offset, normalized, dcol, acol, hcol = cl
+        ki, wi, one, act_all, sw_kind0, sw0, k, x, has_drift0, h, mh, c = st[:12]
+        lo, two_lo, two_hi = st[12:]
+        if not ready:
+            clip(src, ctl, low, high, scale, offset, normalized, i0, i1)
+        d = x.shape[0]
+        diff = ctl[dcol] if dcol >= 0 else dflt
+        drift = ctl[acol : acol + d] if acol >= 0 else ctl[0:1]
+        sw = ctl[hcol] if hcol >= 0 else sw0
+        sw_kind = 2 if hcol >= 0 else sw_kind0
+        act = act_all[i0:i1]
+        axis = step_box_sfc64(
+            words, ki, wi, one, state, ready, act, sw, sw_kind, k, rate, x, i0,
+            z, diff, drift, 0, has_drift0 and acol >= 0, e, h, mh, c,
+            lo, two_lo, two_hi, s, w,
+        )  # fmt: skip
+        if axis != -1 or lk[0] == 0:
+            return axis
+        _, lscale, top, res, mcells, shift, ratio, offsets, has_off = lk[:9]
+        values, want_obs, store, tid, cel, obs = lk[9:]
+        locate(
+            x, i0, i1, lscale, top, res, mcells, shift, ratio, offsets, has_off,
+            values, want_obs, store, tid, cel, obs, counts,
+        )  # fmt: skip
+        return -1
+
+    return chunk

@@ -464,6 +464,10 @@ class Swarm:
         self._uniform: NDArray | None = None
         self._flip: NDArray | None = None
         self._gens: list[np.random.Generator] = []
+        # Per chunk generator: its bitgen_t address and a view of its SFC64 state
+        # (for the step kernels, see _ChunkJob), made once.
+        self._gen_ptrs: list[int] = []
+        self._gen_words: list[NDArray] = []
         self._walls: tuple | None = None
 
     @property
@@ -501,6 +505,7 @@ class Swarm:
         substeps: int = 1,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
         before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None,
+        chunk_hooks: kernels.ChunkHooks | None = None,
     ) -> None:
         """Advance all swarms by one control period ``dt`` in place.
 
@@ -534,6 +539,13 @@ class Swarm:
                 array and None where not; the move reads those, and the step's
                 arrays only give the kinds (e.g. the envs' per-chunk clip into
                 a buffer that stays in cache). Chunked streams only.
+            chunk_hooks: The two hooks' work as kernel arguments
+                (``core.kernels.ChunkHooks``: the clip of actions into the
+                controls before the move, the cell lookup after it): where the
+                fused box step draws its normals inline (one substep), a chunk's
+                clip, move and lookup then run in one call without the GIL, and
+                the Python hooks run only where it cannot (a move longer than
+                the box: ``on_chunk`` after the fold). The same results.
 
         Raises:
             ValueError: On a bad dt, k, substeps or control array (NaN/inf,
@@ -554,7 +566,7 @@ class Swarm:
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
         if self.streams == "single":
-            if on_chunk is not None or before_chunk is not None:
+            if on_chunk is not None or before_chunk is not None or chunk_hooks:
                 raise ValueError(
                     "on_chunk and before_chunk need streams='chunked' (a single "
                     "stream has no chunks)"
@@ -573,6 +585,7 @@ class Swarm:
                 int(substeps),
                 on_chunk,
                 before_chunk,
+                chunk_hooks,
             )
         self.time += dt
 
@@ -650,8 +663,16 @@ class Swarm:
         if n == 1:
             return [rng]
         while len(self._gens) < n:
-            self._gens.append(np.random.Generator(np.random.SFC64(0)))
+            g = np.random.Generator(np.random.SFC64(0))
+            self._gens.append(g)
+            self._gen_ptrs.append(g.bit_generator.ctypes.bit_generator.value)
+            if kernels.sfc64_port() is not None:
+                self._gen_words.append(kernels.SFC64Port.words(g))
         words = rng.bit_generator.random_raw(3 * n).reshape(n, 3)
+        if len(self._gen_words) >= n and kernels.enabled():
+            for w, view in zip(words, self._gen_words):  # (as below, in a kernel)
+                kernels.sfc64_seed(view, w)
+            return self._gens[:n]
         for w, g in zip(words, self._gens[:n]):
             bg = g.bit_generator
             bg.state = {
@@ -674,6 +695,7 @@ class Swarm:
         substeps: int,
         on_chunk: Callable[[NDArray, int, int], None] | None = None,
         before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None,
+        chunk_hooks: kernels.ChunkHooks | None = None,
     ) -> None:
         """One control period, chunk by chunk, each chunk with its own stream."""
         if not self.positions.transpose(2, 0, 1).flags.c_contiguous:
@@ -702,17 +724,34 @@ class Swarm:
         if walls is None or walls[0] is not self.domain or walls[1] != dtype:
             walls = self._walls = (self.domain, dtype, _Walls(self.domain, dtype))
         job = _ChunkJob(
-            walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens
-        )
+            walls[2], x, act, diff, drift, switching, k, dt, substeps, size, gens,
+            self._gen_ptrs, self._gen_words,
+        )  # fmt: skip
         job.on_chunk, job.before_chunk = on_chunk, before_chunk
+        if chunk_hooks is not None and job.fused and job.k_port is not None:
+            if substeps == 1:
+                job.chunk_hooks = chunk_hooks
         run_chunks(job, n_chunks, self.threads, STEP_MIN_CHUNKS)
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_noise"] = state["_uniform"] = state["_flip"] = None
         state["_gens"] = []
+        state["_gen_ptrs"] = []
+        state["_gen_words"] = []
         state["_walls"] = None
         return state
+
+
+def _control_rows(rows: int, m: int) -> NDArray:
+    """A per-thread (rows, m) float32 buffer for one chunk's clipped controls."""
+    bufs = getattr(_SCRATCH, "bufs", None)
+    if bufs is None:
+        bufs = _SCRATCH.bufs = {}
+    buf = bufs.get("controls")
+    if buf is None or buf.size < rows * m:
+        buf = bufs["controls"] = np.empty(max(rows * m, 8 * DEFAULT_CHUNK), np.float32)
+    return buf[: rows * m].reshape(rows, m)
 
 
 def _broadcast_scratch(value: Any, slot: int, m: int) -> NDArray:
@@ -795,11 +834,15 @@ class _ChunkJob:
         substeps: int,
         size: int,
         gens: list,
+        ptrs: list[int] = [],  # noqa: B006 - read only
+        words: list[NDArray] = [],  # noqa: B006 - read only
     ) -> None:
         self.walls, self.domain, self.x, self.act = walls, walls.domain, x, act
         self.diffusion, self.drift, self.switching = diffusion, drift, switching
         self.k, self.size, self.gens = k, size, gens
         self.on_chunk: Callable[[NDArray, int, int], None] | None = None
+        self.chunk_hooks: kernels.ChunkHooks | None = None
+        self.k_port: kernels.SFC64Port | None = None
         self.before_chunk: Callable[[NDArray, int, int], tuple | None] | None = None
         self.h = dt / substeps
         self.substeps = substeps
@@ -830,20 +873,23 @@ class _ChunkJob:
                 if self.k_fill is not None and x.dtype == np.float32
                 else None
             )
-            self.k_states = (
-                [g.bit_generator.ctypes.bit_generator.value for g in gens]
-                if self.k_fill is not None
-                else []
-            )
-            self.k_words = (
-                [kernels.SFC64Port.words(g) for g in gens]
-                if self.k_port is not None
-                else []
-            )
+            self.k_states = ptrs
+            self.k_words = words if self.k_port is not None else []
+            if self.k_port is not None:  # (the step kernel's per-step arguments)
+                port = self.k_port
+                kk, mh, h, c = self.k_consts
+                self.k_step = (
+                    port.ki, port.wi, port.one, act, self.k_sw_kind, self.k_sw,
+                    kk, x, drift is not None, h, mh, c,
+                    walls.k_lo, walls.k_two_lo, walls.k_two_hi,
+                )  # fmt: skip
 
     def __call__(self, j: int) -> None:
         i0 = j * self.size
         i1 = min(i0 + self.size, self.x.shape[1])
+        if self.chunk_hooks is not None:
+            self._whole_chunk(j, i0, i1, self.chunk_hooks)
+            return
         ctl = None
         if self.before_chunk is not None:
             ctl = self.before_chunk(self.x, i0, i1)
@@ -852,6 +898,34 @@ class _ChunkJob:
         self._move(j, ctl)
         if self.on_chunk is not None:
             self.on_chunk(self.x, i0, i1)
+
+    def _whole_chunk(self, j: int, i0: int, i1: int, kh: kernels.ChunkHooks) -> None:
+        """Clip, draws, move and lookup of chunk j in one kernel call (one substep)."""
+        m = i1 - i0
+        d = self.x.shape[0]
+        dtype = self.x.dtype
+        zbuf, sbuf, ebuf, _, rbuf, wbuf = _scratch(dtype, d, self.size)
+        z = zbuf[: d * m].reshape(d, m)
+        s, e, rate, w = sbuf[:m], ebuf[:m], rbuf[:m], wbuf[:m]
+        ctl = _control_rows(kh.m, m)
+        dflt = s if self.diffusion.ndim else _broadcast_scratch(self.diffusion, 0, m)
+        counts = kh.counts[j] if kh.lookup[0] else kh.counts[0]
+        args = (
+            i0, i1, self.k_words[j], self.k_states[j], ctl, counts, z, e, rate, s, w,
+            dflt, kh.clip, self.k_step, kh.lookup,
+        )  # fmt: skip
+        code = kh.kernel(False, *args)
+        if code == -2:  # some agent can switch: numpy's uniforms and log first
+            gen = self.gens[j]
+            gen.random(dtype=dtype, out=e)
+            np.subtract(dtype.type(1), e, out=e)
+            np.log(e, out=e)
+            code = kh.kernel(True, *args)
+        if code >= 0:  # a move longer than the box: the exact fold, then the lookup
+            x = self.x[:, i0:i1]
+            self.domain.reflect(x.T, out=x.T)
+            if self.on_chunk is not None:
+                self.on_chunk(self.x, i0, i1)
 
     def _check_chunk_controls(self, ctl: Any, m: int) -> None:
         """The controls a ``before_chunk`` hook returned match the step's kinds."""

@@ -670,7 +670,7 @@ class CoverageTask(Task):
             )
 
         # (self._act gives the step the controls' shapes; the hook their values)
-        self._step(rng, self._act, clip)
+        self._step(rng, self._act, clip, (src, bounds, normalized))
 
     def _act_source(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
         """The (B·N, m) rows :meth:`act` clips per chunk, or None (the general path).
@@ -728,11 +728,14 @@ class CoverageTask(Task):
         rng: np.random.Generator,
         actions: NDArray[np.float32],
         before: Callable[[NDArray, int, int], tuple | None] | None,
+        clip: tuple | None = None,
     ) -> None:
         """The step, with ``before(x, i0, i1)`` run on each chunk before its move.
 
         ``before`` is the ``before_chunk`` hook of ``Swarm.step``: it may return the
-        chunk's controls.
+        chunk's controls. ``clip`` = (src, bounds, normalized): the same clip as
+        data, for the step kernel (``kernels.ChunkHooks``, with the lookup when it
+        runs inside the step).
         """
         cols = self._act_cols
         diffusion: Any = 0.0
@@ -745,6 +748,21 @@ class CoverageTask(Task):
             switching = actions[cols["switching"].start]
         self._prev_distance[:] = self.distance
         hook = self._locate_hook()
+        hooks = None
+        if clip is not None:
+            rows = tuple(
+                -1 if sl is None else sl.start
+                for sl in (cols.get(k) for k in ("diffusion", "drift", "switching"))
+            )
+            src, bounds, normalized = clip
+            hooks = kernels.ChunkHooks(
+                src,
+                bounds,
+                normalized,
+                (rows[0], rows[1], rows[2]),
+                None if hook is None else self._lookup_args(),
+                None if hook is None else self._lk_parts,
+            )
         self.swarm.step(
             rng,
             self.dt,
@@ -755,6 +773,7 @@ class CoverageTask(Task):
             check=False,
             before_chunk=before,
             on_chunk=hook,
+            chunk_hooks=hooks,
         )
         self.steps += 1
         if hook is None:
@@ -873,18 +892,21 @@ class CoverageTask(Task):
         indices are stored when the lookup keeps them (``_lk_keep``).
         """
         counts = np.zeros(self.n_swarms * self.target.size, dtype=np.intp)
+        kernels.locate(xs, i0, i1, *self._lookup_args(want_obs), counts)
+        return counts
+
+    def _lookup_args(self, want_obs: bool = True) -> tuple:
+        """``kernels.locate``'s arguments between ``i0, i1`` and ``counts``."""
         offsets = self._lk_offsets
         shift = -1 if self._lk_shift is None else self._lk_shift
         obs = self._lk_obs if want_obs else None
-        kernels.locate(
-            xs, i0, i1, self._lk_scale, self._lk_top, self._lk_res,
-            self._lk_m, shift, self._lk_ratio,
-            self._lk_tidx if offsets is None else offsets, offsets is not None,
-            self._lk_values, self._lk_field and want_obs, self._lk_keep,
-            self._lk_tidx, self._lk_cells,
-            self._lk_values if obs is None else obs, counts,
+        return (
+            self._lk_scale, self._lk_top, self._lk_res, self._lk_m, shift,
+            self._lk_ratio, self._lk_tidx if offsets is None else offsets,
+            offsets is not None, self._lk_values, self._lk_field and want_obs,
+            self._lk_keep, self._lk_tidx, self._lk_cells,
+            self._lk_values if obs is None else obs,
         )  # fmt: skip
-        return counts
 
     def _locate_hook(self) -> Callable[[NDArray, int, int], None] | None:
         """The cell lookup as the step's per-chunk hook, when the kernels allow it.
@@ -916,23 +938,24 @@ class CoverageTask(Task):
         self._lk_obs = (
             None if self._lk_pending is None else self._lk_pending.reshape(-1)
         )
-        self._lk_parts: dict[int, NDArray[np.intp]] = {}
+        # (chunk j's counts in row j: written by this hook or the step kernel)
+        self._lk_parts = np.zeros(
+            (swarm.n_chunks, self.n_swarms * self.target.size), dtype=np.intp
+        )
+        size = swarm.chunk_size
 
         def hook(xs: NDArray, i0: int, i1: int) -> None:
-            self._lk_parts[i0] = self._locate_fused(xs, i0, i1)
+            self._lk_parts[i0 // size] = self._locate_fused(xs, i0, i1)
 
         return hook
 
     def _locate_done(self) -> None:
         """Sum the per-chunk counts of the hook and publish the lookup's results."""
-        parts = [self._lk_parts[i] for i in sorted(self._lk_parts)]
-        counts = parts[0]
-        for c in parts[1:]:
-            counts += c
+        counts = self._lk_parts.sum(axis=0)
         b, n = self.n_swarms, self.n_agents
         self._counts = counts
         self._obs_next = self._lk_pending
-        self._lk_obs, self._lk_pending, self._lk_parts = None, None, {}
+        self._lk_obs, self._lk_pending = None, None
         self._lk_stale = not self._lk_keep
         self._tidx = self._lk_tidx.reshape(b, n)
         self._flat_cells = self._lk_cells.reshape(b, n)
