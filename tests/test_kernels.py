@@ -134,6 +134,10 @@ def _env_run(on, env_id, steps=5, **kw):
         dict(n_agents=3000, dim=3),
         dict(n_agents=5000, observations=("field", "gradient", "state", "time")),
         dict(n_agents=40_000, reward="difference", threads=2),
+        # steps longer than the box: chunks fold and look up outside the kernel
+        dict(n_agents=40_000, dt=0.5, threads=2),
+        dict(n_agents=40_000, dt=0.5, threads=1, controls=("diffusion",)),
+        dict(n_agents=40_000, threads=2, controls=("drift", "switching")),
     ],
 )
 def test_env_lookup_and_clip_kernels_are_the_numpy_passes(kw, restore_kernels):
@@ -258,11 +262,10 @@ def test_team_calls_from_two_threads_at_once():
 
 
 @needs_numba
-def test_lookup_runs_in_the_step_when_the_step_runs_on_threads(
-    restore_kernels, monkeypatch
-):
+def test_lookup_runs_in_the_step_on_any_thread_count(restore_kernels, monkeypatch):
     """The per-chunk hook path (the lookup inside the step's chunk jobs) is the
-    one taken on threads, and gives the inline passes' results."""
+    one taken with the kernels, on one and two threads, and gives the numpy
+    passes' results."""
     from swarm_envs.tasks.coverage import CoverageTask
 
     calls = []
@@ -277,8 +280,10 @@ def test_lookup_runs_in_the_step_when_the_step_runs_on_threads(
     on = _env_run(True, "swarm_envs/Coverage-v1", **kw)
     assert len(calls) == 5  # every step of the two 40 000-agent swarms
     one = _env_run(True, "swarm_envs/Coverage-v1", **{**kw, "threads": 1})
-    assert len(calls) == 5  # (one thread: separate passes)
-    assert on == one == _env_run(False, "swarm_envs/Coverage-v1", **kw)
+    assert len(calls) == 10
+    off = _env_run(False, "swarm_envs/Coverage-v1", **kw)
+    assert len(calls) == 10  # (without the kernels: the separate numpy pass)
+    assert on == one == off
 
 
 @needs_numba
@@ -472,3 +477,30 @@ def test_cell_indices_are_computed_when_first_asked(restore_kernels):
     cells = task._cell_indices()[1].copy()
     x = task.swarm.positions.reshape(-1, 2)
     assert np.array_equal(cells.ravel(), task.coverage_metric.grid.cell_index(x))
+
+
+@needs_numba
+def test_chunk_hooks_run_the_chunk_in_one_kernel(restore_kernels, monkeypatch):
+    """With the inline draws, the env's chunks take the one-call path (spied), on
+    one and two threads, and a step without it gives the same bits."""
+    if kernels.sfc64_port() is None:
+        pytest.skip("no inline draws on this platform")
+    calls = []
+    whole = core_swarm._ChunkJob._whole_chunk
+
+    def spy(self, *args):
+        calls.append(args[0])
+        return whole(self, *args)
+
+    monkeypatch.setattr(core_swarm._ChunkJob, "_whole_chunk", spy)
+    for threads in (1, 2):
+        kw = dict(n_agents=40_000, threads=threads)
+        on = _env_run(True, "swarm_envs/Coverage-v1", **kw)
+        assert sorted(set(calls)) == [0, 1, 2, 3, 4]  # 2 × 40 000 agents: 5 chunks
+        calls.clear()
+        monkeypatch.setattr(kernels, "sfc64_port", lambda: None)
+        off = _env_run(True, "swarm_envs/Coverage-v1", **kw)
+        assert not calls
+        monkeypatch.undo()
+        monkeypatch.setattr(core_swarm._ChunkJob, "_whole_chunk", spy)
+        assert on == off

@@ -43,7 +43,6 @@ from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_mass
 from swarm_envs.core.swarm import (
     DEFAULT_CHUNK,
     PASS_MIN_CHUNKS,
-    STEP_MIN_CHUNKS,
     Swarm,
     run_chunks,
     stationary_dt,
@@ -682,7 +681,19 @@ class CoverageTask(Task):
         if not (kernels.enabled() and self.swarm.streams == "chunked"):
             return None
         src = self._kernel_rows(actions, batched)
-        return src if src is not None and kernels.all_finite(src) else None
+        if src is None:
+            return None
+        size = DEFAULT_CHUNK
+        parts = -(-src.shape[0] // size)
+        if self.swarm.threads > 1 and parts >= PASS_MIN_CHUNKS:  # on the threads
+            ok = run_chunks(
+                lambda j: kernels.all_finite(src[j * size : (j + 1) * size]),
+                parts,
+                self.swarm.threads,
+                PASS_MIN_CHUNKS,
+            )
+            return src if all(ok) else None
+        return src if kernels.all_finite(src) else None
 
     def _kernel_rows(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
         """C-ordered float32 actions of the exact shape as (B·N, m) rows, else None."""
@@ -911,22 +922,16 @@ class CoverageTask(Task):
     def _locate_hook(self) -> Callable[[NDArray, int, int], None] | None:
         """The cell lookup as the step's per-chunk hook, when the kernels allow it.
 
-        With the fused kernels on, the fast lookup and a chunked step that runs on
-        worker threads, the lookup of each chunk runs in the step's chunk job right
-        after the move (on the same thread, without a second hand-off to the
-        pool); :meth:`_locate_done` then sums the counts. Otherwise None, and the
-        step is followed by :meth:`_locate`. Same results either way.
+        With the fused kernels on, the fast lookup and a chunked step, the lookup
+        of each chunk runs in the step's chunk job right after the move (inside
+        the step kernel where it draws inline, ``kernels.ChunkHooks``; on the
+        step's thread, without a second hand-off to the pool; measured as fast
+        as a separate pass on one thread, 1.32–1.40 against 1.36–1.42 ms at
+        N = 10⁵); :meth:`_locate_done` then sums the counts. Otherwise None, and
+        the step is followed by :meth:`_locate`. Same results either way.
         """
         swarm = self.swarm
-        if not (
-            self._fast_locate
-            and swarm.streams == "chunked"
-            and kernels.enabled()
-            and swarm.threads > 1
-            and swarm.n_chunks >= STEP_MIN_CHUNKS
-        ):
-            # One thread, or a step that runs inline: two separate passes are
-            # faster (the table's cache lines outlive a pass, not a chunk's draws).
+        if not (self._fast_locate and swarm.streams == "chunked" and kernels.enabled()):
             return None
         b, n = self.n_swarms, self.n_agents
         self._counts = None
