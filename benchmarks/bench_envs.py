@@ -10,10 +10,12 @@ once (the policy is not timed). For each N, in one process and interleaved (so
 drift in machine load hits every row alike), best of ``--rounds`` rounds:
 
 * ``normals``: drawing the (B, N, 2) float32 normal numbers of one step alone from
-  the env's generator (PCG64); ``normals (SFC64)``: the same from an SFC64
-  generator, what the chunked core of v1 draws when B·N > 16 384 agents (one
-  chunk draws from the env's generator); ``normals (B = 1)``: ``normals`` / B,
-  the reference of the single-swarm faces;
+  the env's generator (PCG64) with numpy, the reference of the ``× normals``
+  column; ``normals (SFC64)``: the same from an SFC64 generator, what the chunks
+  of v1 draw when B·N > 16 384 agents (one chunk draws from the env's
+  generator); ``normals (inline)``: the same SFC64 numbers drawn the way the
+  step kernel draws them (``kernels.sfc64_normals``, with the fused kernels);
+  ``normals (B = 1)``: ``normals`` / B, the reference of the single-swarm faces;
 * ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
   arrays, validation on): the simulator alone;
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
@@ -152,6 +154,18 @@ def bench(
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
+    port = kernels.sfc64_port() if kernels.enabled() else None
+    if port is not None:
+        # The same SFC64 normals drawn inline, as the step kernel draws them.
+        inline = np.random.Generator(np.random.SFC64(1))
+        words = kernels.SFC64Port.words(inline)
+        bitgen = inline.bit_generator.ctypes.bit_generator.value
+
+        def inline_normals() -> None:
+            kernels.sfc64_normals(words, noise, port.ki, port.wi, port.one, bitgen)
+
+        items = list(paths.items())
+        paths = dict([*items[:2], ("normals (inline)", inline_normals), *items[2:]])
     if numpy_rows and kernels.enabled():
         # The same paths with the fused kernels off (the numpy passes), interleaved
         # with the others: the before/after of the kernels in one run.

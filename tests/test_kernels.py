@@ -504,3 +504,31 @@ def test_chunk_hooks_run_the_chunk_in_one_kernel(restore_kernels, monkeypatch):
         monkeypatch.undo()
         monkeypatch.setattr(core_swarm._ChunkJob, "_whole_chunk", spy)
         assert on == off
+
+
+# ------------------------------------------------------ the on-disk cache race
+@needs_numba
+@pytest.mark.parametrize("first", ["key a", "key b"])
+def test_cache_files_are_named_by_key_so_a_race_cannot_swap_code(tmp_path, first):
+    """Two processes save two versions of a kernel at once, each with the index
+    it read before the other saved. numba's own file numbering gives both the
+    number 1, so one key's entry then leads to the other key's machine code;
+    with files named by key an entry only ever leads to its own code (a lost
+    index entry only means compiling again)."""
+    cls = kernels._KEY_NAMED
+    assert cls is not None
+    a, b = (
+        cls(cache_path=str(tmp_path), filename_base="k", source_stamp=1) for _ in "ab"
+    )
+    stale = b._load_index()  # b read the index before a saved
+    keys = {"key a": (a, "code of a"), "key b": (b, "code of b")}
+    order = [first, *(k for k in keys if k != first)]
+    for key in order:
+        owner, code = keys[key]
+        if owner is b:
+            b._load_index = lambda: dict(stale)  # (its stale view of the index)
+        owner.save(key, code)
+    reader = cls(cache_path=str(tmp_path), filename_base="k", source_stamp=1)
+    for key, (_, code) in keys.items():
+        assert reader.load(key) in (code, None)
+    assert reader.load(order[-1]) == keys[order[-1]][1]

@@ -2,21 +2,32 @@
 
 The chunked step (``Swarm(streams="chunked")``) and the coverage envs' cell lookup
 and action clipping each run a list of numpy passes over a chunk of agents: a
-scale, a multiply, an add, a mirror per wall, a compare, a truncation, a gather...
-Each pass is a separate trip over memory with its own call overhead, and on two
-threads each short pass hands the GIL back and forth (``docs/speed.md``). The
-kernels here do the same arithmetic in one compiled loop per chunk, without the
-GIL.
+draw, a scale, a multiply, an add, a mirror per wall, a compare, a truncation, a
+gather... Each pass is a separate trip over memory with its own call overhead, and
+on two threads each short pass hands the GIL back and forth (``docs/speed.md``).
+The kernels here do the same arithmetic in one compiled loop per chunk, without
+the GIL; with :class:`ChunkHooks` a coverage env's chunk (clip, draws, move,
+lookup) is one call.
 
 They are optional. With numba installed (the ``fast`` extra) they are used, unless
 the environment variable ``SWARM_ENVS_NUMBA`` is ``0`` (read at import) or
 :func:`set_enabled` turns them off; without numba the numpy passes run. Both give
 the same trajectories bit for bit, so results never depend on whether numba is
-there: every float operation is one IEEE-754 operation on float32 (``*``, ``/``,
-``+``, ``-``, ``sqrt``, comparisons, truncation) in the numpy passes' order, with no
-fused multiply-add (numba contracts only under ``fastmath``, which is off), and the
-two transcendental functions of the step (the switching draw's ``log``, the
-rates' ``expm1``) stay in numpy, whose SIMD implementations numba does not share.
+there:
+
+* every float operation is one IEEE-754 operation on float32 (``*``, ``/``,
+  ``+``, ``-``, ``sqrt``, comparisons, truncation) in the numpy passes' order,
+  with no fused multiply-add (numba contracts only under ``fastmath``, which is
+  off);
+* the two transcendental functions of the step (the switching draw's ``log``,
+  the rates' ``expm1``) stay in numpy, whose SIMD implementations numba does not
+  share;
+* the normal numbers are numpy's: drawn inline by :func:`sfc64_normals`
+  (numpy's SFC64 and the fast path of its float32 ziggurat, integer operations
+  and one exact product, with numpy's own C function for the 0.7 % of draws off
+  that path) or by numpy's C fill (:func:`normal_fill`), each checked once per
+  process against ``Generator.standard_normal`` and used only if equal.
+
 ``tests/test_kernels.py`` checks the kernels against the numpy passes on edge
 values, and ``tests/test_fast_paths.py`` checks the recorded digests of every face
 with the kernels on and off.
@@ -24,8 +35,8 @@ with the kernels on and off.
 Why numba and not C: it is a well-kept wheel for every platform numpy supports,
 compiles the same Python-syntax loops the numpy code documents, and caches the
 machine code on disk (``cache=True``): the first env step after installing compiles
-for 2–4 s (measured: 1.1 s in the first reset and 1.4 s in the first step of a
-``Coverage-v1`` VectorEnv), later processes load the cache in about 20 ms.
+for a few seconds, later processes load the cache (and check the inline draws
+once, about 0.1 s).
 """
 
 from __future__ import annotations
@@ -82,9 +93,69 @@ def _jit(fn: Any) -> Any:
     """
     if _numba is None:  # pragma: no cover
         return fn
-    return _numba.njit(
+    disp = _numba.njit(
         nogil=True, cache=True, fastmath=False, error_model="numpy", boundscheck=False
     )(fn)
+    _key_named_cache(disp)
+    return disp
+
+
+def _key_named_cache(disp: Any) -> None:
+    """Make the on-disk cache of a kernel safe for processes compiling at once.
+
+    numba's cache file numbers a function's compiled versions 1, 2, 3... in the
+    order they are saved, and keeps an index from each version's key (argument
+    types, CPU, source and closure hashes) to its file, with no lock. Two
+    processes that compile two versions at the same time (two pytest-xdist
+    workers, the workers of a vector env) can both take number k: one file then
+    holds the other's machine code, and a later process loads code compiled for
+    other types or other constants (seen here as wrong trajectories in one test
+    run). Naming each version's file by a hash of its key instead
+    (:class:`_KeyNamedCacheFile`) makes a file only ever hold its own key's code;
+    a lost index update only costs a compilation. Where numba's cache is not
+    laid out as expected, the kernel is not cached at all.
+    """
+    try:
+        from numba.core.caching import IndexDataCacheFile, NullCache
+    except ImportError:  # pragma: no cover - another numba layout
+        return
+    cache_file = getattr(getattr(disp, "_cache", None), "_cache_file", None)
+    if type(cache_file) is IndexDataCacheFile and _KEY_NAMED is not None:
+        cache_file.__class__ = _KEY_NAMED
+    else:  # pragma: no cover - another numba layout: no disk cache
+        disp._cache = NullCache()
+
+
+def _key_named_class() -> Any:
+    """:class:`_KeyNamedCacheFile` (a subclass of numba's), or None."""
+    try:
+        from numba.core.caching import IndexDataCacheFile
+    except ImportError:  # pragma: no cover
+        return None
+    if not all(
+        hasattr(IndexDataCacheFile, name)
+        for name in ("_load_index", "_save_index", "_save_data", "save")
+    ):  # pragma: no cover
+        return None
+
+    class _KeyNamedCacheFile(IndexDataCacheFile):
+        """numba's cache file, with each version's file named by its key's hash."""
+
+        def save(self, key: Any, data: Any) -> None:
+            import hashlib
+
+            digest = hashlib.sha256(self._dump(key)).hexdigest()[:24]
+            name = self._data_name_pattern.replace("{number:d}", digest)
+            self._save_data(name, data)  # (the data first: the index never dangles)
+            overloads = self._load_index()
+            if overloads.get(key) != name:
+                overloads[key] = name
+                self._save_index(overloads)
+
+    return _KeyNamedCacheFile
+
+
+_KEY_NAMED = _key_named_class() if _numba is not None else None
 
 
 # --------------------------------------------------------------- swarm step
@@ -745,30 +816,46 @@ def _make_clip_kernel(m: int) -> Any:
     def clip_rows(  # pragma: no cover - compiled
         src, out, low, high, scale, offset, normalized, j0, j1
     ):
-        n = j1 - j0
-        flat = src.reshape(-1)[m * j0 : m * j1]  # the stride m, a constant here
-        ok = True
-        if normalized:
-            for j in range(n):
-                for c in range(m):
-                    v = flat[m * j + c]
-                    ok = ok & np.isfinite(v)
-                    v = v if v > np.float32(-1.0) else np.float32(-1.0)
-                    v = v if v < np.float32(1.0) else np.float32(1.0)
-                    out[c, j] = (v * scale[c]) + offset[c]  # two roundings
-        else:
-            for j in range(n):
-                for c in range(m):
-                    v = flat[m * j + c]
-                    ok = ok & np.isfinite(v)
-                    lo_ = low[c]
-                    hi_ = high[c]
-                    v = v if v > lo_ else lo_
-                    v = v if v < hi_ else hi_
-                    out[c, j] = v
-        return ok
+        return _clip_loop(src, out, low, high, scale, offset, normalized, j0, j1, m)
 
     return clip_rows
+
+
+def _clip_loop(  # pragma: no cover - compiled
+    src, out, low, high, scale, offset, normalized, j0, j1, m
+):
+    """The clip of agents j0…j1 into ``out[:, :j1 − j0]``, inlined in its callers.
+
+    The callers pass ``m`` as a constant of their own compiled code (a closure
+    value of :func:`_make_clip_kernel`, :func:`_make_chunk_kernel`); after
+    inlining the row stride is a constant, which is what vectorises the loop.
+    """
+    n = j1 - j0
+    flat = src.reshape(-1)[m * j0 : m * j1]  # the stride m, a constant here
+    ok = True
+    if normalized:
+        for j in range(n):
+            for c in range(m):
+                v = flat[m * j + c]
+                ok = ok & np.isfinite(v)
+                v = v if v > np.float32(-1.0) else np.float32(-1.0)
+                v = v if v < np.float32(1.0) else np.float32(1.0)
+                out[c, j] = (v * scale[c]) + offset[c]  # two roundings
+    else:
+        for j in range(n):
+            for c in range(m):
+                v = flat[m * j + c]
+                ok = ok & np.isfinite(v)
+                lo_ = low[c]
+                hi_ = high[c]
+                v = v if v > lo_ else lo_
+                v = v if v < hi_ else hi_
+                out[c, j] = v
+    return ok
+
+
+if _numba is not None:  # (inlined into the caller's code before typing)
+    _clip_loop = _numba.extending.register_jitable(inline="always")(_clip_loop)
 
 
 # ------------------------------------------- a coverage chunk in one kernel call
@@ -831,7 +918,6 @@ def _chunk_kernel(m: int) -> Any:
 
 def _make_chunk_kernel(m: int) -> Any:
     """Clip, draws, move and cell lookup of one chunk (m action columns)."""
-    clip = _clip_kernel(m)
 
     @_jit
     def chunk(  # pragma: no cover - compiled
@@ -846,7 +932,7 @@ def _make_chunk_kernel(m: int) -> Any:
         ki, wi, one, act_all, sw_kind0, sw0, k, x, has_drift0, h, mh, c = st[:12]
         lo, two_lo, two_hi = st[12:]
         if not ready:
-            clip(src, ctl, low, high, scale, offset, normalized, i0, i1)
+            _clip_loop(src, ctl, low, high, scale, offset, normalized, i0, i1, m)
         d = x.shape[0]
         diff = ctl[dcol] if dcol >= 0 else dflt
         drift = ctl[acol : acol + d] if acol >= 0 else ctl[0:1]
