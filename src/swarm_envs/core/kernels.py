@@ -46,7 +46,16 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["available", "enabled", "set_enabled"]
+__all__ = [
+    "ChunkHooks",
+    "SFC64Port",
+    "available",
+    "enabled",
+    "normal_fill",
+    "set_enabled",
+    "sfc64_normals",
+    "sfc64_port",
+]
 
 try:  # the optional `fast` extra
     import numba as _numba
@@ -322,7 +331,7 @@ def move_box(  # pragma: no cover - compiled
 
 @_jit
 def _substep_rates(act, sw, sw_kind, k, rate):  # pragma: no cover - compiled
-    """:func:`switch_rates` and the rate array :func:`move_box` reads."""
+    """``switch_rates`` and the rate array ``move_box`` reads."""
     all_active, any_rate = switch_rates(act, sw, sw_kind, k, rate)
     if not all_active:
         r = rate
@@ -365,17 +374,17 @@ def step_box(  # pragma: no cover - compiled
 ):
     """A whole substep of a chunk in a box: rates, normal draws, move, mirrors.
 
-    :func:`switch_rates`, then numpy's own C fill of the chunk's standard normals
+    ``switch_rates``, then numpy's own C fill of the chunk's standard normals
     (``fill(state, count, out)``, the function ``Generator.standard_normal``
     runs, called on the chunk generator's ``bitgen_t``: the same numbers and the
-    same generator state after), then :func:`move_box`. One call without the GIL
+    same generator state after), then ``move_box``. One call without the GIL
     instead of three with Python between them (on two threads each return to
     Python waits for the other thread's Python).
 
     When some agent can switch, the switching uniforms come first and their
     ``log`` must be numpy's: without ``ready`` the kernel then returns −2 before
     drawing anything, the caller fills ``e`` with log(1 − U) and calls again with
-    ``ready``. Else it returns what :func:`move_box` returns.
+    ``ready``. Else it returns what ``move_box`` returns.
     """
     all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
     if any_rate and not ready:
@@ -417,7 +426,7 @@ def step_box_sfc64(  # pragma: no cover - compiled
     s,
     w,
 ):
-    """:func:`step_box` with the normals drawn by :func:`sfc64_normals`."""
+    """``step_box`` with the normals drawn by :func:`sfc64_normals`."""
     all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
     if any_rate and not ready:
         return -2
@@ -501,7 +510,7 @@ def normal_fill(dtype: Any) -> Any:
     (float64) of numpy's random C library on the generator's ``bitgen_t``; the
     library's ``_generator`` extension exports both symbols on Linux and macOS.
     Reached through ``ctypes``, the kernels can call it without returning to
-    Python (:func:`step_box`). Used only if it gives exactly the numbers of
+    Python (``step_box``). Used only if it gives exactly the numbers of
     ``Generator.standard_normal`` (checked once per process on SFC64 and PCG64
     streams, odd and even counts); None where the symbol is missing or differs
     (then the step calls numpy as before: the same trajectories either way).
@@ -594,7 +603,7 @@ def sfc64_port() -> SFC64Port | None:
     exported by its ``_generator`` extension (Linux, macOS) and numpy's ziggurat
     tables (numba ships a copy, ``numba.np.random._constants``). Checked once
     per process: the state struct read as words matches ``bit_generator.state``,
-    :func:`sfc64_seed` seeds as numpy's state setter and 12 discarded outputs
+    ``sfc64_seed`` seeds as numpy's state setter and 12 discarded outputs
     do, and 10⁶ normals drawn in pieces of odd and even sizes, alternating with
     numpy's own draws, are numpy's numbers and leave numpy's state. Else None,
     and the step uses :func:`normal_fill` (same numbers, slower).
@@ -659,7 +668,7 @@ def _find_port() -> SFC64Port | None:
 
 
 # ------------------------------------------------------------- cell lookup
-#: Agents per block of :func:`locate` when the cells are not stored: the block's
+#: Agents per block of ``locate`` when the cells are not stored: the block's
 #: indices stay in L1 between the index arithmetic and the gather.
 LOCATE_BLOCK = 512
 
@@ -827,7 +836,7 @@ def _clip_loop(  # pragma: no cover - compiled
     """The clip of agents j0…j1 into ``out[:, :j1 − j0]``, inlined in its callers.
 
     The callers pass ``m`` as a constant of their own compiled code (a closure
-    value of :func:`_make_clip_kernel`, :func:`_make_chunk_kernel`); after
+    value of :func:`_make_clip_kernel`, ``_make_chunk_kernel``); after
     inlining the row stride is a constant, which is what vectorises the loop.
     """
     n = j1 - j0
@@ -864,9 +873,9 @@ class ChunkHooks:
 
     The clip of a chunk's actions before its move (``kernels.clip_actions`` of
     ``src`` into the chunk's control rows) and the cell lookup after it
-    (:func:`locate`), given as the arguments those kernels take; the fused box
+    (``locate``), given as the arguments those kernels take; the fused box
     step (``Swarm.step(chunk_hooks=...)``) then runs clip, draws, move and
-    lookup of a chunk in one call without the GIL (:func:`_make_chunk_kernel`).
+    lookup of a chunk in one call without the GIL (``_make_chunk_kernel``).
     Where it cannot (no inline draws, substeps, a move longer than the box),
     the step calls the Python hooks ``before_chunk``/``on_chunk`` instead.
 
@@ -876,7 +885,7 @@ class ChunkHooks:
         normalized: Whether ``src`` holds actions in [−1, 1].
         rows: The control rows of the clipped actions: (diffusion row, first
             drift row, switching row), −1 where a control is absent.
-        lookup: :func:`locate`'s arguments after ``i0, i1`` and before
+        lookup: ``locate``'s arguments after ``i0, i1`` and before
             ``counts``, or None for no lookup in the step.
         counts: (n_chunks, cells) per-chunk cell counts, written when looking up.
     """
@@ -925,7 +934,7 @@ def _make_chunk_kernel(m: int) -> Any:
     ):
         """One chunk; returns −2, an axis ≥ 0 or −1 (done).
 
-        −2: uniforms wanted, as in :func:`step_box` (the clip is done); an axis:
+        −2: uniforms wanted, as in ``step_box`` (the clip is done); an axis:
         a move longer than the box (the caller folds, then looks up).
         """
         src, low, high, scale, offset, normalized, dcol, acol, hcol = cl
