@@ -760,7 +760,7 @@ class CoverageTask(Task):
         self._prev_distance[:] = self.distance
         hook = self._locate_hook()
         hooks = None
-        if clip is not None:
+        if clip is not None and self._chunk_kernel_applies():
             rows = tuple(
                 -1 if sl is None else sl.start
                 for sl in (cols.get(k) for k in ("diffusion", "drift", "switching"))
@@ -919,6 +919,20 @@ class CoverageTask(Task):
             self._lk_values if obs is None else obs,
         )  # fmt: skip
 
+    def _chunk_kernel_applies(self) -> bool:
+        """Whether the step can run whole chunks in one kernel (``ChunkHooks``).
+
+        The fused box step with the inline draws on more than one chunk (one
+        chunk draws from the face's own generator, through numpy).
+        """
+        swarm = self.swarm
+        return (
+            swarm.n_chunks > 1
+            and self.domain.is_box
+            and kernels.enabled()
+            and kernels.sfc64_port() is not None
+        )
+
     def _locate_hook(self) -> Callable[[NDArray, int, int], None] | None:
         """The cell lookup as the step's per-chunk hook, when the kernels allow it.
 
@@ -931,7 +945,12 @@ class CoverageTask(Task):
         the step is followed by :meth:`_locate`. Same results either way.
         """
         swarm = self.swarm
-        if not (self._fast_locate and swarm.streams == "chunked" and kernels.enabled()):
+        if not (
+            self._fast_locate
+            and swarm.streams == "chunked"
+            and kernels.enabled()
+            and swarm.n_chunks > 1  # (one chunk: the same work as the pass)
+        ):
             return None
         b, n = self.n_swarms, self.n_agents
         self._counts = None
