@@ -1086,10 +1086,13 @@ class _ChunkJob:
     ) -> None:
         """The box step of one chunk through the fused kernels (same draws, same bits).
 
-        The draws and the two transcendental passes (log(1 − U)) stay in numpy; the
-        rest of each substep is one compiled loop (``core.kernels.move_box``).
-        ``drift_rows`` (d, m) and ``sw`` are the chunk's own controls (from the
-        ``before_chunk`` hook), else None and the step's rows are read.
+        On the chunks' own generators each substep is one kernel call (rates, the
+        normals drawn inline or by numpy's C fill, the move: ``core.kernels.
+        step_box_sfc64``/``step_box``), leaving it only for the switching uniforms
+        and their log(1 − U), which stay numpy's; on the caller's generator (one
+        chunk) numpy draws and ``core.kernels.move_box`` moves. ``drift_rows``
+        (d, m) and ``sw`` are the chunk's own controls (from the ``before_chunk``
+        hook), else None and the step's rows are read.
         """
         dtype = x.dtype
         m = i1 - i0
