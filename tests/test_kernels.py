@@ -207,7 +207,7 @@ def test_without_the_kernels_the_numpy_passes_run(restore_kernels, monkeypatch):
     def bomb(*args):
         raise AssertionError("kernel called")
 
-    names = ("move_box", "step_box", "step_box_sfc64", "switch_rates", "locate")
+    names = ("move_box", "step_box_sfc64", "switch_rates", "locate")
     for name in (*names, "clip_actions"):
         monkeypatch.setattr(kernels, name, bomb)
     env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=2, n_agents=20_000)
@@ -335,43 +335,16 @@ def test_chunk_hooks_need_chunked_streams():
 
 # ------------------------------------------- numpy's normal fill in the kernel
 @needs_numba
-@pytest.mark.parametrize("dtype", [np.float32, np.float64])
-def test_normal_fill_is_numpys_own(dtype):
-    """The C fill the step kernel calls gives Generator.standard_normal's numbers
-    and leaves the same generator state, also when calls alternate between the
-    two (odd counts leave half of a 64-bit word buffered)."""
-    fill = kernels.normal_fill(dtype)
-    if fill is None:  # (a platform whose numpy does not export the symbol)
-        pytest.skip("numpy's random library does not export its normal fill here")
-    ours = np.random.Generator(np.random.SFC64(99))
-    theirs = np.random.Generator(np.random.SFC64(99))
-    state = ours.bit_generator.ctypes.bit_generator.value
-    for n in (1, 3, 16_384, 5, 2):
-        z = np.empty(n, dtype=dtype)
-        kernels._fill_once(fill, state, z)
-        assert np.array_equal(z, theirs.standard_normal(n, dtype=dtype))
-        both = (
-            ours.standard_normal(7, dtype=dtype),
-            theirs.standard_normal(7, dtype=dtype),
-        )
-        assert np.array_equal(*both)
-    assert str(ours.bit_generator.state) == str(theirs.bit_generator.state)
-
-
-@needs_numba
 def test_step_kernel_is_the_numpy_draws_and_move(restore_kernels, monkeypatch):
-    """The one-call substep (normals drawn inline, or by numpy's fill inside the
-    kernel) and the numpy draw between the kernels give the same bits, switching
-    and substeps included."""
+    """The one-call substep (normals drawn inline) and numpy's draw between the
+    kernels give the same bits, switching and substeps included."""
     kw = dict(
         n=20_000, box=Box([0.0, 0.0], [1.0, 1.0]), dtype=np.float32, steps=4,
         dt=0.003, diff="array", drift="some", switch="array", passive=0.3, subs=2,
     )  # fmt: skip
     inline = _swarm_run(True, **kw)
     monkeypatch.setattr(kernels, "sfc64_port", lambda: None)
-    fill = _swarm_run(True, **kw)
-    monkeypatch.setattr(kernels, "normal_fill", lambda dtype: None)
-    assert _swarm_run(True, **kw) == fill == inline == _swarm_run(False, **kw)
+    assert _swarm_run(True, **kw) == inline == _swarm_run(False, **kw)
 
 
 @needs_numba

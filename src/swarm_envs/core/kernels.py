@@ -22,11 +22,11 @@ there:
 * the two transcendental functions of the step (the switching draw's ``log``,
   the rates' ``expm1``) stay in numpy, whose SIMD implementations numba does not
   share;
-* the normal numbers are numpy's: drawn inline by :func:`sfc64_normals`
-  (numpy's SFC64 and the fast path of its float32 ziggurat, integer operations
-  and one exact product, with numpy's own C function for the 0.7 % of draws off
-  that path) or by numpy's C fill (:func:`normal_fill`), each checked once per
-  process against ``Generator.standard_normal`` and used only if equal.
+* the normal numbers are numpy's: drawn by numpy, or inline by
+  :func:`sfc64_normals` (numpy's SFC64 and the fast path of its float32
+  ziggurat, integer operations and one exact product, with numpy's own C
+  function for the 0.7 % of draws off that path), checked once per process
+  against ``Generator.standard_normal`` and used only if equal.
 
 ``tests/test_kernels.py`` checks the kernels against the numpy passes on edge
 values, and ``tests/test_fast_paths.py`` checks the recorded digests of every face
@@ -41,6 +41,7 @@ once, about 0.1 s).
 
 from __future__ import annotations
 
+import functools
 import os
 from typing import Any
 
@@ -51,7 +52,6 @@ __all__ = [
     "SFC64Port",
     "available",
     "enabled",
-    "normal_fill",
     "set_enabled",
     "sfc64_normals",
     "sfc64_port",
@@ -346,57 +346,6 @@ def _substep_rates(act, sw, sw_kind, k, rate):  # pragma: no cover - compiled
 
 
 @_jit
-def step_box(  # pragma: no cover - compiled
-    fill,
-    state,
-    ready,
-    act,
-    sw,
-    sw_kind,
-    k,
-    rate,
-    x,
-    i0,
-    z,
-    diff,
-    drift,
-    d0,
-    has_drift,
-    e,
-    h,
-    mh,
-    c,
-    lo,
-    two_lo,
-    two_hi,
-    s,
-    w,
-):
-    """A whole substep of a chunk in a box: rates, normal draws, move, mirrors.
-
-    ``switch_rates``, then numpy's own C fill of the chunk's standard normals
-    (``fill(state, count, out)``, the function ``Generator.standard_normal``
-    runs, called on the chunk generator's ``bitgen_t``: the same numbers and the
-    same generator state after), then ``move_box``. One call without the GIL
-    instead of three with Python between them (on two threads each return to
-    Python waits for the other thread's Python).
-
-    When some agent can switch, the switching uniforms come first and their
-    ``log`` must be numpy's: without ``ready`` the kernel then returns −2 before
-    drawing anything, the caller fills ``e`` with log(1 − U) and calls again with
-    ``ready``. Else it returns what ``move_box`` returns.
-    """
-    all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
-    if any_rate and not ready:
-        return -2
-    fill(state, z.size, z.ctypes.data)
-    return move_box(
-        x, i0, z, act, diff, drift, d0, has_drift, e, r, any_rate, all_active,
-        h, mh, c, lo, two_lo, two_hi, s, w,
-    )  # fmt: skip
-
-
-@_jit
 def step_box_sfc64(  # pragma: no cover - compiled
     words,
     ki,
@@ -426,7 +375,18 @@ def step_box_sfc64(  # pragma: no cover - compiled
     s,
     w,
 ):
-    """``step_box`` with the normals drawn by :func:`sfc64_normals`."""
+    """A whole substep of a chunk in a box: rates, normal draws, move, mirrors.
+
+    ``switch_rates``, then the chunk's standard normals drawn inline
+    (:func:`sfc64_normals`, numpy's numbers), then ``move_box``: one call without
+    the GIL instead of three with Python between them (on two threads each return
+    to Python waits for the other thread's Python).
+
+    When some agent can switch, the switching uniforms come first and their
+    ``log`` must be numpy's: without ``ready`` the kernel then returns −2 before
+    drawing anything, the caller fills ``e`` with log(1 − U) and calls again with
+    ``ready``. Else it returns what ``move_box`` returns.
+    """
     all_active, any_rate, r = _substep_rates(act, sw, sw_kind, k, rate)
     if any_rate and not ready:
         return -2
@@ -498,66 +458,6 @@ def sfc64_normals(words, z, ki, wi, one, state):  # pragma: no cover - compiled
     words[0], words[1], words[2], words[3], words[4] = s0, s1, s2, s3, hw
 
 
-# ------------------------------------------- numpy's C fill of normal numbers
-_FILLS: dict[Any, Any] = {}
-
-
-def normal_fill(dtype: Any) -> Any:
-    """The C function of numpy that fills an array with standard normals, or None.
-
-    ``Generator.standard_normal(dtype=..., out=...)`` runs
-    ``random_standard_normal_fill_f`` (float32) or ``random_standard_normal_fill``
-    (float64) of numpy's random C library on the generator's ``bitgen_t``; the
-    library's ``_generator`` extension exports both symbols on Linux and macOS.
-    Reached through ``ctypes``, the kernels can call it without returning to
-    Python (``step_box``). Used only if it gives exactly the numbers of
-    ``Generator.standard_normal`` (checked once per process on SFC64 and PCG64
-    streams, odd and even counts); None where the symbol is missing or differs
-    (then the step calls numpy as before: the same trajectories either way).
-    """
-    key = np.dtype(dtype)
-    if key not in _FILLS:
-        _FILLS[key] = _find_fill(key)
-    return _FILLS[key]
-
-
-def _find_fill(dtype: np.dtype) -> Any:
-    if _numba is None or dtype not in (np.dtype(np.float32), np.dtype(np.float64)):
-        return None
-    import ctypes
-
-    try:
-        import numpy.random._generator as gen_mod
-
-        lib = ctypes.CDLL(gen_mod.__file__)
-        name = "random_standard_normal_fill"
-        fill = getattr(lib, name + ("_f" if dtype == np.float32 else ""))
-    except (ImportError, OSError, AttributeError):
-        return None
-    fill.restype = None
-    fill.argtypes = [ctypes.c_void_p, ctypes.c_ssize_t, ctypes.c_void_p]
-    try:
-        for bits in (np.random.SFC64, np.random.PCG64):
-            ours = np.random.Generator(bits(20240607))
-            theirs = np.random.Generator(bits(20240607))
-            for n in (1, 7, 1000, 4097):
-                z = np.empty(n, dtype=dtype)
-                _fill_once(fill, ours.bit_generator.ctypes.bit_generator.value, z)
-                want = theirs.standard_normal(n, dtype=dtype)
-                if not np.array_equal(z, want):
-                    return None
-            if str(ours.bit_generator.state) != str(theirs.bit_generator.state):
-                return None
-    except Exception:  # any failure: numpy's own call instead
-        return None
-    return fill
-
-
-@_jit
-def _fill_once(fill, state, z):  # pragma: no cover - compiled
-    fill(state, z.size, z.ctypes.data)
-
-
 @_jit
 def sfc64_seed(words, seed):  # pragma: no cover - compiled
     """Seed an SFC64 state the way numpy does, from three 64-bit words.
@@ -606,7 +506,7 @@ def sfc64_port() -> SFC64Port | None:
     ``sfc64_seed`` seeds as numpy's state setter and 12 discarded outputs
     do, and 10⁶ normals drawn in pieces of odd and even sizes, alternating with
     numpy's own draws, are numpy's numbers and leave numpy's state. Else None,
-    and the step uses :func:`normal_fill` (same numbers, slower).
+    and the step draws through numpy (the same numbers, slower).
     """
     if not _PORT:
         _PORT.append(_find_port())
@@ -616,7 +516,7 @@ def sfc64_port() -> SFC64Port | None:
 def _find_port() -> SFC64Port | None:
     import sys
 
-    if _numba is None or sys.byteorder != "little" or normal_fill(np.float32) is None:
+    if _numba is None or sys.byteorder != "little":
         return None
     import ctypes
 
@@ -803,9 +703,7 @@ def clip_actions(
     return ok
 
 
-_CLIP_KERNELS: dict[int, Any] = {}
-
-
+@functools.cache
 def _clip_kernel(m: int) -> Any:
     """The compiled clip of rows of m actions (one per m: m is a constant in it).
 
@@ -814,13 +712,7 @@ def _clip_kernel(m: int) -> Any:
     6.8 µs per 16 384 agents with m = 4, against 30 µs for a loop per control
     over strided columns (one thread, in L2).
     """
-    kernel = _CLIP_KERNELS.get(m)
-    if kernel is None:
-        kernel = _CLIP_KERNELS[m] = _make_clip_kernel(m)
-    return kernel
 
-
-def _make_clip_kernel(m: int) -> Any:
     @_jit
     def clip_rows(  # pragma: no cover - compiled
         src, out, low, high, scale, offset, normalized, j0, j1
@@ -836,7 +728,7 @@ def _clip_loop(  # pragma: no cover - compiled
     """The clip of agents j0…j1 into ``out[:, :j1 − j0]``, inlined in its callers.
 
     The callers pass ``m`` as a constant of their own compiled code (a closure
-    value of :func:`_make_clip_kernel`, ``_make_chunk_kernel``); after
+    value of :func:`_clip_kernel`, ``_chunk_kernel``); after
     inlining the row stride is a constant, which is what vectorises the loop.
     """
     n = j1 - j0
@@ -875,7 +767,7 @@ class ChunkHooks:
     ``src`` into the chunk's control rows) and the cell lookup after it
     (``locate``), given as the arguments those kernels take; the fused box
     step (``Swarm.step(chunk_hooks=...)``) then runs clip, draws, move and
-    lookup of a chunk in one call without the GIL (``_make_chunk_kernel``).
+    lookup of a chunk in one call without the GIL (``_chunk_kernel``).
     Where it cannot (no inline draws, substeps, a move longer than the box),
     the step calls the Python hooks ``before_chunk``/``on_chunk`` instead.
 
@@ -915,17 +807,8 @@ _NO_LOOKUP = (
 )  # fmt: skip
 
 
-_CHUNK_KERNELS: dict[int, Any] = {}
-
-
+@functools.cache
 def _chunk_kernel(m: int) -> Any:
-    kernel = _CHUNK_KERNELS.get(m)
-    if kernel is None:
-        kernel = _CHUNK_KERNELS[m] = _make_chunk_kernel(m)
-    return kernel
-
-
-def _make_chunk_kernel(m: int) -> Any:
     """Clip, draws, move and cell lookup of one chunk (m action columns)."""
 
     @_jit
@@ -934,7 +817,7 @@ def _make_chunk_kernel(m: int) -> Any:
     ):
         """One chunk; returns −2, an axis ≥ 0 or −1 (done).
 
-        −2: uniforms wanted, as in ``step_box`` (the clip is done); an axis:
+        −2: uniforms wanted, as in ``step_box_sfc64`` (the clip is done); an axis:
         a move longer than the box (the caller folds, then looks up).
         """
         src, low, high, scale, offset, normalized, dcol, acol, hcol = cl

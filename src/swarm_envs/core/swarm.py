@@ -864,13 +864,11 @@ class _ChunkJob:
                 if switching is None
                 else (switching.reshape(1) if switching.ndim == 0 else switching)
             )
-            # The normals drawn inside the step kernel on the chunks' own SFC64
-            # generators (not on the caller's, whose lock numpy would take):
-            # inline (float32, kernels.sfc64_port) or by numpy's C fill.
-            self.k_fill = kernels.normal_fill(x.dtype) if len(gens) > 1 else None
+            # The normals drawn inside the step kernel on the chunks' own float32
+            # SFC64 generators (not on the caller's, whose lock numpy would take).
             self.k_port = (
                 kernels.sfc64_port()
-                if self.k_fill is not None and x.dtype == np.float32
+                if len(gens) > 1 and x.dtype == np.float32 and len(words) >= len(gens)
                 else None
             )
             self.k_states = ptrs
@@ -1086,9 +1084,9 @@ class _ChunkJob:
     ) -> None:
         """The box step of one chunk through the fused kernels (same draws, same bits).
 
-        On the chunks' own generators each substep is one kernel call (rates, the
-        normals drawn inline or by numpy's C fill, the move: ``core.kernels.
-        step_box_sfc64``/``step_box``), leaving it only for the switching uniforms
+        On the chunks' own float32 generators each substep is one kernel call
+        (rates, the normals drawn inline, the move: ``core.kernels.
+        step_box_sfc64``), leaving it only for the switching uniforms
         and their log(1 − U), which stay numpy's; on the caller's generator (one
         chunk) numpy draws and ``core.kernels.move_box`` moves. ``drift_rows``
         (d, m) and ``sw`` are the chunk's own controls (from the ``before_chunk``
@@ -1106,27 +1104,23 @@ class _ChunkJob:
             sw = self.k_sw[i0:i1]
         drift, d0 = (self.k_drift, i0) if drift_rows is None else (drift_rows, 0)
         k, mh, h, c = self.k_consts
-        if self.k_fill is not None:  # the whole substep in one kernel
-            state = self.k_states[i0 // self.size]
-            port = self.k_port
-            head: tuple[Any, ...]
-            if port is not None:
-                draw = kernels.step_box_sfc64
-                head = (self.k_words[i0 // self.size], port.ki, port.wi, port.one)
-            else:
-                draw, head = kernels.step_box, (self.k_fill,)
+        port = self.k_port
+        if port is not None:  # the whole substep in one kernel
+            j = i0 // self.size
+            state = self.k_states[j]
+            head = (self.k_words[j], port.ki, port.wi, port.one, state)
             for _ in range(self.substeps):
                 args = (
                     act, sw, sw_kind, k, rate, self.x, i0, z, diff, drift, d0,
                     self.drift is not None, e, h, mh, c,
                     walls.k_lo, walls.k_two_lo, walls.k_two_hi, s, w,
                 )  # fmt: skip
-                axis = draw(*head, state, False, *args)
+                axis = kernels.step_box_sfc64(*head, False, *args)
                 if axis == -2:  # some agent can switch: numpy's uniforms and log
                     gen.random(dtype=dtype, out=e)
                     np.subtract(dtype.type(1), e, out=e)
                     np.log(e, out=e)
-                    axis = draw(*head, state, True, *args)
+                    axis = kernels.step_box_sfc64(*head, True, *args)
                 if axis >= 0:  # a move longer than the box: the exact fold
                     self.domain.reflect(x.T, out=x.T)
             return
