@@ -138,6 +138,9 @@ def _env_run(on, env_id, steps=5, **kw):
         dict(n_agents=40_000, dt=0.5, threads=2),
         dict(n_agents=40_000, dt=0.5, threads=1, controls=("diffusion",)),
         dict(n_agents=40_000, threads=2, controls=("drift", "switching")),
+        # the one-call chunk in 1-D and 3-D (3-D: its own lookup pass after the step)
+        dict(n_agents=20_000, dim=1, threads=2),
+        dict(n_agents=20_000, dim=3, threads=1),
     ],
 )
 def test_env_lookup_and_clip_kernels_are_the_numpy_passes(kw, restore_kernels):
