@@ -508,3 +508,28 @@ def test_cache_files_are_named_by_key_so_a_race_cannot_swap_code(tmp_path, first
     for key, (_, code) in keys.items():
         assert reader.load(key) in (code, None)
     assert reader.load(order[-1]) == keys[order[-1]][1]
+
+
+@needs_numba
+def test_chunk_hooks_with_a_lookup_need_the_python_lookup_too():
+    """Chunks the kernel leaves (a fold of long moves) are looked up by on_chunk:
+    chunk hooks with a lookup and no on_chunk are refused before anything moves."""
+    s = Swarm(
+        Box([0.0, 0.0], [1.0, 1.0]), np.full((1, 40_000, 2), 0.5), streams="chunked"
+    )
+    src = np.zeros((40_000, 1), dtype=np.float32)
+    bounds = tuple(np.zeros(1, dtype=np.float32) for _ in range(4))
+    hooks = kernels.ChunkHooks(
+        src,
+        bounds,
+        False,
+        (0, -1, -1),
+        kernels._NO_LOOKUP[1:],
+        np.zeros((3, 64), np.intp),
+    )
+    before = s.positions.copy()
+    rng = np.random.default_rng(0)
+    state = rng.bit_generator.state
+    with pytest.raises(ValueError, match="on_chunk"):
+        s.step(rng, 0.01, 0.5, check=False, chunk_hooks=hooks)
+    assert np.array_equal(s.positions, before) and rng.bit_generator.state == state

@@ -42,7 +42,7 @@ import itertools
 import math
 import os
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, TypeVar, cast
 
@@ -565,6 +565,11 @@ class Swarm:
                 drift = check_rates(drift, self.positions.shape, "drift", lower=None)
             if switching is not None:
                 switching = check_rates(switching, bn, "switching")
+        if chunk_hooks is not None and chunk_hooks.lookup[0] and on_chunk is None:
+            raise ValueError(
+                "chunk_hooks with a lookup need the same lookup as on_chunk (run for "
+                "the chunks the kernel leaves, e.g. after the fold of long moves)"
+            )
         if self.streams == "single":
             if on_chunk is not None or before_chunk is not None or chunk_hooks:
                 raise ValueError(
@@ -743,6 +748,13 @@ class Swarm:
         return state
 
 
+def _log_uniforms(gen: np.random.Generator, e: NDArray) -> None:
+    """``e`` ← log(1 − U) of the switching uniforms U, in numpy (its SIMD log)."""
+    gen.random(dtype=e.dtype, out=e)
+    np.subtract(e.dtype.type(1), e, out=e)
+    np.log(e, out=e)
+
+
 def _control_rows(rows: int, m: int) -> NDArray:
     """A per-thread (rows, m) float32 buffer for one chunk's clipped controls."""
     bufs = getattr(_SCRATCH, "bufs", None)
@@ -834,8 +846,8 @@ class _ChunkJob:
         substeps: int,
         size: int,
         gens: list,
-        ptrs: list[int] = [],  # noqa: B006 - read only
-        words: list[NDArray] = [],  # noqa: B006 - read only
+        ptrs: Sequence[int] = (),
+        words: Sequence[NDArray] = (),
     ) -> None:
         self.walls, self.domain, self.x, self.act = walls, walls.domain, x, act
         self.diffusion, self.drift, self.switching = diffusion, drift, switching
@@ -914,10 +926,7 @@ class _ChunkJob:
         )  # fmt: skip
         code = kh.kernel(False, *args)
         if code == -2:  # some agent can switch: numpy's uniforms and log first
-            gen = self.gens[j]
-            gen.random(dtype=dtype, out=e)
-            np.subtract(dtype.type(1), e, out=e)
-            np.log(e, out=e)
+            _log_uniforms(self.gens[j], e)
             code = kh.kernel(True, *args)
         if code >= 0:  # a move longer than the box: the exact fold, then the lookup
             x = self.x[:, i0:i1]
@@ -1014,9 +1023,7 @@ class _ChunkJob:
                 # when log(1 − U) > −rate·h, probability 1 − exp(−rate h). The agent
                 # then moves for the part of the step it is active (τ if it switches
                 # off, h − τ if it switches on), not for the whole step.
-                gen.random(dtype=dtype, out=e)
-                np.subtract(dtype.type(1), e, out=e)
-                np.log(e, out=e)
+                _log_uniforms(gen, e)
                 q = np.multiply(r, dtype.type(-h), out=s)
                 np.greater(e, q, out=flip)
                 w = wbuf
@@ -1117,9 +1124,7 @@ class _ChunkJob:
                 )  # fmt: skip
                 axis = kernels.step_box_sfc64(*head, False, *args)
                 if axis == -2:  # some agent can switch: numpy's uniforms and log
-                    gen.random(dtype=dtype, out=e)
-                    np.subtract(dtype.type(1), e, out=e)
-                    np.log(e, out=e)
+                    _log_uniforms(gen, e)
                     axis = kernels.step_box_sfc64(*head, True, *args)
                 if axis >= 0:  # a move longer than the box: the exact fold
                     self.domain.reflect(x.T, out=x.T)
@@ -1133,9 +1138,7 @@ class _ChunkJob:
             else:
                 r = sw
             if any_rate:
-                gen.random(dtype=dtype, out=e)
-                np.subtract(dtype.type(1), e, out=e)
-                np.log(e, out=e)
+                _log_uniforms(gen, e)
             gen.standard_normal(dtype=dtype, out=z)
             axis = kernels.move_box(
                 self.x, i0, z, act, diff, drift, d0, self.drift is not None, e, r,
