@@ -122,7 +122,8 @@ def _key_named_cache(disp: Any) -> None:
     run). Naming each version's file by a hash of its key instead
     (:class:`_KeyNamedCacheFile`) makes a file only ever hold its own key's code;
     a lost index update only costs a compilation. Where numba's cache is not
-    laid out as expected, the kernel is not cached at all.
+    laid out as expected, the kernel is not cached on disk at all (slower to
+    start, never wrong).
     """
     try:
         from numba.core.caching import IndexDataCacheFile, NullCache
@@ -143,7 +144,7 @@ def _key_named_class() -> Any:
         return None
     if not all(
         hasattr(IndexDataCacheFile, name)
-        for name in ("_load_index", "_save_index", "_save_data", "save")
+        for name in ("_load_index", "_save_index", "_save_data", "_dump", "save")
     ):  # pragma: no cover
         return None
 
@@ -153,8 +154,11 @@ def _key_named_class() -> Any:
         def save(self, key: Any, data: Any) -> None:
             import hashlib
 
+            pattern = getattr(self, "_data_name_pattern", "")
+            if "{number:d}" not in pattern:  # pragma: no cover - another layout
+                return  # (not saved: compiled again by the next process)
             digest = hashlib.sha256(self._dump(key)).hexdigest()[:24]
-            name = self._data_name_pattern.replace("{number:d}", digest)
+            name = pattern.replace("{number:d}", digest)
             self._save_data(name, data)  # (the data first: the index never dangles)
             overloads = self._load_index()
             if overloads.get(key) != name:
