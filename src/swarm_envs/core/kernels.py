@@ -490,11 +490,16 @@ class SFC64Port:
 
     @staticmethod
     def words(gen: np.random.Generator) -> Any:
-        """A uint64 view of the SFC64 generator's state struct (its own memory)."""
+        """A uint64 view of the SFC64 generator's state struct (its own memory).
+
+        The view keeps the generator alive (through the ctypes array it wraps).
+        """
         import ctypes
 
         addr = gen.bit_generator.ctypes.state.value
-        return np.ctypeslib.as_array((ctypes.c_uint64 * 5).from_address(addr))
+        struct = (ctypes.c_uint64 * 5).from_address(addr)
+        struct._generator = gen  # type: ignore[attr-defined]  # (owns the memory)
+        return np.ctypeslib.as_array(struct)
 
 
 _PORT: list[Any] = []
