@@ -410,6 +410,22 @@ _U40 = np.uint64(40)
 _LOW32 = np.uint64(0xFFFFFFFF)
 
 
+def _sfc64_next(s0, s1, s2, s3):  # pragma: no cover - compiled
+    """The step of numpy's ``sfc64_next``: the 64-bit output, the next four words."""
+    tmp = s0 + s1 + s3
+    return (
+        tmp,
+        s1 ^ (s1 >> _U11),
+        s2 + (s2 << _U3),
+        ((s2 << _U24) | (s2 >> _U40)) + tmp,
+        s3 + _U1,
+    )
+
+
+if _numba is not None:  # (inlined into the callers' code before typing)
+    _sfc64_next = _numba.extending.register_jitable(inline="always")(_sfc64_next)
+
+
 @_jit
 def sfc64_normals(words, z, ki, wi, one, state):  # pragma: no cover - compiled
     """The float32 standard normals of numpy's SFC64 generator, drawn inline.
@@ -441,11 +457,7 @@ def sfc64_normals(words, z, ki, wi, one, state):  # pragma: no cover - compiled
             r = np.uint32(hw >> _U32)
             hw = np.uint64(0)
         else:
-            tmp = s0 + s1 + s3
-            s3 = s3 + _U1
-            s0 = s1 ^ (s1 >> _U11)
-            s1 = s2 + (s2 << _U3)
-            s2 = ((s2 << _U24) | (s2 >> _U40)) + tmp
+            tmp, s0, s1, s2, s3 = _sfc64_next(s0, s1, s2, s3)
             hw = _U1 | ((tmp >> _U32) << _U32)
             r = np.uint32(tmp & _LOW32)
         idx = r & np.uint32(0xFF)
@@ -474,11 +486,7 @@ def sfc64_seed(words, seed):  # pragma: no cover - compiled
     s2 = seed[2]
     s3 = _U1
     for _ in range(12):
-        tmp = s0 + s1 + s3
-        s3 = s3 + _U1
-        s0 = s1 ^ (s1 >> _U11)
-        s1 = s2 + (s2 << _U3)
-        s2 = ((s2 << _U24) | (s2 >> _U40)) + tmp
+        _, s0, s1, s2, s3 = _sfc64_next(s0, s1, s2, s3)
     words[0], words[1], words[2], words[3], words[4] = s0, s1, s2, s3, np.uint64(0)
 
 

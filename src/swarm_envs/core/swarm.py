@@ -766,10 +766,10 @@ def _control_rows(rows: int, m: int) -> NDArray:
     return buf[: rows * m].reshape(rows, m)
 
 
-def _broadcast_scratch(value: Any, slot: int, m: int) -> NDArray:
-    """A per-thread (m,) buffer filled with one value (slot 0: D, 1: H)."""
+def _broadcast_scratch(value: Any, m: int) -> NDArray:
+    """A per-thread (m,) buffer filled with one value (a scalar D, per agent)."""
     value = np.asarray(value)
-    key = ("broadcast", slot, value.dtype)
+    key = ("broadcast", value.dtype)
     bufs = getattr(_SCRATCH, "bufs", None)
     if bufs is None:
         bufs = _SCRATCH.bufs = {}
@@ -918,7 +918,7 @@ class _ChunkJob:
         z = zbuf[: d * m].reshape(d, m)
         s, e, rate, w = sbuf[:m], ebuf[:m], rbuf[:m], wbuf[:m]
         ctl = _control_rows(kh.m, m)
-        dflt = s if self.diffusion.ndim else _broadcast_scratch(self.diffusion, 0, m)
+        dflt = s if self.diffusion.ndim else _broadcast_scratch(self.diffusion, m)
         counts = kh.counts[j] if kh.lookup[0] else kh.counts[0]
         args = (
             i0, i1, self.k_words[j], self.k_states[j], ctl, counts, z, e, rate, s, w,
@@ -1103,7 +1103,7 @@ class _ChunkJob:
         m = i1 - i0
         walls = self.walls
         if diff.ndim == 0:  # (the kernel reads one value per agent)
-            diff = _broadcast_scratch(diff, 0, m)
+            diff = _broadcast_scratch(diff, m)
         sw_kind = self.k_sw_kind
         if sw_kind < 2:
             sw = self.k_sw
@@ -1130,13 +1130,7 @@ class _ChunkJob:
                     self.domain.reflect(x.T, out=x.T)
             return
         for _ in range(self.substeps):
-            all_active, any_rate = kernels.switch_rates(act, sw, sw_kind, k, rate)
-            if not all_active:
-                r = rate
-            elif sw_kind == 1:
-                r = _broadcast_scratch(sw[0], 1, m)
-            else:
-                r = sw
+            all_active, any_rate, r = kernels._substep_rates(act, sw, sw_kind, k, rate)
             if any_rate:
                 _log_uniforms(gen, e)
             gen.standard_normal(dtype=dtype, out=z)
