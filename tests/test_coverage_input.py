@@ -62,15 +62,16 @@ def test_parallel_wrong_shape_missing_unknown(par):
 
 
 def test_aec_nonfinite_names_agent():
+    # Refused when agent_3 acts (not later, when the env steps): nothing is stored,
+    # and agent_3 can act again.
     env = coverage_v0.env(**KW)
     env.reset(seed=0)
-    for i, _agent in enumerate(env.agent_iter(6)):
-        act = np.full(4, np.nan if i == 3 else 0.1, dtype=np.float32)
-        if i < 5:
-            env.step(act)
-        else:
+    for i, agent in enumerate(env.agent_iter(6)):
+        if i == 3:
             with pytest.raises(ValueError, match="agent_3 contains nan in diffusion"):
-                env.step(act)
+                env.step(np.full(4, np.nan, dtype=np.float32))
+            assert env.agent_selection == agent
+        env.step(np.full(4, 0.1, dtype=np.float32))
 
 
 def test_gym_and_vector_bad_actions():

@@ -6,8 +6,11 @@ holds its task as ``.task``, forwards the task's public attributes (``n_agents``
 ``positions``/``active``/``distance`` with the same meaning everywhere (copies; a
 float on single-swarm faces and (B,) arrays on batched ones), and raises the same
 errors: :class:`~swarm_envs.tasks.ResetNeeded` for a step before the first reset
-and :class:`~swarm_envs.tasks.EpisodeOver` for a step after a single-swarm episode
-ended.
+and :class:`~swarm_envs.tasks.EpisodeOver` for a step after an episode ended that
+was not reset. Their inputs go through one door (:mod:`swarm_envs.tasks.base`):
+``check_seed``, ``check_options`` and the task's option checks, and the task's
+``check_actions``; a refused reset or step leaves the face's generator and the
+task's state as they were.
 """
 
 from __future__ import annotations
@@ -19,9 +22,50 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_envs.tasks.base import EpisodeOver, ResetNeeded, Task
+from swarm_envs.tasks.base import Task, episode_over, reset_needed
 
-__all__ = ["TaskFace", "check_render_mode"]
+__all__ = ["TaskFace", "check_render_mode", "keep_on_error"]
+
+
+class keep_on_error:
+    """Put an object's attributes and its generator's state back if the block raises.
+
+    What makes a refused ``reset(seed=..., options=...)`` change nothing: the
+    face's generator (replaced when seeded, drawn from by the task) and its seed
+    are restored.
+
+    Args:
+        obj: The face.
+        attrs: Names of the attributes to restore (the generator and its seed).
+        rng: The generator whose bit-generator state to restore, if any.
+    """
+
+    __slots__ = ("_obj", "_rng", "_saved", "_state")
+
+    def __init__(
+        self, obj: Any, attrs: Sequence[str], rng: np.random.Generator | None
+    ) -> None:
+        self._obj = obj
+        self._saved = {a: obj.__dict__.get(a, _MISSING) for a in attrs}
+        self._rng = rng
+        self._state: Any = None if rng is None else rng.bit_generator.state
+
+    def __enter__(self) -> keep_on_error:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None:
+            return
+        for name, value in self._saved.items():
+            if value is _MISSING:
+                self._obj.__dict__.pop(name, None)
+            else:
+                self._obj.__dict__[name] = value
+        if self._rng is not None:
+            self._rng.bit_generator.state = self._state
+
+
+_MISSING = object()
 
 
 def check_render_mode(render_mode: str | None, modes: Sequence[str]) -> str | None:
@@ -93,14 +137,9 @@ class TaskFace:
     def _check_can_step(self) -> None:
         """Raise if no episode is running (single-swarm faces)."""
         if self._needs_reset:
-            raise ResetNeeded(
-                f"{type(self).__name__}.step() called before reset(); call reset() first"
-            )
+            raise reset_needed()
         if not self._batched and bool(self.task.truncated[0]):
-            raise EpisodeOver(
-                f"the episode is over (truncated after {self.task.max_steps} steps); "
-                "call reset()"
-            )
+            raise episode_over(self.task.max_steps)
 
     # --------------------------------------------------------- rendering
     def _frame(self, swarm: int = 0) -> NDArray[np.uint8] | None:

@@ -10,7 +10,8 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_envs.envs.face import TaskFace, check_render_mode
+from swarm_envs.envs.face import TaskFace, check_render_mode, keep_on_error
+from swarm_envs.tasks.base import check_options, check_seed, guard_rng
 from swarm_envs.tasks.config import TaskConfig
 
 __all__ = ["TaskEnv", "row_spaces"]
@@ -60,9 +61,20 @@ class TaskEnv(TaskFace, gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Start an episode (``options``: see the task's reset options)."""
-        super().reset(seed=seed)
-        self.task.reset(self.np_random, options=options)
+        """Start an episode (``options``: see the task's reset options).
+
+        Raises:
+            ValueError: On a bad ``seed`` or option value (``TypeError`` too for an
+                unknown option key or a value of the wrong kind); the env is then
+                as it was before the call.
+        """
+        seed = check_seed(seed)
+        opts = check_options(options, self.task.reset_options)
+        with keep_on_error(
+            self, ("_np_random", "_np_random_seed"), self.__dict__.get("_np_random")
+        ):
+            super().reset(seed=seed)
+            self.task.reset(self.np_random, options=opts)
         self._needs_reset = False
         if self.render_mode == "human":
             self.render()
@@ -71,10 +83,19 @@ class TaskEnv(TaskFace, gym.Env):
     def step(
         self, action: ArrayLike
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
-        """One step of every agent; ``action`` has shape (R, m)."""
+        """One step of every agent; ``action`` has shape (R, m).
+
+        Raises:
+            ResetNeeded: Before the first :meth:`reset`.
+            EpisodeOver: After the episode ended.
+            ValueError: On bad actions (see the task's ``check_actions``); the env
+                is then as it was before the call.
+        """
         self._check_can_step()
         t = self.task
-        t.act(self.np_random, action, batched=False)
+        rng = self.np_random
+        with guard_rng(rng):
+            t.act(rng, action, batched=False)
         obs = t.observe()[0]
         reward = float(t.team_rewards()[0])
         if self.render_mode == "human":

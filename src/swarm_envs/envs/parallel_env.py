@@ -8,15 +8,20 @@ The dicts are what costs at N in the thousands (one Python object per agent), so
 the face builds them the cheap ways: the flag dicts are copies of constant
 templates; the agents share one info dict per step (read-only by convention),
 except at the episode's end, where each agent gets its own (SuperSuit writes the
-agent's final observation into it); and the observation rows are views of a
-buffer that the face reuses only when no one else holds any of its rows or the
-buffer (checked with reference counts, so an observation handed out never
-changes), else of a fresh array.
+agent's final observation into it); the observation rows are views of the fresh
+(N, k) array the task returns each step (so an observation handed out never
+changes), put into a copy of a template dict (presized: no rehashing); and the
+action dict's rows are read by one ``bytes.join`` when they are C-ordered numeric
+arrays of one dtype and shape (m,), else row by row.
+
+Every value of the action dict goes through the same checks as the Gymnasium
+faces' action arrays (:func:`~swarm_envs.tasks.base.check_action_array`): real
+numbers only (booleans, complex numbers, strings refused), shape (m,), finite.
 """
 
 from __future__ import annotations
 
-import sys
+import operator
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -28,86 +33,80 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from swarm_envs.core.validate import check_int
-from swarm_envs.envs.face import TaskFace, check_render_mode
-from swarm_envs.tasks.base import EpisodeOver, ResetNeeded, check_options
+from swarm_envs.core.validate import ArgumentTypeError, check_int
+from swarm_envs.envs.face import TaskFace, check_render_mode, keep_on_error
+from swarm_envs.tasks.base import (
+    EpisodeOver,
+    check_action_array,
+    check_options,
+    check_seed,
+    episode_over,
+    guard_rng,
+    not_numeric,
+    reset_needed,
+)
 from swarm_envs.tasks.config import TaskConfig
 
-__all__ = ["TaskAECEnv", "TaskParallelEnv", "aec_of"]
+__all__ = ["TaskAECEnv", "TaskOrderEnforcingWrapper", "TaskParallelEnv", "aec_of"]
 
-
-def _is_numeric(v: Any) -> bool:
-    try:
-        return np.asarray(v).dtype.kind in "fiub"
-    except (ValueError, TypeError):
-        return False
-
-
-def _slot_refs(slot: list[Any]) -> tuple[int, int]:
-    """Reference counts of a slot's buffer and (summed) of its row views."""
-    buf, rows = slot[0], slot[1]
-    return sys.getrefcount(buf), sum(map(sys.getrefcount, rows))
-
-
-class _ObsRows:
-    """The observation dict's rows: views of a buffer, reused when no one holds them.
-
-    Making N row views and a dict of them costs ~0.3 µs per agent. A buffer whose
-    rows (and the buffer itself, through which any other view of it is held) are
-    referenced by this object alone can be overwritten, and a copy of its prepared
-    dict handed out: the reference counts are compared with those taken right after
-    the buffer was made, when nothing else could hold it, by the same function from
-    the same frame state (so interpreter details cancel out; anything that holds a
-    row, a slice of one or the buffer adds to a count). Two buffers alternate (the
-    caller holds the previous step's dict while asking for the next).
-    """
-
-    SLOTS = 2
-
-    def __init__(self) -> None:
-        # Slots: [buffer (N, k), its rows, the dict of them, the counts when free].
-        self.slots: list[list[Any]] = []
-
-    def dict(self, agents: list[str], obs: NDArray) -> dict[str, NDArray]:
-        """``dict(zip(agents, obs))`` for obs (N, k), with rows of a buffer."""
-        for slot in self.slots:
-            if slot[0].shape == obs.shape and _slot_refs(slot) == slot[3]:
-                np.copyto(slot[0], obs)
-                return slot[2].copy()
-        # An array of its own: every view of it (rows, slices of rows) holds it.
-        buf = np.array(obs)
-        rows = list(buf)
-        slot = [buf, rows, dict(zip(agents, rows)), None]
-        del buf, rows  # (the counts are taken with the slot as the only holder)
-        slot[3] = _slot_refs(slot)
-        self.slots = [slot, *self.slots[: self.SLOTS - 1]]
-        return slot[2].copy()
+_DTYPE = operator.attrgetter("dtype")
+_NDIM = operator.attrgetter("ndim")
 
 
 def _few(names: list[str]) -> str:
     return f"{names[:5]}" + (f" (and {len(names) - 5} more)" if len(names) > 5 else "")
 
 
-def _stack_rows(actions: Mapping[str, Any], m: int) -> NDArray | None:
-    """The values of an action dict in the agents' order as one (N, m) float32 array.
+def _stack_rows(vals: list[Any], m: int) -> NDArray | None:
+    """The action dict's values as one (N, m) array, the fast way, or None.
 
-    The fast way for the usual dict of float32 (m,) rows (a policy's output):
-    ``np.concatenate`` of the values, twice as fast as ``np.array`` of them. It
-    fails on 0-d values (scalars), mixed dimensions and values that do not cast
-    safely to float32; every value having length m and the result N·m entries
-    then leaves only (m,) rows. None: use the general path.
+    For the usual dict of C-ordered (m,) rows of one native numeric dtype (a
+    policy's output): one ``bytes.join`` of their buffers (three times as fast as
+    ``np.concatenate``), after one pass each over their dtypes, lengths and
+    numbers of axes. None for anything else (lists, scalars, mixed dtypes,
+    booleans, strided rows): the row-by-row path then checks (and names) each.
     """
-    vals = list(actions.values())
     try:
-        # (a list's count, not a set of the lengths: 15 µs less a step at N = 3000)
-        if list(map(len, vals)).count(m) != len(vals):
+        dtypes = set(map(_DTYPE, vals))
+        if len(dtypes) != 1:
             return None
-        arr = np.concatenate(vals, dtype=np.float32, casting="safe")
-    except (TypeError, ValueError):  # scalars, ragged, float64 or non-numeric
+        (dt,) = dtypes
+        if (
+            not isinstance(dt, np.dtype)
+            or dt.kind not in "fiu"
+            or not dt.isnative
+            or list(map(len, vals)).count(m) != len(vals)
+            or set(map(_NDIM, vals)) != {1}
+        ):
+            return None
+        buf = b"".join(vals)  # BufferError for a row that is not C-ordered
+    except (AttributeError, TypeError, BufferError, ValueError):
         return None
-    if arr.shape != (len(vals) * m,):
+    if len(buf) != len(vals) * m * dt.itemsize:
         return None
-    return arr.reshape(len(vals), m)
+    return np.frombuffer(buf, dtype=dt).reshape(len(vals), m)
+
+
+def _row(agent: str, value: Any, m: int, layout: str) -> NDArray:
+    """One agent's action as an (m,) array, checked like the Gymnasium faces' arrays."""
+    try:
+        a = np.asarray(value)
+    except (ValueError, TypeError):  # ragged sequences
+        raise ArgumentTypeError(
+            f"action of {agent} must be numeric (real integers or floats), got a "
+            f"ragged {type(value).__name__}"
+        ) from None
+    if a.dtype.kind not in "fiu":
+        raise ArgumentTypeError(
+            f"action of {agent} must be numeric (real integers or floats), got "
+            + not_numeric(value, a.dtype)
+        )
+    if a.shape != (m,) and not (m == 1 and a.shape == ()):
+        raise ValueError(
+            f"action of {agent} has shape {a.shape}; it must have shape ({m},) "
+            f"(layout {layout})"
+        )
+    return a.reshape(m)
 
 
 class TaskParallelEnv(TaskFace, ParallelEnv):
@@ -153,7 +152,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         self._agent_keys = self._index.keys()
         self._false = dict.fromkeys(self.possible_agents, False)
         self._true = dict.fromkeys(self.possible_agents, True)
-        self._obs_rows = _ObsRows()
+        self._template: dict[str, Any] = dict.fromkeys(self.possible_agents)
         obs_space = spaces.Box(t.obs_low, t.obs_high, dtype=np.float32)
         act_space = spaces.Box(t.act_low, t.act_high, dtype=np.float32)
         # One space object per agent, always the same object (PettingZoo's checker).
@@ -214,16 +213,29 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     def reset(
         self, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[dict[str, NDArray[np.float32]], dict[str, dict[str, Any]]]:
-        """Start an episode (``options``: see the task's reset options)."""
-        if seed is not None:
-            self.np_random, self.np_random_seed = seeding.np_random(seed)
-        self.task.reset(self.np_random, options=self._options(options))
+        """Start an episode (``options``: see the task's reset options).
+
+        Raises:
+            ValueError: On a bad ``seed`` or option value (``TypeError`` too for an
+                unknown option key); the env is then as it was before the call.
+        """
+        seed = check_seed(seed)
+        opts = self._options(options)
+        with keep_on_error(self, ("np_random", "np_random_seed"), self.np_random):
+            if seed is not None:
+                self.np_random, self.np_random_seed = seeding.np_random(seed)
+            self.task.reset(self.np_random, options=opts)
         self._needs_reset = False
         self.agents = self.possible_agents[:]
         if self.render_mode == "human":
             self.render()
-        obs = self.task.observe()[0]
-        return self._obs_rows.dict(self.agents, obs), self._infos()
+        return self._obs_dict(), self._infos()
+
+    def _obs_dict(self) -> dict[str, NDArray[np.float32]]:
+        """Rows of a fresh (N, k) observation array, in a copy of the template dict."""
+        d: dict[str, Any] = self._template.copy()
+        d.update(zip(self._agent_keys, self.task.observe()[0]))
+        return d
 
     def _options(self, options: Any) -> dict[str, Any]:
         # PettingZoo's own API tests call reset(options={"options": 1}) to check that
@@ -233,7 +245,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     def _pack(self, actions: Mapping[str, Any]) -> Any:
         """The action dict as one (1, N, m) array, validated and clipped."""
         if not isinstance(actions, Mapping):
-            raise ValueError(
+            raise ArgumentTypeError(
                 f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
             )
         in_order = list(actions) == self.possible_agents  # (the usual dict)
@@ -247,34 +259,12 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
                 "needs an action"
             )
         t = self.task
-        n, m = t.n_agents, t.action_size
-        arr = _stack_rows(actions, m) if in_order else None
-        vals: list[Any] = []
-        if arr is None:
-            vals = [actions[a] for a in self.possible_agents]
-            try:
-                arr = np.array(vals)
-            except (ValueError, TypeError):  # ragged shapes, non-numbers
-                arr = None
-        ok = (
-            arr is not None
-            and arr.dtype != object
-            and (arr.shape == (n, m) or (m == 1 and arr.shape == (n,)))
-        )
-        if not ok or arr is None:  # (arr is None implies not ok)
-            for agent, v in zip(self.possible_agents, vals):
-                if not _is_numeric(v):
-                    raise ValueError(
-                        f"action of {agent} must be numeric, got {type(v).__name__}"
-                    )
-                shape = np.shape(v)
-                if shape != (m,) and not (m == 1 and shape == ()):
-                    raise ValueError(
-                        f"action of {agent} has shape {shape}; it must have shape "
-                        f"({m},) (layout {t.act_layout.describe()})"
-                    )
-            raise ValueError("actions could not be stacked into one array")
+        m = t.action_size
         names = self.possible_agents
+        arr = _stack_rows(list(actions.values()), m) if in_order else None
+        if arr is None:
+            layout = t.act_layout.describe()
+            arr = np.array([_row(a, actions[a], m, layout) for a in names])
         return t.check_actions(arr, batched=False, describe=lambda b, i: names[i])
 
     def step(
@@ -288,18 +278,16 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     ]:
         """Step every agent; ``actions`` maps every live agent to its action."""
         if self._needs_reset:
-            raise ResetNeeded(
-                f"{type(self).__name__}.step() called before reset(); call reset() first"
-            )
+            raise reset_needed()
         if not self.agents:
-            raise EpisodeOver(
-                "the episode is over (all agents truncated); call reset()"
-            )
+            raise episode_over(self.task.max_steps)
         t = self.task
         a = self._pack(actions)
-        t.step(self.np_random, a)
+        rng = self.np_random
+        with guard_rng(rng):
+            t.step(rng, a)
         agents = self.agents
-        obs = self._obs_rows.dict(agents, t.observe()[0])
+        obs = self._obs_dict()
         if t.agent_reward_mode:
             rewards = dict(zip(agents, t.agent_rewards()[0].tolist()))
         else:
@@ -325,13 +313,11 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state.pop("_agent_keys")  # dict views do not pickle
-        state.pop("_obs_rows")  # (views of its buffers would come back as copies)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._agent_keys = self._index.keys()
-        self._obs_rows = _ObsRows()
 
     __str__ = TaskFace.__repr__
 
@@ -342,8 +328,42 @@ class TaskAECEnv(parallel_to_aec_wrapper):
     PettingZoo's converter hides the parallel env's attributes; this subclass
     passes the task's (``positions``, ``active``, ``field``, the bounds and layout,
     ``task``, ``config``) through, so ``env.positions`` and ``Law.for_env(env)``
-    work on the AEC form too. Everything else is the upstream converter.
+    work on the AEC form too. Its ``step`` checks each agent's action when the
+    agent acts (the parallel face's checks and messages), so a refused action is
+    not stored and the env is as it was; a step after the episode's end raises
+    :class:`~swarm_envs.tasks.EpisodeOver`. Everything else is the upstream
+    converter.
     """
+
+    def step(self, action: Any) -> None:
+        """Take the selected agent's action (the env steps once all have acted).
+
+        Raises:
+            ResetNeeded: Before the first reset.
+            EpisodeOver: When every agent is gone, or for an action (not None)
+                of an agent that is done.
+            ValueError: On a bad action, naming the agent (nothing is stored).
+        """
+        par: TaskParallelEnv = self.env
+        if par._needs_reset:
+            raise reset_needed()
+        agent = self.agent_selection
+        t = par.task
+        if not self.agents:
+            raise episode_over(t.max_steps)
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise EpisodeOver(
+                    f"the episode is over for {agent} (truncated after "
+                    f"{t.max_steps} steps): step(None) to remove it, or call reset()"
+                )
+        else:
+            m = t.action_size
+            row = _row(agent, action, m, t.act_layout.describe())
+            check_action_array(
+                row[None], (1, m), t.act_layout, lambda b, i: agent, batched=False
+            )
+        super().step(action)
 
     _FORWARDED: ClassVar[frozenset[str]] = frozenset(
         {"positions", "active", "task", "config", "distance", "max_cycles", "np_random"}
@@ -360,6 +380,23 @@ class TaskAECEnv(parallel_to_aec_wrapper):
         raise AttributeError(f"{type(self).__name__} has no attribute {name!r}")
 
 
+class TaskOrderEnforcingWrapper(OrderEnforcingWrapper):
+    """PettingZoo's order enforcing, with this package's error for a step before reset.
+
+    Upstream raises an ``AssertionError``; every face here raises
+    :class:`~swarm_envs.tasks.ResetNeeded` (a ``RuntimeError`` and a
+    ``ValueError``) with the same message.
+    """
+
+    def step(self, action: Any) -> None:
+        """The wrapped env's step, after the reset check."""
+        if not self._has_reset:
+            raise reset_needed()
+        if not self.env.agents:  # (upstream only warns, and the step is lost)
+            raise episode_over(self.env.unwrapped.task.max_steps)
+        super().step(action)
+
+
 def aec_of(parallel: TaskParallelEnv) -> OrderEnforcingWrapper:
     """The AEC form of a parallel face (PettingZoo's converter + order enforcing)."""
-    return OrderEnforcingWrapper(TaskAECEnv(parallel))
+    return TaskOrderEnforcingWrapper(TaskAECEnv(parallel))

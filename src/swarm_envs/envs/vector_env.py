@@ -26,9 +26,16 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.validate import check_int
-from swarm_envs.envs.face import TaskFace, check_render_mode
+from swarm_envs.envs.face import TaskFace, check_render_mode, keep_on_error
 from swarm_envs.envs.gym_env import row_spaces
-from swarm_envs.tasks.base import ResetNeeded, check_options
+from swarm_envs.tasks.base import (
+    ResetNeeded,
+    check_options,
+    check_reset_mask,
+    check_seed,
+    episode_over,
+    guard_rng,
+)
 from swarm_envs.tasks.config import TaskConfig
 
 __all__ = ["TaskVectorEnv", "as_autoreset_mode"]
@@ -45,6 +52,15 @@ def as_autoreset_mode(mode: Any) -> AutoresetMode:
     raise ValueError(
         f"autoreset_mode must be one of {[m.value for m in AutoresetMode]}, got {mode!r}"
     )
+
+
+def _numeric_array(actions: Any) -> NDArray | None:
+    """``actions`` as a numeric array, or None (then the task's check says why)."""
+    try:
+        a = np.asarray(actions)
+    except (ValueError, TypeError):  # ragged sequences
+        return None
+    return a if a.dtype.kind in "fiu" else None
 
 
 class TaskVectorEnv(TaskFace, VectorEnv):
@@ -110,29 +126,31 @@ class TaskVectorEnv(TaskFace, VectorEnv):
         seed: int | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Reset every swarm (or those of ``options["reset_mask"]``); one seed for all."""
-        if seed is not None and (
-            isinstance(seed, bool) or not isinstance(seed, int | np.integer)
-        ):
-            raise ValueError(
-                f"seed must be one integer for the whole batch (or None), got {seed!r}"
-            )
+        """Reset every swarm (or those of ``options["reset_mask"]``); one seed for all.
+
+        Raises:
+            ValueError: On a bad ``seed``, ``reset_mask`` or option value
+                (``TypeError`` too for an unknown option key); the env is then as
+                it was before the call.
+            ResetNeeded: If the first reset does not reset every swarm.
+        """
+        seed = check_seed(seed)
         opts = check_options(options, (*self.task.reset_options, "reset_mask"))
         mask = opts.pop("reset_mask", None)
-        super().reset(seed=seed)
-        if mask is None:
-            self.task.reset(self.np_random, options=opts)
+        m = None if mask is None else check_reset_mask(mask, self.num_envs)
+        if m is not None and self._needs_reset and not m.all():
+            raise ResetNeeded("the first reset() must reset every swarm")
+        with keep_on_error(
+            self, ("_np_random", "_np_random_seed"), self.__dict__.get("_np_random")
+        ):
+            super().reset(seed=seed)
+            if m is None:
+                self.task.reset(self.np_random, options=opts)
+            else:
+                self.task.reset(self.np_random, np.flatnonzero(m), options=opts)
+        if m is None:
             self._autoreset[:] = False
         else:
-            m = np.asarray(mask)
-            if m.dtype != bool or m.shape != (self.num_envs,):
-                raise ValueError(
-                    f"options['reset_mask'] must be a bool array ({self.num_envs},), "
-                    f"got {m.dtype} {m.shape}"
-                )
-            if self._needs_reset and not m.all():
-                raise ResetNeeded("the first reset() must reset every swarm")
-            self.task.reset(self.np_random, np.flatnonzero(m), options=opts)
             self._autoreset[m] = False
         self._needs_reset = False
         if self.render_mode == "human":
@@ -148,29 +166,47 @@ class TaskVectorEnv(TaskFace, VectorEnv):
         NDArray[np.bool_],
         dict[str, Any],
     ]:
-        """Step every swarm; actions (B, R, m) (or (B, R·m) when flattened)."""
+        """Step every swarm; actions (B, R, m) (or (B, R·m) when flattened).
+
+        Raises:
+            ResetNeeded: Before the first :meth:`reset`.
+            EpisodeOver: With ``autoreset_mode="disabled"``, while a swarm that
+                ended is not reset.
+            ValueError: On bad actions (see the task's ``check_actions``); the env
+                is then as it was before the call.
+        """
         self._check_can_step()
         t = self.task
         b = self.num_envs
         mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED:
+            ended = t.truncated | t.terminated
+            if np.count_nonzero(ended):
+                raise episode_over(t.max_steps, np.flatnonzero(ended))
         if self.flatten:
-            a = np.asarray(actions)
-            if a.shape == (b, t.n_rows * t.action_size):
+            a = _numeric_array(actions)
+            flat = (b, t.n_rows * t.action_size)
+            if a is not None:
+                if a.shape != flat:
+                    raise ValueError(
+                        f"actions must have shape {flat} (flattened), got {a.shape}"
+                    )
                 actions = a.reshape(b, t.n_rows, t.action_size)
-            else:
-                raise ValueError(
-                    f"actions must have shape {(b, t.n_rows * t.action_size)} "
-                    f"(flattened), got {a.shape}"
-                )
+            # (anything else: the task's check names what is wrong)
         # (count_nonzero: a fraction of a small array's .any()/.all() reduction)
         if mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._autoreset) == b:
+            with guard_rng(self.np_random):
+                # (the actions are ignored, but still checked: the same door)
+                t.check_actions(actions)
             t.reset(self.np_random)
             self._autoreset[:] = False
             rewards = np.zeros(b)
             done = np.zeros(b, dtype=bool)
             infos: dict[str, Any] = t.infos()
         else:
-            t.act(self.np_random, actions)
+            rng = self.np_random
+            with guard_rng(rng):
+                t.act(rng, actions)
             rewards = t.team_rewards().copy()
             infos = {}
             if mode == AutoresetMode.NEXT_STEP and np.count_nonzero(self._autoreset):

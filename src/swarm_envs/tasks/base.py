@@ -55,7 +55,14 @@ __all__ = [
     "EpisodeOver",
     "ResetNeeded",
     "Task",
+    "check_action_array",
     "check_options",
+    "check_reset_mask",
+    "check_seed",
+    "episode_over",
+    "guard_rng",
+    "not_numeric",
+    "reset_needed",
     "task_of",
 ]
 
@@ -72,10 +79,62 @@ class ResetNeeded(RuntimeError, ValueError):
 
 
 class EpisodeOver(RuntimeError, ValueError):
-    """Raised by the single-swarm faces when ``step()`` follows the episode's end.
+    """Raised by every face when ``step()`` follows the episode's end without a reset.
 
-    Both a ``RuntimeError`` and a ``ValueError``, like :class:`ResetNeeded`.
+    The single-swarm faces raise it after the truncation (or termination); the
+    batched Gymnasium face raises it in ``autoreset_mode="disabled"`` while a swarm
+    that has ended is not reset (the other modes reset by themselves). Both a
+    ``RuntimeError`` and a ``ValueError``, like :class:`ResetNeeded`.
     """
+
+
+# ================================================================ the door
+# Every face checks its input here, so that the same bad input gets the same
+# exception type and message on every face (the contract's door).
+
+
+def reset_needed() -> ResetNeeded:
+    """The error of a ``step()`` before the first ``reset()`` (the same on every face)."""
+    return ResetNeeded("step() called before reset(); call reset() first")
+
+
+def episode_over(
+    max_steps: int | None = None,
+    swarms: ArrayLike | None = None,
+    why: str | None = None,
+) -> EpisodeOver:
+    """The error of a ``step()`` after the episode ended (the same on every face).
+
+    Args:
+        max_steps: The episode length, for "truncated after ``max_steps`` steps".
+        swarms: On a batched face, the indices of the swarms that ended.
+        why: Another reason than the truncation (e.g. "the estimate was taken").
+    """
+    reason = why if why is not None else f"truncated after {max_steps} steps"
+    if swarms is None:
+        return EpisodeOver(f"the episode is over ({reason}); call reset()")
+    idx = np.asarray(swarms).ravel().tolist()
+    return EpisodeOver(
+        f"the episode is over for swarm(s) {idx[:8]}{' …' if len(idx) > 8 else ''} "
+        f"({reason}); call reset(), or reset(options={{'reset_mask': mask}}) for "
+        "those swarms"
+    )
+
+
+def check_seed(seed: Any) -> int | None:
+    """A ``reset(seed=...)`` value: None or one integer ≥ 0 (numpy integers too).
+
+    Raises:
+        ArgumentTypeError: If ``seed`` is not an integer (a bool, a float, a list).
+        ValueError: If it is negative.
+    """
+    if seed is None:
+        return None
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ArgumentTypeError(f"seed must be one integer ≥ 0 (or None), got {seed!r}")
+    if seed < 0:
+        raise ValueError(f"seed must be one integer ≥ 0 (or None), got {int(seed)}")
+    return int(seed)
 
 
 def check_options(
@@ -85,7 +144,9 @@ def check_options(
 
     Raises:
         TypeError: If ``options`` is not a dict (or None), or has a key that is not
-            in ``known`` (a misspelt key would otherwise be silently ignored).
+            in ``known`` (a misspelt key would otherwise be silently ignored); both
+            as :class:`~swarm_envs.core.validate.ArgumentTypeError`, which is also
+            a ``ValueError``.
     """
     if options is None:
         return {}
@@ -94,9 +155,134 @@ def check_options(
             f"reset options must be a dict, got {type(options).__name__}; known "
             f"keys: {list(known)}"
         )
+    bad = [k for k in options if not isinstance(k, str)]
+    if bad:
+        raise ArgumentTypeError(
+            f"reset option keys must be strings, got {bad[0]!r}; known keys: "
+            f"{list(known)}"
+        )
     opts = {k: v for k, v in options.items() if k not in ignore}
     check_keys("reset option(s)", opts, known)
     return opts
+
+
+def check_reset_mask(mask: Any, n_swarms: int) -> NDArray[np.bool_]:
+    """``options["reset_mask"]`` of a batched face: a bool array (B,).
+
+    Raises:
+        ValueError: On another dtype or shape (an ``ArgumentTypeError`` for a value
+            that is not an array of booleans).
+    """
+    try:
+        m = np.asarray(mask)
+    except (ValueError, TypeError):  # ragged sequences
+        m = np.asarray(mask, dtype=object)
+    if m.dtype != np.bool_ or m.shape != (n_swarms,):
+        raise ArgumentTypeError(
+            f"options['reset_mask'] must be a bool array ({n_swarms},), got "
+            f"{m.dtype} {m.shape}"
+        )
+    return m
+
+
+def not_numeric(value: Any, dtype: np.dtype) -> str:
+    """What a refused action value is, for messages: ``"booleans (dtype bool)"``."""
+    what = {"b": "booleans", "c": "complex numbers"}.get(
+        dtype.kind, f"a {type(value).__name__}"
+    )
+    return f"{what} (dtype {dtype})"
+
+
+def check_action_array(
+    actions: Any,
+    expected: tuple[int, ...],
+    layout: Layout,
+    describe: Describe,
+    batched: bool = True,
+) -> NDArray:
+    """The one check of an action array: dtype, shape, finiteness (every face).
+
+    Actions must be real numbers (integer or float dtypes; booleans, complex
+    numbers, strings and objects are refused), of shape ``expected`` (a trailing
+    axis of 1 may be left out when the layout has one column) and finite. Finite
+    values outside the bounds are left for the task to clip (the bounds policy).
+
+    Args:
+        actions: The actions, anything ``numpy.asarray`` takes.
+        expected: (B, R, m) if ``batched`` else (R, m).
+        layout: The action layout (named in messages).
+        describe: Names a row in messages, (swarm, row) -> text.
+        batched: Whether ``expected`` has the swarm axis.
+
+    Returns:
+        The actions as an array (B, R, m) (with the swarm axis added if not
+        ``batched``), not copied when already so.
+
+    Raises:
+        ValueError: Naming what is wrong (dtype, shape, or the row and control of a
+            NaN/inf); ``ArgumentTypeError`` (also a ``TypeError``) for the dtype.
+    """
+    try:
+        arr = np.asarray(actions)
+    except (ValueError, TypeError):  # ragged nested sequences and the like
+        raise ArgumentTypeError(
+            f"actions must be a numeric array of shape {expected} (layout "
+            f"{layout.describe()}), got a ragged {type(actions).__name__}"
+        ) from None
+    kind = arr.dtype.kind
+    if kind not in "fiu":
+        raise ArgumentTypeError(
+            "actions must be numeric (real integers or floats), got "
+            + not_numeric(actions, arr.dtype)
+        )
+    if arr.shape != expected:
+        if layout.size == 1 and arr.shape == expected[:-1]:
+            arr = arr[..., None]
+        else:
+            raise ValueError(
+                f"actions must have shape {expected} (layout {layout.describe()}), "
+                f"got {arr.shape}"
+            )
+    if not batched:
+        arr = arr[None]
+    if kind == "f" and not np.isfinite(arr).all():
+        bad = ~np.isfinite(arr)
+        sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
+        who = describe(int(sb), int(si))
+        raise ValueError(
+            f"action of {who} contains {arr[sb, si, sc]} in "
+            f"{layout.labels[sc]} (actions must be finite: no NaN or inf)"
+        )
+    return arr
+
+
+class guard_rng:
+    """Restore a generator's state if the block raises (a refused input changes nothing).
+
+    Example:
+        >>> rng = np.random.default_rng(0)
+        >>> try:
+        ...     with guard_rng(rng):
+        ...         rng.random()
+        ...         raise ValueError("refused")
+        ... except ValueError:
+        ...     pass
+        >>> rng.random() == np.random.default_rng(0).random()
+        True
+    """
+
+    __slots__ = ("_rng", "_state")
+
+    def __init__(self, rng: np.random.Generator | None) -> None:
+        self._rng = rng
+        self._state: Any = None if rng is None else rng.bit_generator.state
+
+    def __enter__(self) -> guard_rng:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is not None and self._rng is not None:
+            self._rng.bit_generator.state = self._state
 
 
 class Task(abc.ABC):
@@ -341,31 +527,15 @@ class Task(abc.ABC):
         batched: bool,
         describe: Describe | None,
     ) -> NDArray:
-        """Shape, dtype and finiteness checks shared by the tasks: (B, R, m) out."""
+        """:func:`check_action_array` with this task's shape and layout: (B, R, m)."""
         b, n, m = self.n_swarms, self.n_rows, self.action_size
-        arr = np.asarray(actions)
-        expected = (b, n, m) if batched else (n, m)
-        if arr.shape != expected:
-            if m == 1 and arr.shape == expected[:-1]:
-                arr = arr[..., None]
-            else:
-                raise ValueError(
-                    f"actions must have shape {expected} (layout "
-                    f"{self.act_layout.describe()}), got {arr.shape}"
-                )
-        if arr.dtype.kind not in "fiu":
-            raise ValueError(f"actions must be numeric, got dtype {arr.dtype}")
-        if not batched:
-            arr = arr[None]
-        if not np.isfinite(arr).all():
-            bad = ~np.isfinite(arr)
-            sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
-            who = (describe or self.default_describe())(int(sb), int(si))
-            raise ValueError(
-                f"action of {who} contains {arr[sb, si, sc]} in "
-                f"{self.act_layout.labels[sc]} (actions must be finite: no NaN or inf)"
-            )
-        return arr
+        return check_action_array(
+            actions,
+            (b, n, m) if batched else (n, m),
+            self.act_layout,
+            describe or self.default_describe(),
+            batched,
+        )
 
 
 def task_of(env: Any) -> tuple[Task, Any]:
