@@ -16,8 +16,14 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_envs.envs.face import check_render_mode
-from swarm_envs.tasks.base import EpisodeOver, ResetNeeded
+from swarm_envs.envs.face import check_render_mode, keep_on_error
+from swarm_envs.tasks.base import (
+    check_options,
+    check_seed,
+    episode_over,
+    guard_rng,
+    reset_needed,
+)
 from swarm_envs.tasks.config import FieldEstimationConfig
 from swarm_envs.tasks.field_estimation import FieldEstimationTask
 
@@ -196,9 +202,19 @@ class FieldEstimationEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Run phase 1 and observe the swarm at T1."""
-        super().reset(seed=seed)
-        self.task.reset(self.np_random, options)
+        """Run phase 1 and observe the swarm at T1.
+
+        Raises:
+            ValueError: On a bad ``seed`` (``TypeError`` too for any option: this
+                env has none); the env is then as it was before the call.
+        """
+        seed = check_seed(seed)
+        opts = check_options(options, self.task.reset_options)
+        with keep_on_error(
+            self, ("_np_random", "_np_random_seed"), self.__dict__.get("_np_random")
+        ):
+            super().reset(seed=seed)
+            self.task.reset(self.np_random, opts)
         if self.render_mode == "human":
             self.render()
         return self.task.observe(), {"time": self.task.time, "snapshot": 0}
@@ -209,12 +225,13 @@ class FieldEstimationEnv(gym.Env):
         """Advance the dispersion phase by one interval, or take the final estimate."""
         t = self.task
         if t.swarm is None:
-            raise ResetNeeded("FieldEstimationEnv.step() called before reset()")
+            raise reset_needed()
         if t.done:
-            raise EpisodeOver("the episode is over (estimate taken): call reset()")
+            raise episode_over(why="terminated: the estimate was taken")
         a = t.check_estimate(action)
         if not t.last_snapshot:
-            t.advance(self.np_random)
+            with guard_rng(self.np_random):
+                t.advance(self.np_random)
             info = {"time": t.time, "snapshot": t.snapshot}
             if self.render_mode == "human":
                 self.render()
@@ -237,7 +254,7 @@ class FieldEstimationEnv(gym.Env):
             gym.logger.warn("render() called without a render_mode; nothing drawn")
             return None
         if self.task.swarm is None:
-            raise ResetNeeded("call reset() before render()")
+            raise reset_needed()
         from swarm_envs.render.backend import import_pyplot
         from swarm_envs.render.estimation import estimation_frame
 

@@ -17,6 +17,7 @@ from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.swarm import Swarm
 from swarm_envs.core.validate import check_float, check_int
+from swarm_envs.envs.face import keep_on_error
 from swarm_envs.estimation.data import (
     CountRecord,
     LawTable,
@@ -25,6 +26,14 @@ from swarm_envs.estimation.data import (
     snapshot_times,
 )
 from swarm_envs.estimation.identification import IDENTIFICATION_INITS, law_step
+from swarm_envs.tasks.base import (
+    check_options,
+    check_seed,
+    episode_over,
+    guard_rng,
+    reset_needed,
+)
+from swarm_envs.tasks.field_estimation import check_estimate
 
 __all__ = ["FieldIdentificationEnv"]
 
@@ -75,7 +84,8 @@ class FieldIdentificationEnv(gym.Env):
     ## Episode End
     `n_snapshots` + 1 steps: steps 1 … K reveal y(t_k); step K + 1 takes the
     estimate and terminates. Never truncated. Stepping a finished episode raises
-    `RuntimeError`.
+    `EpisodeOver`, stepping before `reset()` `ResetNeeded` (both `RuntimeError` and
+    `ValueError`).
 
     ## Arguments
     ```python
@@ -148,13 +158,13 @@ class FieldIdentificationEnv(gym.Env):
     def positions(self) -> NDArray:
         """Positions (N, d) of the current swarm."""
         if self._swarm is None:
-            raise RuntimeError("call reset() first")
+            raise reset_needed()
         return self._swarm.positions[0]
 
     def count_record(self) -> CountRecord:
         """The counts observed so far as a :class:`CountRecord` (t1 = 0)."""
         if self._swarm is None:
-            raise RuntimeError("call reset() first")
+            raise reset_needed()
         k = self._k + 1
         return CountRecord(
             self.cells, self.times[:k], self._counts[:k].copy(), self.n_agents, 0.0, 1.0
@@ -169,8 +179,18 @@ class FieldIdentificationEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Place the swarm at its start and observe it at t = 0."""
-        super().reset(seed=seed)
+        """Place the swarm at its start and observe it at t = 0.
+
+        Raises:
+            ValueError: On a bad ``seed`` (``TypeError`` too for any option: this
+                env has none); the env is then as it was before the call.
+        """
+        seed = check_seed(seed)
+        check_options(options, ())
+        with keep_on_error(
+            self, ("_np_random", "_np_random_seed"), self.__dict__.get("_np_random")
+        ):
+            super().reset(seed=seed)
         box = self.domain
         shape = (1, self.n_agents)
         if self.init == "gaussian":
@@ -190,19 +210,15 @@ class FieldIdentificationEnv(gym.Env):
         self, action: ArrayLike
     ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """Advance the swarm by one snapshot interval, or take the final estimate."""
-        if self._done or self._swarm is None:
-            raise RuntimeError("the episode is over (or not started): call reset()")
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != self.action_space.shape:
-            raise ValueError(
-                f"the estimate must have one probability per reconstruction cell, "
-                f"shape {self.action_space.shape}, got {a.shape}"
-            )
-        if not np.isfinite(a).all():
-            raise ValueError("the estimate contains NaN or inf")
+        if self._swarm is None:
+            raise reset_needed()
+        if self._done:
+            raise episode_over(why="terminated: the estimate was taken")
+        a = check_estimate(action, self.grid.n_cells)
         if self._k < self.times.size - 1:
             h = float(self.times[self._k + 1] - self.times[self._k])
-            law_step(self._swarm, self.np_random, self._law, h, self.dt)
+            with guard_rng(self.np_random):
+                law_step(self._swarm, self.np_random, self._law, h, self.dt)
             self._k += 1
             self._counts[self._k] = self.cells.counts(self._swarm.positions)[0]
             info = {"time": float(self.times[self._k]), "snapshot": self._k}

@@ -199,6 +199,7 @@ def check_action_array(
     layout: Layout,
     describe: Describe,
     batched: bool = True,
+    finite: bool = True,
 ) -> NDArray:
     """The one check of an action array: dtype, shape, finiteness (every face).
 
@@ -213,6 +214,8 @@ def check_action_array(
         layout: The action layout (named in messages).
         describe: Names a row in messages, (swarm, row) -> text.
         batched: Whether ``expected`` has the swarm axis.
+        finite: Whether to check finiteness here (False: the caller's task does,
+            naming the row its own way).
 
     Returns:
         The actions as an array (B, R, m) (with the swarm axis added if not
@@ -245,7 +248,7 @@ def check_action_array(
             )
     if not batched:
         arr = arr[None]
-    if kind == "f" and not np.isfinite(arr).all():
+    if finite and kind == "f" and not np.isfinite(arr).all():
         bad = ~np.isfinite(arr)
         sb, si, sc = np.unravel_index(int(np.argmax(bad)), arr.shape)
         who = describe(int(sb), int(si))

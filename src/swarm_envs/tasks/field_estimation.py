@@ -21,6 +21,7 @@ from swarm_envs.core.domain_presets import Domain, domain_for_field
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.metrics import free_cell_masses
 from swarm_envs.core.swarm import Swarm
+from swarm_envs.core.validate import ArgumentTypeError
 from swarm_envs.estimation.data import (
     CountRecord,
     LawTable,
@@ -30,10 +31,41 @@ from swarm_envs.estimation.data import (
     estimation_error,
     snapshot_times,
 )
-from swarm_envs.tasks.base import ResetNeeded, check_options
+from swarm_envs.tasks.base import check_options, not_numeric, reset_needed
 from swarm_envs.tasks.config import FieldEstimationConfig
 
-__all__ = ["FieldEstimationTask"]
+__all__ = ["FieldEstimationTask", "check_estimate"]
+
+
+def check_estimate(action: Any, n_cells: int) -> NDArray[np.float64]:
+    """An observer's estimate: real numbers, one per reconstruction cell, finite.
+
+    The estimation envs' action door (the faces' rules for actions: booleans,
+    complex numbers, strings and objects are refused, not converted).
+
+    Raises:
+        ArgumentTypeError: On a non-numeric value or dtype.
+        ValueError: On a wrong shape or NaN/inf.
+    """
+    try:
+        a = np.asarray(action)
+    except (ValueError, TypeError):  # ragged sequences
+        a = np.asarray(action, dtype=object)
+    if a.dtype.kind not in "fiu":
+        raise ArgumentTypeError(
+            "the estimate must be numeric (real integers or floats), got "
+            + not_numeric(action, a.dtype)
+        )
+    if a.shape != (n_cells,):
+        raise ValueError(
+            f"the estimate must have one probability per reconstruction cell, "
+            f"shape ({n_cells},), got {a.shape}"
+        )
+    a = a.astype(np.float64)
+    if not np.isfinite(a).all():
+        raise ValueError("the estimate contains NaN or inf")
+    return a
+
 
 # Default reconstruction cells per axis and observed cells per side of O.
 _DEFAULT_GRID = {1: 50, 2: 16, 3: 8}
@@ -132,7 +164,7 @@ class FieldEstimationTask:
     # ----------------------------------------------------------- accessors
     def _require_swarm(self) -> Swarm:
         if self.swarm is None:
-            raise ResetNeeded("call reset() first")
+            raise reset_needed()
         return self.swarm
 
     @property
@@ -220,17 +252,9 @@ class FieldEstimationTask:
         """The estimate as float64 (one probability per reconstruction cell).
 
         Raises:
-            ValueError: On a wrong length or NaN/inf.
+            ValueError: On a wrong dtype (``ArgumentTypeError``), length or NaN/inf.
         """
-        a = np.asarray(action, dtype=np.float64)
-        if a.shape != (self.grid.n_cells,):
-            raise ValueError(
-                f"the estimate must have one probability per reconstruction cell, "
-                f"shape ({self.grid.n_cells},), got {a.shape}"
-            )
-        if not np.isfinite(a).all():
-            raise ValueError("the estimate contains NaN or inf")
-        return a
+        return check_estimate(action, self.grid.n_cells)
 
     def score(self, estimate: NDArray[np.float64]) -> tuple[float, float]:
         """Take the final estimate: (L² error, relative L² error); ends the trial."""

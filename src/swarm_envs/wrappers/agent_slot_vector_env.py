@@ -18,7 +18,15 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_envs.envs.face import keep_on_error
 from swarm_envs.tasks import CoverageTask
+from swarm_envs.tasks.base import (
+    check_action_array,
+    check_options,
+    check_seed,
+    guard_rng,
+    reset_needed,
+)
 from swarm_envs.tasks.config import CoverageConfig
 
 __all__ = ["AgentSlotVectorEnv"]
@@ -71,7 +79,9 @@ class AgentSlotVectorEnv(VectorEnv):
 
     ## Starting State
     As the coverage env. All swarms draw from one generator seeded by
-    `reset(seed=s)` (one integer for the whole batch).
+    `reset(seed=s)` (one integer for the whole batch);
+    `reset(options={"positions": X})` starts from X, (N, d) or (B, N, d); any other
+    option key raises `TypeError`.
 
     ## Episode End
     Never terminated; every slot of a swarm is truncated after `max_steps`.
@@ -147,12 +157,17 @@ class AgentSlotVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._autoreset = np.zeros(self.n_swarms, dtype=bool)
         self._renderer: Any = None
+        self._needs_reset = True
         n = t.n_agents
 
         def describe(b: int, i: int) -> str:
             return f"slot {b * n + i} (agent {i} of swarm {b})"
 
         self._describe = describe
+
+    def _describe_slot(self, b: int, slot: int) -> str:
+        n = self.task.n_agents
+        return self._describe(slot // n, slot % n)
 
     # -------------------------------------------------------------- accessors
     @property
@@ -269,19 +284,19 @@ class AgentSlotVectorEnv(VectorEnv):
         ``options={"positions": X}`` starts from X, (N, d) or (B, N, d).
 
         Raises:
-            ValueError: If ``seed`` is not one integer (or None), or on bad
-                ``positions``.
+            ValueError: If ``seed`` is not one integer ≥ 0 (or None), or on bad
+                ``positions``; the env is then as it was before the call.
+            TypeError: If ``options`` is not a dict or has an unknown key.
         """
-        if seed is not None and (
-            isinstance(seed, bool) or not isinstance(seed, int | np.integer)
+        seed = check_seed(seed)
+        opts = check_options(options, self.task.reset_options)
+        with keep_on_error(
+            self, ("_np_random", "_np_random_seed"), self.__dict__.get("_np_random")
         ):
-            raise ValueError(
-                f"seed must be one integer for the whole batch (or None), got {seed!r}"
-            )
-        super().reset(seed=None if seed is None else int(seed))
-        pos = None if options is None else options.get("positions")
-        self.task.reset(self.np_random, positions=pos)
+            super().reset(seed=seed)
+            self.task.reset(self.np_random, options=opts)
         self._autoreset[:] = False
+        self._needs_reset = False
         return self._observe(), self._infos()
 
     def step(
@@ -299,18 +314,22 @@ class AgentSlotVectorEnv(VectorEnv):
         actions are ignored and their rewards are 0).
 
         Raises:
-            ValueError: On a wrong shape or NaN/inf, naming the slot.
+            ResetNeeded: Before the first :meth:`reset`.
+            ValueError: On a wrong dtype or shape or NaN/inf, naming the slot; the
+                env is then as it was before the call.
         """
+        if self._needs_reset:
+            raise reset_needed()
         t = self.task
         n = t.n_agents
-        a = np.asarray(actions)
-        if a.shape != self._act_shape and not (
-            self._act_shape[1] == 1 and a.shape == self._act_shape[:1]
-        ):
-            raise ValueError(
-                f"actions must have shape {self._act_shape} (layout "
-                f"{list(t.controls)}), got {a.shape}"
-            )
+        a = check_action_array(
+            actions,
+            self._act_shape,
+            t.act_layout,
+            self._describe_slot,
+            batched=False,
+            finite=False,
+        )[0]
         rewards: NDArray[np.float32]
         if self._autoreset.all():
             t.reset(self.np_random)
@@ -318,12 +337,14 @@ class AgentSlotVectorEnv(VectorEnv):
             rewards = np.zeros(self.num_envs, dtype=np.float32)
             done = np.zeros(self.n_swarms, dtype=bool)
         else:
-            t.act(
-                self.np_random,
-                a.reshape(t.n_swarms, n, -1),
-                normalized=True,
-                describe=self._describe,
-            )
+            rng = self.np_random
+            with guard_rng(rng):
+                t.act(
+                    rng,
+                    a.reshape(t.n_swarms, n, -1),
+                    normalized=True,
+                    describe=self._describe,
+                )
             if t.agent_reward_mode:
                 rewards = t.agent_rewards().reshape(-1)
             else:

@@ -25,7 +25,12 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 
 from swarm_envs.envs.face import TaskFace, check_render_mode
 from swarm_envs.tasks import make_task
-from swarm_envs.tasks.base import ResetNeeded
+from swarm_envs.tasks.base import (
+    check_action_array,
+    check_seed,
+    guard_rng,
+    reset_needed,
+)
 from swarm_envs.tasks.config import TaskConfig
 
 __all__ = ["AgentVecEnv"]
@@ -141,8 +146,12 @@ class AgentVecEnv(TaskFace, VecEnv):
 
     # ------------------------------------------------------------- episodes
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
-        """Seed the batch's generator at the next :meth:`reset`."""
-        self._seed = None if seed is None else int(seed)
+        """Seed the batch's generator at the next :meth:`reset`.
+
+        Raises:
+            ValueError: If ``seed`` is not one integer ≥ 0 (or None).
+        """
+        self._seed = check_seed(seed)
         return [self._seed]
 
     def _slot_infos(self) -> list[dict[str, Any]]:
@@ -172,25 +181,29 @@ class AgentVecEnv(TaskFace, VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         """Step all swarms; auto-resets them at the end of an episode."""
         if self._needs_reset:
-            raise ResetNeeded("AgentVecEnv.step() called before reset(); call reset()")
+            raise reset_needed()
         if self._actions is None:
             raise RuntimeError("step_wait() called before step_async()")
         t = self.task
         actions, self._actions = self._actions, None
-        a = np.asarray(actions)
-        shape = (t.n_swarms, t.n_rows, t.action_size)
-        flat = (self.num_envs, t.action_size)
-        if a.shape == flat or (t.action_size == 1 and a.shape == flat[:1]):
-            a = a.reshape(shape)
-        else:
-            raise ValueError(f"actions must have shape {flat}, got {a.shape}")
         n = t.n_rows
         row = "agent" if n == t.n_agents else "node"
 
         def describe(b: int, i: int) -> str:
             return f"slot {b * n + i} ({row} {i} of swarm {b})"
 
-        t.act(self.np_random, a, normalized=True, describe=describe)
+        flat = (self.num_envs, t.action_size)
+        a = check_action_array(
+            actions,
+            flat,
+            t.act_layout,
+            lambda b, s: describe(s // n, s % n),
+            batched=False,
+            finite=False,
+        )[0].reshape(t.n_swarms, n, t.action_size)
+        rng = self.np_random
+        with guard_rng(rng):
+            t.act(rng, a, normalized=True, describe=describe)
         obs = t.observe().reshape(self.num_envs, -1)
         if t.agent_reward_mode:
             rewards = t.agent_rewards().reshape(-1).astype(np.float32, copy=False)
