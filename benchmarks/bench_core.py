@@ -11,7 +11,7 @@ For each (B, N) the script times, in one process and interleaved round by round
   arithmetic) on per-agent controls D (B, N) and H (B, N) (H = 0.1: switching on),
   k = 1, no drift, validation off, as the env calls it;
 * ``chunked T=t``: the same step with ``streams="chunked"`` on t threads (the
-  per-chunk Philox streams, mirror reflection, exponential switching draws);
+  per-chunk SFC64 streams, mirror reflection, exponential switching draws);
 * ``H = 0``: chunked on one thread with every rate 0 (the diffusion law's switching
   column): no switching draws at all;
 * ``+drift``: chunked on the largest thread count with a drift array as well.
@@ -35,7 +35,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from swarm_envs.core import Box, Swarm, kernels
+from swarm_envs.core import Box, Swarm
 
 
 def _time(fn: Callable[[], object], inner: int) -> tuple[float, float]:
@@ -106,11 +106,7 @@ def main() -> None:
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--paths", nargs="*", default=None, help="paths to time")
     args = ap.parse_args()
-    print(
-        "2-D, float32, per-agent D and H (switching on), k = 1, no validation, "
-        f"fused kernels {'on' if kernels.enabled() else 'off'} "
-        "(SWARM_ENVS_NUMBA=0 turns them off)\n"
-    )
+    print("2-D, float32, per-agent D and H (switching on), k = 1, no validation\n")
     print(
         "| B × N | path | wall ms / step | agent-steps / s | × normals (wall) |"
         " CPU ms / step | × normals (CPU) |"

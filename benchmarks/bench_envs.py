@@ -13,9 +13,7 @@ drift in machine load hits every row alike), best of ``--rounds`` rounds:
   the env's generator (PCG64) with numpy, the reference of the ``× normals``
   column; ``normals (SFC64)``: the same from an SFC64 generator, what the chunks
   of v1 draw when B·N > 16 384 agents (one chunk draws from the env's
-  generator); ``normals (inline)``: the same SFC64 numbers drawn the way the
-  step kernel draws them (``kernels.sfc64_normals``, with the fused kernels);
-  ``normals (B = 1)``: ``normals`` / B, the reference of the single-swarm faces;
+  generator); ``normals (B = 1)``: ``normals`` / B, the reference of the single-swarm faces;
 * ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
   arrays, validation on): the simulator alone;
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
@@ -28,10 +26,7 @@ drift in machine load hits every row alike), best of ``--rounds`` rounds:
 * ``AgentVecEnv``: ``step_async`` + ``step_wait`` (normalised actions, difference
   reward, per-swarm info dicts);
 * ``Parallel (dict)``: ``CoverageParallelEnv.step`` (one swarm; packing the action
-  dict and unpacking observation, reward, termination and info dicts);
-* ``..., numpy passes``: ``core``, ``Env`` and ``VectorEnv`` with the fused kernels
-  (``swarm_envs.core.kernels``, numba) turned off for the call: the same results,
-  computed by the numpy passes (rows only when the kernels are on).
+  dict and unpacking observation, reward, termination and info dicts).
 
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
 ``core`` and to the normals. ``--cpu`` times process CPU time instead of wall
@@ -55,7 +50,7 @@ import numpy as np
 
 import swarm_envs  # noqa: F401  (registers the ids)
 from swarm_envs import coverage_v0, coverage_v1
-from swarm_envs.core import Swarm, kernels
+from swarm_envs.core import Swarm
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.wrappers import AgentVecEnv
 
@@ -81,19 +76,6 @@ def _time(fn: Callable[[], object], inner: int) -> float:
 _CLOCK: Callable[[], float] = time.perf_counter
 
 
-def _without_kernels(fn: Callable[[], object]) -> Callable[[], object]:
-    """``fn`` with the fused kernels turned off while it runs."""
-
-    def call() -> object:
-        kernels.set_enabled(False)
-        try:
-            return fn()
-        finally:
-            kernels.set_enabled(True)
-
-    return call
-
-
 def bench(
     n: int,
     n_swarms: int,
@@ -101,7 +83,6 @@ def bench(
     version: int = 1,
     threads: int | None = 1,
     more_threads: tuple[int, ...] = (),
-    numpy_rows: bool = True,
 ) -> dict[str, float]:
     """Seconds per step of each path for B = ``n_swarms`` swarms of N = ``n``."""
     big = 10**9  # no truncation during the benchmark
@@ -163,28 +144,11 @@ def bench(
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
-    port = kernels.sfc64_port() if kernels.enabled() else None
-    if port is not None:
-        # The same SFC64 normals drawn inline, as the step kernel draws them.
-        inline = np.random.Generator(np.random.SFC64(1))
-        words = kernels.SFC64Port.words(inline)
-        bitgen = inline.bit_generator.ctypes.bit_generator.value
-
-        def inline_normals() -> None:
-            kernels.sfc64_normals(words, noise, port.ki, port.wi, port.one, bitgen)
-
-        items = list(paths.items())
-        paths = dict([*items[:2], ("normals (inline)", inline_normals), *items[2:]])
-    if numpy_rows and kernels.enabled():
-        # The same paths with the fused kernels off (the numpy passes), interleaved
-        # with the others: the before/after of the kernels in one run.
-        for name in ("core", "Env (gym.make)", "VectorEnv"):
-            paths[f"{name}, numpy passes"] = _without_kernels(paths[name])
     for t in more_threads:  # the VectorEnv on other thread counts, same actions
         other = gym.make_vec(env_id, num_envs=n_swarms, **{**kw, "threads": t})
         other.reset(seed=0)
         paths[f"VectorEnv T={t}"] = lambda other=other: other.step(acts)
-    single = ("Env (gym.make)", "Parallel (dict)", "Env (gym.make), numpy passes")
+    single = ("Env (gym.make)", "Parallel (dict)")
     inner = max(3, 1_000_000 // (n * n_swarms))
     best = dict.fromkeys(paths, np.inf)
     for _ in range(rounds):
@@ -294,17 +258,11 @@ def main() -> None:
         f"Coverage-v{args.version}: 2-D, case-1 field, default controls (D, a, H) and "
         f"observation (F), B = {args.swarms} swarm(s) for VectorEnv/AgentVecEnv, 1 for "
         f"Env and the dict path, threads={args.threads}, "
-        f"{'process CPU' if args.cpu else 'wall'} time, fused kernels "
-        f"{'on' if kernels.enabled() else 'off (numba not installed or turned off)'}\n"
+        f"{'process CPU' if args.cpu else 'wall'} time\n"
     )
     print("| N | path | ms / step | agent-steps / s | × core | × normals |")
     print("|---|---|---|---|---|---|")
-    single = (
-        "Env (gym.make)",
-        "Parallel (dict)",
-        "normals (B = 1)",
-        "Env (gym.make), numpy passes",
-    )
+    single = ("Env (gym.make)", "Parallel (dict)", "normals (B = 1)")
     for n in args.n:
         r = bench(
             n,

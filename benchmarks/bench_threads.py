@@ -5,8 +5,9 @@ Run: ``.venv/bin/python benchmarks/bench_threads.py`` (``--n``, ``--swarms``).
 On a machine whose cores are busy with other jobs, the wall time of a two-thread
 step says little about idle cores. This script instead times, on one thread and in
 process CPU time, each chunk job of the step (the chunked core's move and the
-coverage task's one-pass lookup, both run by ``swarm_envs.core.swarm.run_chunks``)
-and the rest of the step (serial: seeding, validation, the metric, Python). It then
+coverage task's action clip, both run by ``swarm_envs.core.parallel.run_chunks``)
+and the rest of the step (serial: seeding, validation, the lookup, the metric,
+Python). It then
 schedules the measured jobs in order onto T workers (as the pool takes them) and
 prints the projected speed-up serial + Σ jobs over serial + makespan. It is an upper
 bound: it ignores the GIL held by each job's Python lines and the memory bandwidth
@@ -33,7 +34,10 @@ from swarm_envs.tasks import coverage as coverage_module
 _BATCHES: list[list[float]] = []
 
 
-def _timed_run_chunks(job: Callable[[int], Any], n_chunks: int, threads: int) -> list:
+def _timed_run_chunks(
+    job: Callable[[int], Any], n_chunks: int, threads: int, min_chunks: int = 1
+) -> list:
+    """``run_chunks`` on the calling thread, each job's thread CPU time recorded."""
     out, times = [], []
     for j in range(n_chunks):
         c0 = time.thread_time()

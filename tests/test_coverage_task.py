@@ -216,3 +216,43 @@ def test_reported_distance_is_the_metric_of_the_positions(kw):
     for _ in range(10):
         _, _, _, _, info = vec.step(vec.action_space.sample())
         np.testing.assert_array_equal(info["distance"], metric(vec.unwrapped.positions))
+
+
+def test_a_non_finite_action_is_named_on_the_chunked_clip():
+    """Above one chunk of agents the clip runs chunk by chunk: the error still
+    names the agent and the control, before anything moved."""
+    env = gym.make_vec("swarm_envs/Coverage-v1", num_envs=1, n_agents=30_000)
+    env.reset(seed=0)
+    before = env.unwrapped.positions
+    act = np.full(env.action_space.shape, 0.5, dtype=np.float32)
+    act[0, 20_001, 1] = np.inf
+    with pytest.raises(ValueError, match=r"20001.*inf in drift\[0\]"):
+        env.step(act)
+    np.testing.assert_array_equal(env.unwrapped.positions, before)
+
+
+@pytest.mark.parametrize(
+    "kw, aligned",
+    [
+        ({}, True),
+        ({"dim": 1, "field": "sin"}, True),
+        ({"dim": 3, "field": "gaussian_mixture"}, False),  # (a 96³ table)
+        ({"metric_grid": 5}, False),
+        ({"metric_grid": (8, 4)}, False),
+    ],
+)
+def test_the_aligned_lookup_gives_the_grids_cells(kw, aligned):
+    """The integer lookup of power-of-two grids and the grids' own cell_index:
+    the same table cells, metric cells and counts (cell edges, walls, B = 3)."""
+    from swarm_envs.tasks.coverage_lookup import CellLookup
+
+    task = CoverageTask(3, n_agents=5000, **kw)
+    look = task._lookup
+    assert look.aligned == aligned
+    rng = np.random.default_rng(8)
+    x = rng.random((3, 5000, task.dim)).astype(np.float32)
+    x[:, :9, 0] = np.arange(9) / 8  # metric cell edges
+    x[:, -1] = 1.0  # the upper wall
+    general = CellLookup(look.table_grid, look.metric_grid, False, 3, 5000)
+    for got, want in zip(look(x), general(x)):
+        np.testing.assert_array_equal(got, want)

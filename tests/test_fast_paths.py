@@ -1,18 +1,20 @@
-"""The fast paths of the step give the trajectories of the code before them, bit for bit.
+"""The step keeps the recorded trajectories, bit for bit, on any thread count.
 
 The digests below were recorded (``python tests/test_fast_paths.py``) with the code
 before the speed work of issue 14 (in-place cell lookups, the skipped switching
-draw, the dict face's shared records, ...). Each case runs a face at a size the
-small golden cases of ``tests/golden.py`` do not reach (several chunks of the
-chunked core, N in the thousands), with law actions (no drift, no switching: the
-paths that skip work) and random actions (every control on, passive agents), on
-one and two threads, and hashes every array the face hands out plus the state of
-the face's generator afterwards.
+draw, the dict face's shared records, ...), and the step has kept them since (the
+numba kernels of 0.2.0 came and went). Each case runs a face at a size the small
+golden cases of ``tests/golden.py`` do not reach (several chunks of the chunked
+core, N in the thousands), with law actions (no drift, no switching: the paths that
+skip work) and random actions (every control on, passive agents), on one and two
+threads, and hashes every array the face hands out plus the state of the face's
+generator afterwards.
 
 The bytes also depend on which of numpy's SIMD loops the machine runs for its
 transcendental ufuncs (:func:`_loops`), so the digests are kept per family of
-loops; on a machine of another family the recorded comparison is skipped, and
-the kernels-on/off comparison (which needs no recording) still runs.
+loops; on a machine of another family the recorded comparison is skipped. The
+core cases (:data:`CORE_DIGESTS`: the chunked step at several chunk sizes) use no
+such ufunc and hold on every machine.
 """
 
 from __future__ import annotations
@@ -314,47 +316,107 @@ def test_v1_digests_do_not_depend_on_the_thread_count():
         assert digests["vec_v1_t1"] == digests["vec_v1_t2"]
 
 
-@pytest.mark.parametrize("case", ["gym_v1_3000", "vec_v1_t2", "agentvec_v1"])
-def test_kernels_off_give_the_same_trajectories_on_any_machine(case):
-    """Where no digests were recorded, the same check against this machine's numpy
-    passes: the kernels' trajectories are the numpy passes' bit for bit."""
-    from swarm_envs.core import kernels
+#: The v1 cases again on other thread counts: trajectories do not depend on them.
+THREAD_CASES: dict[str, tuple[str, Callable[[int], str]]] = {
+    "vec_v1": (
+        "vec_v1_t1",
+        lambda t: _vector(V1, 2, {"n_agents": 20000, "threads": t}),
+    ),
+    "vec_v1_impr": (
+        "vec_v1_impr",
+        lambda t: _vector(
+            V1, 3, {"n_agents": 7000, "reward": "improvement", "threads": t}
+        ),
+    ),
+    "agentvec_v1": (
+        "agentvec_v1",
+        lambda t: _agent_vec(2, {"n_agents": 9000, "version": 1, "threads": t}),
+    ),
+    "gym_v1_3000": (
+        "gym_v1_3000",
+        lambda t: _gym(V1, {"n_agents": 3000, "threads": t}),
+    ),
+}
 
-    if not kernels.available():
-        pytest.skip("numba (the `fast` extra) is not installed here")
+
+@pytest.mark.parametrize("threads", [1, 2, 3])
+@pytest.mark.parametrize("case", sorted(THREAD_CASES))
+def test_v1_trajectories_on_any_thread_count(case, threads):
+    digests = _recorded()
+    name, run = THREAD_CASES[case]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        on = CASES[case]()
-        previous = kernels.set_enabled(False)
-        try:
-            off = CASES[case]()
-        finally:
-            kernels.set_enabled(previous)
-    assert on == off
+        assert run(threads) == digests[name]
 
 
 @pytest.mark.parametrize("case", ["vec_v1_t2", "vec_v1_impr", "agentvec_v1"])
 def test_worker_threads_give_the_recorded_trajectories(case, monkeypatch):
     """With the thresholds at 1 every chunked pass runs on the pool, even for the
     small swarms of these cases (which otherwise run inline): same digests."""
+    import swarm_envs.core.parallel as parallel
     import swarm_envs.core.swarm as core_swarm
     import swarm_envs.tasks.coverage as coverage_task
 
     calls = []
-    team_of = core_swarm._team
+    pool_of = parallel._pool
 
-    def counting_team(threads):
+    def counting_pool(threads):
         calls.append(threads)
-        return team_of(threads)
+        return pool_of(threads)
 
     monkeypatch.setattr(core_swarm, "STEP_MIN_CHUNKS", 1)
     monkeypatch.setattr(coverage_task, "PASS_MIN_CHUNKS", 1)
-    monkeypatch.setattr(core_swarm, "_team", counting_team)
+    monkeypatch.setattr(parallel, "_pool", counting_pool)
     digests = _recorded()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert CASES[case]() == digests[case]
     assert calls and set(calls) == {2}
+
+
+def _core(chunk_size: int, threads: int, n: int = 9000, b: int = 3) -> str:
+    """The chunked core alone: per-agent D, drift (one step of moves longer than
+    the box: the fold), a box away from the origin; no switching (whose log
+    depends on the machine's loops)."""
+    box = Box([-1.0, 0.5], [2.0, 3.0])
+    x0 = box.sample_uniform(np.random.default_rng(31), (b, n))
+    s = Swarm(
+        box,
+        x0,
+        dtype=np.float32,
+        streams="chunked",
+        threads=threads,
+        chunk_size=chunk_size,
+    )
+    ctl = np.random.default_rng(32)
+    g = np.random.default_rng(33)
+    h = hashlib.sha256()
+    for step in range(4):
+        d = (ctl.random((b, n)) * 1.5).astype(np.float32)
+        scale = 1500.0 if step == 2 else 4.0
+        a = (ctl.standard_normal((b, n, 2)) * scale).astype(np.float32)
+        s.step(g, 0.003, d, a if step else None)
+        h.update(np.ascontiguousarray(s.positions).tobytes())
+    h.update(repr(g.bit_generator.state).encode())
+    return h.hexdigest()
+
+
+#: :func:`_core` per chunk size, recorded with 0.2.0 (9fed35a; its numba kernels on
+#: and off alike). 30 000 agents per chunk: one chunk, drawn from the passed
+#: generator.
+CORE_DIGESTS = {
+    1000: "66bf10b128b1096d8739914c392a271ede86e4d9ed6d82f4db36c541612c8bae",
+    4096: "e4fc6a5b4d2f3e77636788cb07e18a95e2de1269da88941c5c42d7d6afedd5e9",
+    5001: "f8e58bd5b77c5d1853d9397e2837ab35aee3f714f87b416065fcca36fe8c4809",
+    16384: "754b4b3243f2a67af64a161cb53b8f0636e8d89f664dd27ae381109f07fe6558",
+    30000: "648f52ae63c28f2edc977537b0f82493680d3053deb0f043b62b8b422e238e86",
+}
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+@pytest.mark.parametrize("chunk_size", sorted(CORE_DIGESTS))
+def test_chunked_core_keeps_its_trajectories_at_any_chunk_size(chunk_size, threads):
+    assert _core(chunk_size, threads) == CORE_DIGESTS[chunk_size]
 
 
 if __name__ == "__main__":

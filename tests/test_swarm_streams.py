@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 from swarm_envs.core import Box, Swarm
-from swarm_envs.core.swarm import default_threads
 
 
 def _golden_run(**kwargs):
@@ -207,11 +206,6 @@ def test_bad_substeps():
     s = Swarm(Box.unit(2), np.full((5, 2), 0.5))
     with pytest.raises(ValueError, match="substeps must be an integer ≥ 1"):
         s.step(np.random.default_rng(0), 0.1, 0.1, substeps=0)
-
-
-def test_default_threads_is_the_machine():
-    assert default_threads() >= 1
-    assert Swarm(Box.unit(1), np.full((3, 1), 0.5)).threads == default_threads()
 
 
 @pytest.mark.parametrize("streams", ["single", "chunked"])

@@ -25,31 +25,28 @@ How the default settings were chosen (measured by
 
 from __future__ import annotations
 
-import math
-import threading
-from collections.abc import Callable, Mapping
-from functools import lru_cache
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-import swarm_envs.core.kernels as kernels
 from swarm_envs.core.domain import Box, CellGrid
 from swarm_envs.core.domain_presets import Domain, domain_for_field
-from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
-from swarm_envs.core.swarm import (
-    DEFAULT_CHUNK,
-    PASS_MIN_CHUNKS,
-    Swarm,
-    run_chunks,
-    stationary_dt,
-)
-from swarm_envs.core.validate import ArgumentTypeError, check_int
+from swarm_envs.core.parallel import PASS_MIN_CHUNKS, run_chunks
+from swarm_envs.core.swarm import DEFAULT_CHUNK, Swarm, stationary_dt
+from swarm_envs.core.validate import check_int
 from swarm_envs.tasks.base import Describe, Task, check_options
 from swarm_envs.tasks.config import CoverageConfig
+from swarm_envs.tasks.coverage_field import (
+    build_field,
+    check_float32_range,
+    check_step_resolution,
+    preset_field,
+)
+from swarm_envs.tasks.coverage_lookup import CellLookup
 
 __all__ = [
     "DEFAULT_METRIC_CELLS",
@@ -65,42 +62,6 @@ TABLE_RESOLUTION = {1: 1 << 16, 2: 1024, 3: 96}
 #: Episode length in time units when ``max_steps`` is None (1.4 e-foldings of the
 #: diffusion law's slowest mode at d_max = 1 on the case-1 field).
 EPISODE_TIME = 1.2
-#: float32 must resolve a step's largest excursion to this fraction of the box side.
-_F32_RESOLUTION = 1e-3
-
-
-_LOOKUP_SCRATCH = threading.local()
-
-#: (m,) low, high, scale and offset of the actions, as the clip kernel reads them.
-_Bounds = tuple[
-    NDArray[np.float32], NDArray[np.float32], NDArray[np.float32], NDArray[np.float32]
-]
-
-
-def _lookup_scratch(size: int) -> tuple[NDArray[np.float32], NDArray[np.intp]]:
-    """Per-thread work buffers of the chunked cell lookup (reused, so in cache)."""
-    bufs = getattr(_LOOKUP_SCRATCH, "bufs", None)
-    if bufs is None or bufs[0].size < size:
-        bufs = (np.empty(size, dtype=np.float32), np.empty(size, dtype=np.intp))
-        _LOOKUP_SCRATCH.bufs = bufs
-    return bufs
-
-
-def _tv_scratch(size: int) -> NDArray[np.float64]:
-    """The caller thread's (size,) float64 buffer of ``kernels.tv_cells``."""
-    buf = getattr(_LOOKUP_SCRATCH, "tv", None)
-    if buf is None or buf.size != size:
-        buf = _LOOKUP_SCRATCH.tv = np.empty(size)
-    return buf
-
-
-def _control_scratch(size: int) -> NDArray[np.float32]:
-    """A per-thread float32 buffer for one chunk's clipped controls (in cache)."""
-    buf = getattr(_LOOKUP_SCRATCH, "controls", None)
-    if buf is None or buf.size < size:
-        buf = np.empty(max(size, 4 * DEFAULT_CHUNK), dtype=np.float32)
-        _LOOKUP_SCRATCH.controls = buf
-    return buf
 
 
 class _ClipJob:
@@ -121,121 +82,6 @@ class _ClipJob:
             out += self.offset
         else:
             np.clip(src, self.low, self.high, out=out)
-
-
-class _ClipKernelJob:
-    """The fused finite check and clip of a run of agents (``kernels.clip_actions``)."""
-
-    def __init__(
-        self, src: NDArray, out: NDArray, bounds: _Bounds, normalized: bool
-    ) -> None:
-        self.src, self.out, self.bounds, self.normalized = src, out, bounds, normalized
-
-    def __call__(self, j: int) -> bool:
-        j0 = j * DEFAULT_CHUNK
-        j1 = min(j0 + DEFAULT_CHUNK, self.src.shape[0])
-        return bool(
-            kernels.clip_actions(
-                self.src, self.out, *self.bounds, self.normalized, j0, j1, j0
-            )
-        )
-
-
-@lru_cache(maxsize=32)
-def _preset_field(name: str, dim: int) -> ScalarField:
-    """A preset field, shared between envs (its lookup table is built only once)."""
-    return as_field(name, dim=dim)
-
-
-def build_field(spec: Any, dim: int | None) -> tuple[ScalarField, str | None]:
-    """The field of a config and, for a preset, its name (so that tasks pickle by name).
-
-    Raises:
-        ValueError: If ``dim`` disagrees with the field, or the field is not
-            strictly positive (naming the minimum and where it is).
-        TypeError: If a callable field does not return an array of values.
-    """
-    if isinstance(spec, str):
-        return _preset_field(spec, 2 if dim is None else int(dim)), spec
-    if isinstance(spec, ScalarField):
-        if dim is not None and dim != spec.dim:
-            raise ValueError(
-                f"dim={dim} disagrees with the field's dimension {spec.dim}"
-            )
-        return spec, None
-    if callable(spec):
-        d = 2 if dim is None else dim
-        probe = np.full((3, d), 0.5)
-        try:
-            out = spec(probe)
-        except Exception as e:
-            raise ArgumentTypeError(
-                f"the field callable failed on points of shape (3, {d}): {e!r}"
-            ) from None
-        if not isinstance(out, np.ndarray) or out.shape != (3,):
-            raise ArgumentTypeError(
-                "a field callable must map points (..., d) to a numpy array of values "
-                f"(...), got {type(out).__name__} "
-                f"{getattr(out, 'shape', '')} for points of shape (3, {d})"
-            )
-        return as_field(spec, dim=d), None
-    arr = np.asarray(spec)
-    if dim is not None and arr.ndim != dim:
-        raise ValueError(
-            f"dim={dim} disagrees with the field array's shape {arr.shape}"
-        )
-    return as_field(arr), None
-
-
-def _power_of_two(v: float) -> bool:
-    return v > 0 and math.frexp(v)[0] == 0.5
-
-
-def _check_float32_range(field: ScalarField, grad_used: bool) -> None:
-    """Field values (and gradients) must be normal float32 numbers."""
-    f32 = np.finfo(np.float32)
-    top, tiny = float(f32.max), float(f32.tiny)
-    lo, hi = float(field.min), float(field.max)
-    if hi > top or lo < tiny:
-        raise ValueError(
-            f"field values span [{lo:.3g}, {hi:.3g}], outside the normal float32 range "
-            f"[{tiny:.3g}, {top:.3g}] of observations: rescale the field"
-        )
-    if grad_used:
-        with np.errstate(over="ignore", invalid="ignore"):
-            g = float(np.abs(field.gradient(field.check_points())).max())
-        if not np.isfinite(g) or g > top:
-            raise ValueError(
-                f"field gradients reach {g:.3g}, beyond float32: rescale the field"
-            )
-
-
-def _check_resolution(domain: Any, cfg: CoverageConfig, dt: float) -> None:
-    """float32 positions must resolve the walls and the steps (raise before any state)."""
-    side = float(np.min(domain.lengths))
-    far = float(np.max(np.abs(np.concatenate([domain.low, domain.high]))))
-    # A step's largest excursion: 6 sigma of the noise plus the drift.
-    step = 6.0 * math.sqrt(2.0 * dt) * cfg.d_max + (
-        cfg.v_max * dt if "drift" in cfg.controls else 0.0
-    )
-    step_frac = step / side
-    if step_frac > 1e3:
-        raise ValueError(
-            f"the step is too large for the box: d_max={cfg.d_max:g}, dt={dt:g}"
-            + (f", v_max={cfg.v_max:g}" if "drift" in cfg.controls else "")
-            + f" move an agent up to {step_frac:.3g} box sides per step; float32 "
-            "positions lose the walls beyond 1e3 (lower d_max, v_max or dt)"
-        )
-    spacing = float(np.spacing(np.float32(far + step)))
-    if (
-        spacing > _F32_RESOLUTION * min(side, max(step, 1e-30))
-        and spacing > 1e-6 * side
-    ):
-        raise ValueError(
-            f"the box {domain} is too far from the origin for its size: float32 "
-            f"positions there are {spacing:.3g} apart, against a side of {side:.3g} "
-            f"and a step of {step:.3g}; shift the box towards the origin"
-        )
 
 
 class CoverageTask(Task):
@@ -285,10 +131,6 @@ class CoverageTask(Task):
         }
     )
 
-    # (set by the step's cell lookup: the counts and observations it computed)
-    _counts: NDArray[np.intp] | None
-    _obs_next: NDArray[np.float32] | None
-
     def __init__(
         self,
         n_swarms: int = 1,
@@ -333,7 +175,7 @@ class CoverageTask(Task):
             raise ValueError(f"metric_grid {grid.shape} has too many cells (≤ 1e7)")
         self.metric_grid = grid.shape
         self._grid = grid
-        _check_float32_range(self.field, "gradient" in self.observations)
+        check_float32_range(self.field, "gradient" in self.observations)
         self.record_history = False
         self._build_metric()
         # dt and max_steps of None follow the faithful rule (docs/defaults.md): the
@@ -350,7 +192,7 @@ class CoverageTask(Task):
             else max(1, round(EPISODE_TIME / self.dt))
         )
         self.config = cfg
-        _check_resolution(self.domain, cfg, self.dt)
+        check_step_resolution(self.domain, cfg, self.dt)
         self._build_layout()
         self._build_state()
 
@@ -374,29 +216,6 @@ class CoverageTask(Task):
             self._inv_target = inv.astype(np.float32)
         self.floor = float(self.coverage_metric.floor(self.n_agents))
         self._cell_metric = self.metric in CELL_METRICS or self.dim > 1
-        # The TV of the cell counts in one kernel (kernels.tv_cells, the numpy
-        # code's numbers) where the metric compares every cell of the grid.
-        self._tv_target = (
-            np.ascontiguousarray(self.coverage_metric.target, dtype=np.float64)
-            if self.metric == "tv" and self.coverage_metric._cells is None
-            else None
-        )
-        # Fast path of _locate: a cube at the origin whose table and metric grids
-        # scale positions by powers of two (exact in floating point), metric cells
-        # being unions of table cells: then one integer coordinate per axis gives
-        # both cell indices, exactly as CellGrid.cell_index would.
-        res = self.table.grid.shape
-        length = float(self.domain.lengths[0])
-        self._fast_locate = (
-            self.domain.is_box
-            and len(set(res)) == 1
-            and len(set(self.metric_grid)) == 1
-            and bool(np.all(self.domain.lengths == length))
-            and bool(np.all(self.domain.low == 0))
-            and res[0] % self.metric_grid[0] == 0
-            and _power_of_two(res[0] / length)
-            and _power_of_two(self.metric_grid[0] / length)
-        )
 
     def _build_layout(self) -> None:
         d = self.dim
@@ -450,19 +269,19 @@ class CoverageTask(Task):
         self.steps = np.zeros(b, dtype=np.int64)
         self.distance = np.zeros(b)
         self._prev_distance = np.zeros(b)
-        self._cells = np.zeros((b, n), dtype=np.intp)
-        self._flat_cells = self._cells
+        self._lookup = CellLookup(
+            self.table.grid, self.coverage_metric.grid, self.domain.is_box, b, n
+        )
+        # (the agents' table cells, flat metric cells and counts: _locate's)
         self._tidx = np.zeros((b, n), dtype=np.intp)
+        self._flat_cells = np.zeros((b, n), dtype=np.intp)
+        self._counts = np.zeros(b * self.target.size, dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
-        self._build_lookup()
         self._act = np.zeros((m, b, n), dtype=np.float32)
-        self._k_bounds: _Bounds | None = None  # (kernels.clip_actions)
-        self._k_rows: tuple[int, int, int] | None = None
         self._act_low = self.act_low[:, None, None]
         self._act_high = self.act_high[:, None, None]
         self._act_scale = (0.5 * (self.act_high - self.act_low))[:, None, None]
         self._act_offset = (0.5 * (self.act_high + self.act_low))[:, None, None]
-        self._cell_offsets = (np.arange(b) * self.target.size)[:, None]
         self.history: list[list[float]] = [[] for _ in range(b)]
 
     def __getstate__(self) -> dict[str, Any]:
@@ -478,7 +297,7 @@ class CoverageTask(Task):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         if self.field is None:
-            self.field = _preset_field(self._field_spec, self.dim)
+            self.field = preset_field(self._field_spec, self.dim)
             if self.domain is None:
                 self.domain = self.field.domain
             grid = self.metric_grid if self.domain.is_box else self._grid
@@ -554,7 +373,7 @@ class CoverageTask(Task):
         self.swarm.positions[idx] = x
         self.swarm.active[idx] = True
         self.steps[idx] = 0
-        self._locate(store=True)
+        self._locate()
         self._measure()
         self._prev_distance[idx] = self.distance[idx]
         if self.record_history:
@@ -594,10 +413,6 @@ class CoverageTask(Task):
         """
         out = self._act
         m, total = out.shape[0], out[0].size
-        if kernels.enabled():
-            fused = self._clip_fused(actions, batched, normalized, out)
-            if fused is not None:
-                return fused
         arr = self.check_actions_array(actions, batched=batched, describe=describe)
         # Axis-major buffer (m, B, N): each control is one contiguous (B, N) block,
         # which the core step reads several times faster than strided columns.
@@ -619,154 +434,6 @@ class CoverageTask(Task):
             np.clip(src, self._act_low, self._act_high, out=out)
         return out
 
-    def _clip_fused(
-        self, actions: Any, batched: bool, normalized: bool, out: NDArray
-    ) -> NDArray[np.float32] | None:
-        """:meth:`check_actions` in one compiled pass, for C-ordered float32 input.
-
-        The finite check and the clip of ``core.kernels.clip_actions`` (the same
-        values as ``np.clip`` and the affine map). Returns None for any other input
-        (another dtype or shape, a strided array) or on NaN/inf, which the numpy
-        path then handles, with its error messages.
-        """
-        src = self._kernel_rows(actions, batched)
-        if src is None:
-            return None
-        total, m = src.shape
-        flat = out.reshape(m, total)
-        bounds = self._kernel_bounds()
-        low, high, scale, offset = bounds
-        if total > DEFAULT_CHUNK:
-            job = _ClipKernelJob(src, flat, bounds, normalized)
-            ok = run_chunks(
-                job, -(-total // DEFAULT_CHUNK), self.swarm.threads, PASS_MIN_CHUNKS
-            )
-            return out if all(ok) else None
-        if kernels.clip_actions(
-            src, flat, low, high, scale, offset, normalized, 0, total, 0
-        ):
-            return out
-        return None
-
-    def act(
-        self,
-        rng: np.random.Generator,
-        actions: ArrayLike,
-        *,
-        batched: bool = True,
-        normalized: bool = False,
-        describe: Describe | None = None,
-    ) -> None:
-        """:meth:`check_actions` then :meth:`step`, the clip done chunk by chunk.
-
-        With the fused kernels and a chunked step, C-ordered float32 actions are
-        checked for NaN/inf (inside the step kernel, on the step's threads, where
-        it runs the chunks; else in one read-only pass; any bad value: the usual
-        error, before anything moved), and each chunk's actions are clipped
-        inside the step's chunk job, just before the move reads them, into the
-        chunk's own rows of a per-thread buffer (in cache; the (m, B·N) physical
-        actions are never written, 1.6 MB fewer at N = 10⁵ with 4 controls). The
-        same values as :meth:`check_actions`, so the same trajectory.
-        """
-        deferred = self._chunk_kernel_applies(rng)  # (checked in the step kernel)
-        src = self._act_source(actions, batched, check=not deferred)
-        if src is None:
-            super().act(
-                rng, actions, batched=batched, normalized=normalized, describe=describe
-            )
-            return
-        bounds = self._kernel_bounds()
-        rows = self.action_size
-        cols = self._act_cols
-        sl_d, sl_a, sl_h = (cols.get(k) for k in ("diffusion", "drift", "switching"))
-
-        def clip(_: NDArray, i0: int, i1: int) -> tuple:
-            m = i1 - i0
-            out = _control_scratch(rows * m)[: rows * m].reshape(rows, m)
-            kernels.clip_actions(src, out, *bounds, normalized, i0, i1, 0)
-            return (
-                None if sl_d is None else out[sl_d.start],
-                None if sl_a is None else out[sl_a],
-                None if sl_h is None else out[sl_h.start],
-            )
-
-        # (self._act gives the step the controls' shapes; the hook their values)
-        kept_counts, kept_obs = self._counts, self._obs_next
-        try:
-            self._step(rng, self._act, clip, (src, bounds, normalized, deferred))
-        except kernels.NonFiniteActions:  # nothing moved: the general path's error
-            self._counts = kept_counts
-            self._obs_next = kept_obs
-            super().act(
-                rng, actions, batched=batched, normalized=normalized, describe=describe
-            )
-            raise  # (not reached: the general path raises) # pragma: no cover
-
-    def _control_row_starts(self) -> tuple[int, int, int]:
-        """The rows of (diffusion, drift, switching) in the controls, −1 if absent."""
-        if self._k_rows is None:
-            cols = self._act_cols
-            got = [cols.get(k) for k in ("diffusion", "drift", "switching")]
-            d, a, h = (-1 if sl is None else int(sl.start) for sl in got)
-            self._k_rows = (d, a, h)
-        return self._k_rows
-
-    def _act_source(
-        self, actions: Any, batched: bool, check: bool = True
-    ) -> NDArray[np.float32] | None:
-        """The (B·N, m) rows :meth:`act` clips per chunk, or None (the general path).
-
-        Only C-ordered float32 arrays of the exact shape, all finite (unless not
-        ``check``: the step kernel checks them, on the step's threads), on the
-        fused kernels' chunked path; None for anything else, including NaN/inf
-        (whose error the general path raises).
-        """
-        if not (kernels.enabled() and self.swarm.streams == "chunked"):
-            return None
-        src = self._kernel_rows(actions, batched)
-        if src is None or not check:
-            return src
-        size = DEFAULT_CHUNK
-        parts = -(-src.shape[0] // size)
-        if self.swarm.threads > 1 and parts >= PASS_MIN_CHUNKS:  # on the threads
-            ok = run_chunks(
-                lambda j: kernels.all_finite(src[j * size : (j + 1) * size]),
-                parts,
-                self.swarm.threads,
-                PASS_MIN_CHUNKS,
-            )
-            return src if all(ok) else None
-        return src if kernels.all_finite(src) else None
-
-    def _kernel_rows(self, actions: Any, batched: bool) -> NDArray[np.float32] | None:
-        """C-ordered float32 actions of the exact shape as (B·N, m) rows, else None."""
-        if not (
-            isinstance(actions, np.ndarray)
-            and actions.dtype == np.float32
-            and actions.flags.c_contiguous
-        ):
-            return None
-        b, n, m = self.n_swarms, self.n_rows, self.action_size
-        if actions.shape != ((b, n, m) if batched else (n, m)):
-            return None
-        return actions.reshape(b * n, m)
-
-    def _kernel_bounds(self) -> _Bounds:
-        """(m,) low, high, scale and offset of the actions, for the clip kernel."""
-        if self._k_bounds is None:
-            m = self.action_size
-
-            def row(v: NDArray) -> NDArray[np.float32]:
-                return np.ascontiguousarray(v.reshape(m), dtype=np.float32)
-
-            self._k_bounds = (
-                row(self._act_low),
-                row(self._act_high),
-                row(self._act_scale),
-                row(self._act_offset),
-            )
-        return self._k_bounds
-
     def step(self, rng: np.random.Generator, actions: NDArray[np.float32]) -> None:
         """Advance every swarm by one step of ``dt`` under physical actions.
 
@@ -774,24 +441,6 @@ class CoverageTask(Task):
             rng: The face's generator.
             actions: Physical actions from :meth:`check_actions`, axis-major
                 (m, B, N).
-        """
-        self._step(rng, actions, None)
-
-    def _step(
-        self,
-        rng: np.random.Generator,
-        actions: NDArray[np.float32],
-        before: Callable[[NDArray, int, int], tuple | None] | None,
-        clip: tuple | None = None,
-    ) -> None:
-        """The step, with ``before(x, i0, i1)`` run on each chunk before its move.
-
-        ``before`` is the ``before_chunk`` hook of ``Swarm.step``: it may return the
-        chunk's controls. ``clip`` = (src, bounds, normalized, in_kernel): the
-        same clip as data, for the step kernel (``kernels.ChunkHooks``, with the
-        lookup inside the step) where ``in_kernel`` (:meth:`_chunk_kernel_applies`,
-        asked by :meth:`act`); the step kernel then checks ``src`` is finite
-        first (``kernels.NonFiniteActions``: nothing changed).
         """
         cols = self._act_cols
         diffusion: Any = 0.0
@@ -802,311 +451,24 @@ class CoverageTask(Task):
             drift = actions[cols["drift"]].transpose(1, 2, 0)
         if "switching" in cols:
             switching = actions[cols["switching"].start]
-        in_kernel = clip is not None and clip[3]
-        hook = self._locate_hook(in_kernel)
-        hooks = None
-        if clip is not None and in_kernel:
-            src, bounds, normalized, check = clip
-            hooks = kernels.ChunkHooks(
-                src,
-                bounds,
-                normalized,
-                self._control_row_starts(),
-                None if hook is None else self._lookup_args(),
-                None if hook is None else self._lk_parts,
-                check,
-            )
-        self.swarm.step(
-            rng,
-            self.dt,
-            diffusion,
-            drift,
-            switching,
-            self.k,
-            check=False,
-            before_chunk=before,
-            on_chunk=hook,
-            chunk_hooks=hooks,
-        )
+        self.swarm.step(rng, self.dt, diffusion, drift, switching, self.k, check=False)
         self._prev_distance[:] = self.distance  # (after the step: it may refuse)
         self.steps += 1
-        if hook is None:
-            self._locate()
-        else:
-            self._locate_done()
+        self._locate()
         self._measure()
         if self.record_history:
             for b, dist in enumerate(self.distance.tolist()):
                 self.history[b].append(dist)
 
-    def _build_lookup(self) -> None:
-        """Buffers and constants of the chunked cell lookup (the fast path)."""
-        b, n = self.n_swarms, self.n_agents
-        nc = self.target.size
-        self._obs_next = None
-        self._counts = None
-        # The kernel lookup of a step stores the agents' cell indices only once
-        # someone has asked for them (per-agent rewards, a gradient observation):
-        # until then they are recomputed on demand from the positions, which only
-        # a step or a reset moves (see _cell_indices).
-        self._lk_store = False
-        self._lk_keep = True
-        self._lk_stale = False
-        if not self._fast_locate:
-            return
-        res = self.table.grid.shape[0]
-        ratio = res // self.metric_grid[0]
-        # intp indices: take and bincount would convert narrower ones first.
-        itype = np.intp
-        self._lk_tidx = np.zeros(b * n, dtype=itype)
-        self._lk_cells = np.zeros(b * n, dtype=itype)
-        # Swarm b's cells are b·nc … b·nc + nc − 1 of the flat (B, nc) histogram.
-        self._lk_offsets = (
-            None if b == 1 else np.repeat(np.arange(b, dtype=itype) * itype(nc), n)
-        )
-        self._lk_scale = np.float32(res / self.domain.lengths[0])
-        self._lk_top = np.float32(res - 1)
-        self._lk_res = itype(res)
-        self._lk_m = itype(self.metric_grid[0])
-        # Metric cell = table cell // ratio, a shift when the ratio is 2^s (always,
-        # for the power-of-two grids of the fast path).
-        self._lk_shift = ratio.bit_length() - 1 if ratio & (ratio - 1) == 0 else None
-        self._lk_ratio = itype(ratio)
-        self._lk_field = self.observations == ("field",)
-        self._lk_values = self.table.values32.reshape(-1)
-        self._lk_xs: NDArray[np.float32] | None = None
-        self._lk_obs: NDArray[np.float32] | None = None
-        self._lk_parts = np.zeros((0, 0), dtype=np.intp)  # (see _locate_hook)
-
-    def _locate(self, store: bool | None = None) -> None:
-        """Table cell and metric cell of every agent (after any move).
-
-        On the fast path (see :meth:`_build_metric`) this also counts the agents
-        per metric cell and reads the field observation, chunk by chunk on the
-        swarm's worker threads, while each chunk's cell indices are in cache.
-        With the kernels, the indices themselves are kept only with ``store``
-        (default: once they have been asked for, see :meth:`_cell_indices`).
-        """
-        x = self.swarm.positions
-        self._counts = None
-        self._obs_next = None
-        self._lk_keep = self._lk_store if store is None else store
-        if not self._fast_locate:
-            self._tidx = self.table.grid.cell_index(x)
-            self._cells = self.coverage_metric.grid.cell_index(x)
-            return
-        b, n, d = x.shape
-        total = b * n
-        # Per-axis runs of all B·N agents (views for the swarm's layouts).
-        self._lk_axes = [x[..., a].reshape(total) for a in range(d)]
-        xt = x.transpose(2, 0, 1)
-        self._lk_xs = xt.reshape(d, total) if xt.flags.c_contiguous else None
-        obs = None
-        if self._lk_field:
-            obs = np.empty((b, n, 1), dtype=np.float32)
-            self._lk_obs = obs.reshape(total)
-        size = DEFAULT_CHUNK
-        chunks = -(-total // size)
-        parts = run_chunks(
-            self._locate_chunk, chunks, self.swarm.threads, PASS_MIN_CHUNKS
-        )
-        counts = parts[0]
-        for c in parts[1:]:
-            counts += c
-        self._counts = counts
-        self._obs_next = obs
-        self._lk_stale = kernels.enabled() and self._lk_xs is not None
-        self._lk_stale = self._lk_stale and not self._lk_keep
-        self._lk_axes, self._lk_obs, self._lk_xs = [], None, None
-        self._tidx = self._lk_tidx.reshape(b, n)
-        self._flat_cells = self._lk_cells.reshape(b, n)
-        self._cells = self._flat_cells  # (the swarm offset included)
-
-    def _cell_indices(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
-        """The agents' table cells and flat metric cells (B, N), current.
-
-        When the last lookup did not store them (the kernel path, until now nobody
-        asked), one more kernel pass computes them from the unchanged positions:
-        the same integers. From then on the lookup of every step stores them.
-        """
-        if self._lk_stale:
-            x = self.swarm.positions
-            b, n, d = x.shape
-            xs = x.transpose(2, 0, 1).reshape(d, b * n)  # (C-ordered: checked)
-            self._lk_keep = self._lk_store = True
-            self._locate_fused(xs, 0, b * n, want_obs=False)
-            self._lk_stale = False
-        return self._tidx, self._flat_cells
-
-    def _locate_fused(
-        self, xs: NDArray, i0: int, i1: int, want_obs: bool = True
-    ) -> NDArray[np.intp]:
-        """Agents i0…i1 of :meth:`_locate_chunk` in one kernel (``kernels.locate``).
-
-        ``xs`` is the (d, B·N) positions; returns the chunk's cell counts. The cell
-        indices are stored when the lookup keeps them (``_lk_keep``).
-        """
-        counts = np.zeros(self.n_swarms * self.target.size, dtype=np.intp)
-        kernels.locate(xs, i0, i1, *self._lookup_args(want_obs), counts)
-        return counts
-
-    def _lookup_args(self, want_obs: bool = True) -> tuple:
-        """``kernels.locate``'s arguments between ``i0, i1`` and ``counts``."""
-        offsets = self._lk_offsets
-        shift = -1 if self._lk_shift is None else self._lk_shift
-        obs = self._lk_obs if want_obs else None
-        return (
-            self._lk_scale, self._lk_top, self._lk_res, self._lk_m, shift,
-            self._lk_ratio, self._lk_tidx if offsets is None else offsets,
-            offsets is not None, self._lk_values, self._lk_field and want_obs,
-            self._lk_keep, self._lk_tidx, self._lk_cells,
-            self._lk_values if obs is None else obs,
-        )  # fmt: skip
-
-    def _chunk_kernel_applies(self, rng: np.random.Generator) -> bool:
-        """Whether the step can run whole chunks in one kernel (``ChunkHooks``).
-
-        The fused box step with the inline draws: the chunks' own SFC64
-        generators on more than one chunk, the face's generator ``rng`` on one
-        (numpy's PCG64, where its inline draws were checked).
-        """
-        if not (self.domain.is_box and kernels.enabled()):
-            return False
-        port = kernels.sfc64_port()
-        if port is None:
-            return False
-        if self.swarm.n_chunks > 1:
-            return True
-        return port.pcg64 and type(rng.bit_generator) is np.random.PCG64
-
-    def _locate_hook(
-        self, in_kernel: bool = False
-    ) -> Callable[[NDArray, int, int], None] | None:
-        """The cell lookup as the step's per-chunk hook, when the kernels allow it.
-
-        With the fused kernels on, the fast lookup and a chunked step, the lookup
-        of each chunk runs in the step's chunk job right after the move (inside
-        the step kernel where it draws inline, ``kernels.ChunkHooks``; on the
-        step's thread, without a second hand-off to the pool; measured as fast
-        as a separate pass on one thread, 1.32–1.40 against 1.36–1.42 ms at
-        N = 10⁵); :meth:`_locate_done` then sums the counts. Otherwise None, and
-        the step is followed by :meth:`_locate`. Same results either way. One
-        chunk only ``in_kernel`` (else the hook is the same work as the pass).
-        """
-        swarm = self.swarm
-        if not (
-            self._fast_locate
-            and swarm.streams == "chunked"
-            and kernels.enabled()
-            and (swarm.n_chunks > 1 or in_kernel)
-        ):
-            return None
-        b, n = self.n_swarms, self.n_agents
-        self._counts = None
-        self._obs_next = None
-        self._lk_keep = self._lk_store
-        self._lk_pending = (
-            np.empty((b, n, 1), dtype=np.float32) if self._lk_field else None
-        )
-        self._lk_obs = (
-            None if self._lk_pending is None else self._lk_pending.reshape(-1)
-        )
-        # (chunk j's counts in row j, overwritten by this hook or the step kernel
-        # for every chunk of every step: the same buffer from step to step)
-        shape = (swarm.n_chunks, self.n_swarms * self.target.size)
-        if self._lk_parts.shape != shape:
-            self._lk_parts = np.zeros(shape, dtype=np.intp)
-        parts = self._lk_parts
-        size = swarm.chunk_size
-
-        def hook(xs: NDArray, i0: int, i1: int) -> None:
-            parts[i0 // size] = self._locate_fused(xs, i0, i1)
-
-        return hook
-
-    def _locate_done(self) -> None:
-        """Sum the per-chunk counts of the hook and publish the lookup's results."""
-        b, n = self.n_swarms, self.n_agents
-        self._counts = self._lk_parts  # (summed by _measure)
-        self._obs_next = self._lk_pending
-        self._lk_obs, self._lk_pending = None, None
-        self._lk_stale = not self._lk_keep
-        self._tidx = self._lk_tidx.reshape(b, n)
-        self._flat_cells = self._lk_cells.reshape(b, n)
-        self._cells = self._flat_cells
-
-    def _locate_chunk(self, j: int) -> NDArray[np.intp]:
-        """Cells, cell counts and field values of the agents of chunk j.
-
-        CellGrid.cell_index's float32 arithmetic per axis (scale, clip at the upper
-        wall, truncate: positions are inside the box), in place on the chunk; one
-        compiled loop when the fused kernels are on (``core.kernels.locate``, the
-        same integers and values).
-        """
-        size = DEFAULT_CHUNK
-        i0 = j * size
-        i1 = min(i0 + size, self._lk_tidx.size)
-        if kernels.enabled() and self._lk_xs is not None:
-            return self._locate_fused(self._lk_xs, i0, i1)
-        t, ia = _lookup_scratch(size)
-        t, ia = t[: i1 - i0], ia[: i1 - i0]
-        tid = self._lk_tidx[i0:i1]
-        cel = self._lk_cells[i0:i1]
-        shift = self._lk_shift
-        for a, xa in enumerate(self._lk_axes):
-            np.multiply(xa[i0:i1], self._lk_scale, out=t)
-            np.minimum(t, self._lk_top, out=t)
-            dst = tid if a == 0 else ia
-            np.copyto(dst, t, casting="unsafe")  # (astype's truncation)
-            if a:
-                tid *= self._lk_res
-                tid += ia
-                cel *= self._lk_m
-            c = cel if a == 0 else ia
-            if shift is not None:
-                np.right_shift(dst, shift, out=c, casting="unsafe")
-            else:
-                np.floor_divide(dst, self._lk_ratio, out=c, casting="unsafe")
-            if a:
-                cel += ia
-        if self._lk_offsets is not None:
-            cel += self._lk_offsets[i0:i1]
-        if self._lk_field:
-            obs = self._lk_obs
-            assert obs is not None  # (set by _locate when the field is observed)
-            # mode="wrap" skips the bounds check (the indices are in range).
-            self.table.values32.take(tid, out=obs[i0:i1], mode="wrap")
-        return np.bincount(cel, minlength=self.n_swarms * self.target.size)
+    def _locate(self) -> None:
+        """Table cell, metric cell and cell counts of every agent (after any move)."""
+        self._tidx, self._flat_cells, self._counts = self._lookup(self.swarm.positions)
 
     def _measure(self) -> None:
-        """Cell fractions and distances of the current positions.
-
-        The cell counts are those of the lookup: one array, per-chunk rows to
-        sum (:meth:`_locate_done`), or None (counted here from the cells).
-        """
+        """Cell fractions and distances of the current positions (after :meth:`_locate`)."""
         x = self.swarm.positions
         nc = self.target.size
-        counts = self._counts
-        if counts is not None and counts.ndim == 2:
-            if self._tv_target is not None and kernels.enabled():
-                b = self.n_swarms
-                self._counts = np.empty(b * nc, dtype=np.intp)
-                self._fractions = np.empty((b, nc))
-                self.distance = np.empty(b)
-                kernels.tv_cells(
-                    counts, self.n_agents, self._tv_target, self._counts,
-                    self._fractions, self.distance, _tv_scratch(nc),
-                )  # fmt: skip
-                return
-            counts = counts[0].copy() if len(counts) == 1 else counts.sum(axis=0)
-            self._counts = counts
-        if counts is None:
-            cells = self._cells
-            # Cell index into the flattened (B, n_cells) fractions.
-            flat = cells if self.n_swarms == 1 else cells + self._cell_offsets
-            counts = np.bincount(flat.ravel(), minlength=self.n_swarms * nc)
-            self._flat_cells = flat
-        self._fractions = counts.reshape(-1, nc) / float(self.n_agents)
+        self._fractions = self._counts.reshape(-1, nc) / float(self.n_agents)
         if self._cell_metric:
             self.distance = np.asarray(
                 self.coverage_metric.from_fractions(self._fractions), dtype=np.float64
@@ -1117,17 +479,14 @@ class CoverageTask(Task):
     # ---------------------------------------------------------- observations
     def observe(self) -> NDArray[np.float32]:
         """Observations of every agent (B, N, k), float32, a new array."""
-        if self._obs_next is not None:  # read by the chunked lookup of the step
-            obs, self._obs_next = self._obs_next, None
-            return obs
         table = self.table
-        tidx = self._cell_indices()[0]
+        tidx = self._tidx
         obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
         cols = self._obs_cols
         for name, sl in cols.items():
             if name == "field":
-                if self.obs_size == 1:
-                    np.take(table.values32, tidx, out=obs.reshape(tidx.shape))
+                if self.obs_size == 1:  # (the indices are in range: no checks)
+                    table.values32.take(tidx, out=obs.reshape(tidx.shape), mode="wrap")
                 else:
                     obs[..., sl.start] = table.values32[tidx]
             elif name == "gradient":
@@ -1152,7 +511,7 @@ class CoverageTask(Task):
             team = self.team_rewards().astype(np.float32)
             return np.repeat(team[:, None], self.n_agents, axis=1)
         per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
-        return np.take(per_cell.ravel(), self._cell_indices()[1])
+        return np.take(per_cell.ravel(), self._flat_cells)
 
     def team_rewards(self) -> NDArray[np.float64]:
         """The shared reward of each swarm (B,).
