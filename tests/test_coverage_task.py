@@ -218,6 +218,29 @@ def test_reported_distance_is_the_metric_of_the_positions(kw):
         np.testing.assert_array_equal(info["distance"], metric(vec.unwrapped.positions))
 
 
+def test_reset_positions_are_checked_in_float32():
+    """A float64 point one ulp inside the free space that rounds onto a wall in
+    float32 is refused (the state holds float32): checked after the conversion."""
+    task = CoverageTask(1, n_agents=4, domain="rooms")
+    dom = task.domain
+    free = dom.free
+    ii, jj = np.nonzero(free[:-1] & ~free[1:])  # a free cell, a wall after it
+    i, j = int(ii[0]), int(jj[0])
+    edge = dom.low[0] + (i + 1) * dom.lengths[0] / free.shape[0]
+    y = dom.low[1] + (j + 0.5) * dom.lengths[1] / free.shape[1]
+    x64 = np.nextafter(edge, -np.inf)
+    assert dom.contains([x64, y]) and not dom.contains(np.float32([x64, y]))
+    rng = np.random.default_rng(0)
+    with pytest.raises(ValueError, match="must lie in"):
+        task.reset(rng, positions=np.tile([x64, y], (4, 1)))
+    with pytest.raises(ValueError, match="NaN or inf"):  # (1e39: inf in float32)
+        task.reset(rng, positions=np.tile([1e39, y], (4, 1)))
+    inside = np.tile([edge - 1e-3, y], (4, 1))
+    task.reset(rng, positions=inside)
+    np.testing.assert_array_equal(task.positions[0], inside.astype(np.float32))
+    task.step(rng, task.check_actions(np.full((1, 4, 4), 0.5, np.float32)))
+
+
 def test_a_non_finite_action_is_named_on_the_chunked_clip():
     """Above one chunk of agents the clip runs chunk by chunk: the error still
     names the agent and the control, before anything moved."""

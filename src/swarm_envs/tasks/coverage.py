@@ -340,11 +340,12 @@ class CoverageTask(Task):
             swarms: Indices of the swarms to reset; all if None.
             options: ``reset(options=...)`` of the faces: ``{"positions": X}``.
             positions: Initial positions instead of ``init``: (n, N, d) for the n
-                swarms reset, or (N, d) for all of them alike.
+                swarms reset, or (N, d) for all of them alike; converted to the
+                state's float32 before they are checked.
 
         Raises:
-            ValueError: If ``positions`` has the wrong shape, is not finite or lies
-                outside the domain.
+            ValueError: If ``positions`` has the wrong shape, or is not finite or
+                lies outside the domain once in float32.
             TypeError: If ``options`` is not a dict or has an unknown key.
         """
         opts = check_options(options, self.reset_options)
@@ -353,7 +354,11 @@ class CoverageTask(Task):
         idx = np.arange(self.n_swarms) if swarms is None else np.asarray(swarms)
         n, d = self.n_agents, self.dim
         if positions is not None:
-            x = np.asarray(positions, dtype=np.float64)
+            # In the state's dtype first: the checks then see the points the state
+            # will hold (a float64 point just inside the free space may round onto
+            # a wall).
+            with np.errstate(over="ignore", invalid="ignore"):  # (checked below)
+                x = np.asarray(positions, dtype=self.swarm.positions.dtype)
             if x.shape == (n, d):
                 x = np.broadcast_to(x, (idx.size, n, d))
             if x.shape != (idx.size, n, d):
@@ -362,7 +367,9 @@ class CoverageTask(Task):
                     f"got {x.shape}"
                 )
             if not np.isfinite(x).all():
-                raise ValueError("positions contain NaN or inf")
+                raise ValueError(
+                    f"positions contain NaN or inf in {x.dtype} (the state's dtype)"
+                )
             if not self.domain.contains(x).all():
                 raise ValueError(f"positions must lie in {self.domain}")
         elif self.init == "gaussian":
