@@ -6,6 +6,7 @@ their walls are exactly the faces of blocked cells and their reflection is exact
 
 from __future__ import annotations
 
+import inspect
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
@@ -16,6 +17,7 @@ from scipy import ndimage
 from swarm_envs.core.domain import Box
 from swarm_envs.core.occupancy import OccupancyDomain
 from swarm_envs.core.polygon import PolygonDomain
+from swarm_envs.core.validate import ArgumentTypeError, check_float, check_int
 
 __all__ = [
     "DOMAIN_PRESETS",
@@ -40,11 +42,15 @@ def _box(dim: int, low: ArrayLike | None, high: ArrayLike | None) -> Box:
 
 
 def _check_resolution(resolution: int) -> int:
-    if not (isinstance(resolution, int | np.integer) and 8 <= resolution <= 1024):
-        raise ValueError(
-            f"resolution must be an integer in [8, 1024], got {resolution!r}"
-        )
-    return int(resolution)
+    return check_int("resolution", resolution, 8, 1024)
+
+
+def _check_fraction(name: str, value: Any, high: float) -> float:
+    """A number in (0, high) (the door's width, a disc's radius)."""
+    v = check_float(name, value)
+    if not v < high:
+        raise ValueError(f"{name} must be in (0, {high:g}), got {value!r}")
+    return v
 
 
 def rooms_domain(
@@ -72,12 +78,8 @@ def rooms_domain(
     """
     box = _box(dim, low, high)
     n = _check_resolution(resolution)
-    if not (isinstance(wall_cells, int | np.integer) and 1 <= wall_cells <= n // 4):
-        raise ValueError(
-            f"wall_cells must be an integer in [1, {n // 4}], got {wall_cells!r}"
-        )
-    if not (np.isfinite(door_width) and 0 < door_width < 1):
-        raise ValueError(f"door_width must be in (0, 1), got {door_width!r}")
+    wall_cells = check_int("wall_cells", wall_cells, 1, n // 4)
+    door_width = _check_fraction("door_width", door_width, 1.0)
     k = round(float(door_width) * n)
     if k < 1:
         raise ValueError(
@@ -121,12 +123,9 @@ def obstacles_domain(
     """
     box = _box(dim, low, high)
     n = _check_resolution(resolution)
-    if not (isinstance(n_obstacles, int | np.integer) and 0 <= n_obstacles <= 1000):
-        raise ValueError(
-            f"n_obstacles must be an integer in [0, 1000], got {n_obstacles!r}"
-        )
-    if not (np.isfinite(radius) and 0 < radius < 0.5):
-        raise ValueError(f"radius must be in (0, 0.5), got {radius!r}")
+    n_obstacles = check_int("n_obstacles", n_obstacles, 0, 1000)
+    radius = _check_fraction("radius", radius, 0.5)
+    seed = check_int("seed", seed, 0)
     rng = np.random.default_rng(seed)
     axes = [(np.arange(n) + 0.5) / n for _ in range(dim)]
     mesh = np.stack(np.meshgrid(*axes, indexing="ij"), -1)  # unit coordinates
@@ -186,12 +185,9 @@ def maze_domain(
         high: Upper corner (default 1).
     """
     box = _box(2, low, high)
-    if not (isinstance(cells, int | np.integer) and 2 <= cells <= 64):
-        raise ValueError(f"cells must be an integer in [2, 64], got {cells!r}")
-    if not (isinstance(cell_pixels, int | np.integer) and 3 <= cell_pixels <= 64):
-        raise ValueError(
-            f"cell_pixels must be an integer in [3, 64], got {cell_pixels!r}"
-        )
+    cells = check_int("cells", cells, 2, 64)
+    cell_pixels = check_int("cell_pixels", cell_pixels, 3, 64)
+    seed = check_int("seed", seed, 0)
     rng = np.random.default_rng(seed)
     # open_x[i, j]: passage between rooms (i, j) and (i + 1, j); open_y likewise.
     open_x = np.zeros((cells - 1, cells), dtype=bool)
@@ -283,11 +279,26 @@ def as_domain(
             kwargs.setdefault("high", box.high)
             if spec != "maze":
                 kwargs.setdefault("dim", box.dim)
-        return DOMAIN_PRESETS[spec](**kwargs)
-    if isinstance(spec, dict):
+        try:
+            return DOMAIN_PRESETS[spec](**kwargs)
+        except TypeError as e:
+            if "unexpected keyword" not in str(e):
+                raise
+            from swarm_envs.core.validate import check_keys
+
+            check_keys(
+                f"parameter(s) of the {spec!r} preset",
+                kwargs,
+                inspect.signature(DOMAIN_PRESETS[spec]).parameters,
+            )
+            raise  # pragma: no cover - check_keys raised
+    if isinstance(spec, Mapping):
         return PolygonDomain(spec["outer"], spec.get("holes", ()), **kwargs)
     arr = np.asarray(spec) if not isinstance(spec, list | tuple) else None
-    if arr is not None and arr.dtype == np.bool_:
+    if arr is not None and (
+        arr.dtype == np.bool_
+        or (arr.dtype.kind in "iu" and arr.size and np.isin(arr, (0, 1)).all())
+    ):
         low = None if box is None else box.low
         high = None if box is None else box.high
         return OccupancyDomain(arr, low, high, **kwargs)
@@ -295,9 +306,9 @@ def as_domain(
         rings: Sequence[NDArray] = [np.asarray(r, dtype=np.float64) for r in spec]
         if rings[0].ndim == 2 and rings[0].shape[-1] == 2:
             return PolygonDomain(rings[0], rings[1:], **kwargs)
-    raise TypeError(
-        "domain must be a Box, an occupancy array (bool), polygons [outer, *holes], "
-        f"or a preset name; got {type(spec).__name__}"
+    raise ArgumentTypeError(
+        "domain must be a Box, an occupancy array (booleans or 0/1 integers), "
+        f"polygons [outer, *holes], or a preset name; got {type(spec).__name__}"
     )
 
 

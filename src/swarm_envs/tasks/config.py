@@ -9,10 +9,14 @@ same keywords, or one ``config=`` object, and they all go through these classes:
     env = gymnasium.make("swarm_envs/Coverage-v0", n_agents=500)  # same thing
     cfg2 = cfg.replace(dt=0.001)                                   # a new config
 
-A config is validated once, in ``__post_init__``: a misspelt field raises
-``TypeError`` with the closest name, a bad value ``ValueError``/``TypeError`` naming
-the field and its allowed range. What needs the built field (its box, its range) is
-checked when the task is built, before any state exists. ``to_dict()`` /
+A config is validated once, in ``__post_init__`` (so also by ``from_dict`` and
+``replace``): a misspelt field raises ``TypeError`` with the closest name, a bad value
+``ValueError``/``TypeError`` naming the field and its allowed range. What needs the
+built field (its box, its range) is checked when the task is built, before any state
+exists. A config copies and freezes what it is given: arrays become read-only
+copies, dicts immutable mappings (``types.MappingProxyType`` of a copy), lists
+tuples, so mutating the caller's objects afterwards changes nothing; configs compare
+field by field and hash consistently with that (``__hash__``). ``to_dict()`` /
 ``from_dict()`` round-trip through plain Python values (the training YAML and the
 ``.npz`` policy records use them); a field given as a ``ScalarField``, an array or
 a callable is kept as that object.
@@ -21,8 +25,11 @@ a callable is kept as that object.
 from __future__ import annotations
 
 import dataclasses
+import inspect
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -75,18 +82,151 @@ def _check_dim(value: Any) -> int | None:
     return int(value)
 
 
-def _check_domain(domain: Any, options: Any) -> None:
+def _check_domain(domain: Any, options: Any) -> Any:
     """The checks of the ``domain`` / ``domain_options`` fields shared by the configs.
 
-    The domain itself is built (and fully checked) by the task; here only what can be
-    told without the field: a preset's name and the options' type.
+    The domain itself is built (and fully checked) by the task; here what can be
+    told without the field: the kind of value (a preset name, a domain object, an
+    occupancy array of booleans or 0/1 integers, polygons), a preset's name and
+    its option names, and the options' type.
+
+    Returns:
+        The domain, array-likes as arrays (an occupancy array) or tuples of (k, 2)
+        float arrays (polygons).
     """
+    from swarm_envs.core.domain import Box
+    from swarm_envs.core.domain_presets import DOMAIN_PRESETS
+    from swarm_envs.core.occupancy import OccupancyDomain
+    from swarm_envs.core.polygon import PolygonDomain
+
     if options is not None and not isinstance(options, Mapping):
         raise ArgumentTypeError(
             f"domain_options must be a dict, got {type(options).__name__}"
         )
     if isinstance(domain, str):
         check_choice("domain preset", domain, ("rooms", "obstacles", "maze"))
+        if options:
+            params = inspect.signature(DOMAIN_PRESETS[domain]).parameters
+            check_keys(f"domain_options of the {domain!r} preset", options, params)
+        return domain
+    if options:
+        given = "given without a domain" if domain is None else "given with a domain"
+        raise ValueError(
+            f"domain_options {given} preset: they are the parameters of a domain "
+            f"preset (rooms, obstacles, maze), and domain is {type(domain).__name__}"
+        )
+    if domain is None or isinstance(domain, Box | OccupancyDomain | PolygonDomain):
+        return domain
+    if isinstance(domain, Mapping):  # {"outer": ring, "holes": [ring, ...]}
+        check_keys("polygon domain key(s)", domain, ("outer", "holes"))
+        if "outer" not in domain:
+            raise ValueError("a polygon domain dict needs an 'outer' ring")
+        return {
+            "outer": _ring(domain["outer"], "domain['outer']"),
+            "holes": tuple(
+                _ring(r, f"domain['holes'][{i}]")
+                for i, r in enumerate(domain.get("holes", ()))
+            ),
+        }
+    if isinstance(domain, list | tuple) and domain and np.ndim(domain[0]) == 2:
+        return tuple(_ring(r, f"domain[{i}]") for i, r in enumerate(domain))
+    if isinstance(domain, bool) or np.isscalar(domain):
+        raise ArgumentTypeError(
+            "domain must be None, a Box, a domain object, an occupancy array over the "
+            "box (booleans or 0/1 integers, True = free), polygons [outer, *holes] "
+            f"or a preset name ('rooms', 'obstacles', 'maze'), got {domain!r}"
+        )
+    try:
+        arr = np.asarray(domain)
+    except (ValueError, TypeError):
+        arr = np.asarray(domain, dtype=object)
+    if arr.dtype != np.bool_ and not (
+        arr.dtype.kind in "iu" and arr.size and np.isin(arr, (0, 1)).all()
+    ):
+        raise ArgumentTypeError(
+            "domain must be None, a Box, a domain object, an occupancy array over the "
+            "box (booleans or 0/1 integers, True = free), polygons [outer, *holes] "
+            f"or a preset name; got {type(domain).__name__} of dtype {arr.dtype}"
+        )
+    if not 1 <= arr.ndim <= 3 or min(arr.shape) < 1:
+        raise ValueError(
+            f"an occupancy domain must have 1, 2 or 3 axes and ≥ 1 cell per axis, got "
+            f"shape {arr.shape}"
+        )
+    return arr
+
+
+def _ring(ring: Any, name: str) -> np.ndarray:
+    """A polygon ring: a (k, 2) array of finite numbers, k ≥ 3."""
+    try:
+        arr = np.asarray(ring, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise ArgumentTypeError(
+            f"{name} must be a (k, 2) array of vertices, got {ring!r}"
+        ) from None
+    if arr.ndim != 2 or arr.shape[1] != 2 or arr.shape[0] < 3:
+        raise ValueError(
+            f"{name} must be a (k, 2) array of k ≥ 3 vertices, got {arr.shape}"
+        )
+    if not np.isfinite(arr).all():
+        raise ValueError(f"{name} contains NaN or inf")
+    return arr
+
+
+def _freeze(value: Any) -> Any:
+    """A read-only copy: arrays read-only, dicts immutable mappings, lists tuples."""
+    if isinstance(value, np.ndarray):
+        out = np.array(value, copy=True)
+        out.setflags(write=False)
+        return out
+    if isinstance(value, Mapping):
+        return MappingProxyType({k: _freeze(v) for k, v in value.items()})
+    if isinstance(value, list | tuple):
+        return tuple(_freeze(v) for v in value)
+    return value
+
+
+def _thaw(value: Any) -> Any:
+    """Plain values for pickling and ``to_dict``: mappings as dicts (recursively)."""
+    if isinstance(value, Mapping):
+        return {k: _thaw(v) for k, v in value.items()}
+    if isinstance(value, tuple):
+        return tuple(_thaw(v) for v in value)
+    return value
+
+
+def _equal(a: Any, b: Any) -> bool:
+    """Field equality: arrays by value, mappings and tuples item by item."""
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        try:
+            return bool(np.array_equal(np.asarray(a), np.asarray(b)))
+        except (ValueError, TypeError):
+            return False
+    if isinstance(a, Mapping) and isinstance(b, Mapping):
+        return a.keys() == b.keys() and all(_equal(a[k], b[k]) for k in a)
+    if isinstance(a, tuple) and isinstance(b, tuple):
+        return len(a) == len(b) and all(_equal(x, y) for x, y in zip(a, b))
+    try:
+        return bool(a == b)
+    except (ValueError, TypeError):
+        return a is b
+
+
+def _hashable(value: Any) -> Any:
+    """A hashable stand-in, equal for values that :func:`_equal` calls equal."""
+    if isinstance(value, np.ndarray):
+        return ("ndarray", value.shape)  # (equal arrays have equal shapes)
+    if isinstance(value, Mapping):
+        return ("mapping", frozenset((k, _hashable(v)) for k, v in value.items()))
+    if isinstance(value, tuple):
+        return tuple(_hashable(v) for v in value)
+    if isinstance(value, float) and math.isnan(value):
+        return ("nan",)
+    try:
+        hash(value)
+    except TypeError:  # mutable objects compare by identity
+        return ("id", id(value))
+    return value
 
 
 def _check_field_spec(value: Any, name: str = "field") -> Any:
@@ -126,7 +266,80 @@ def _check_field_spec(value: Any, name: str = "field") -> Any:
         )
     if not np.isfinite(arr).all():
         raise ValueError(f"{name} array contains NaN or inf")
-    return value
+    return arr
+
+
+def _real_array(name: str, value: Any, what: str) -> np.ndarray:
+    """``value`` as an array of real numbers (booleans and integers allowed)."""
+    try:
+        arr = np.asarray(value)
+    except (ValueError, TypeError):  # ragged sequences
+        arr = np.asarray(value, dtype=object)
+    if arr.dtype.kind not in "biuf":
+        raise ArgumentTypeError(
+            f"{name} must be {what} (an array of real numbers), got "
+            f"{type(value).__name__} of dtype {arr.dtype}"
+        )
+    return arr
+
+
+def _check_observed(obs: Any) -> tuple[Any, Any]:
+    """``observed`` as (low, high): two numbers, or two points of 1-3 numbers."""
+    try:
+        pair = tuple(obs)
+    except TypeError:
+        raise ArgumentTypeError(
+            f"observed must be (low, high) or a Box, got {obs!r}"
+        ) from None
+    if len(pair) != 2:
+        raise ValueError(
+            "observed must be a pair (low, high) — numbers in 1-D, points in "
+            f"2-D — got {len(pair)} entries: {obs!r}"
+        )
+    ends = []
+    for end in pair:
+        try:
+            a = np.asarray(end, dtype=np.float64)
+        except (ValueError, TypeError):
+            raise ArgumentTypeError(
+                f"observed must be (low, high) of numbers (1-D) or of points, got "
+                f"{obs!r}"
+            ) from None
+        if a.ndim > 1 or a.size not in (1, 2, 3) or not np.isfinite(a).all():
+            raise ValueError(
+                f"observed must be (low, high) of finite numbers (1-D) or points of 1-3 "
+                f"numbers, got {obs!r}"
+            )
+        ends.append(a)
+    lo, hi = ends
+    if lo.shape != hi.shape or not (hi > lo).all():
+        raise ValueError(
+            f"observed must be (low, high) with high > low on every axis, got {obs!r}"
+        )
+    if lo.ndim == 0:
+        return float(lo), float(hi)
+    return tuple(lo.tolist()), tuple(hi.tolist())
+
+
+def _check_cell_width(value: Any) -> float | tuple[float, ...]:
+    """``cell_width``: one number > 0 or one per axis (1-3 of them)."""
+    if isinstance(value, bool) or isinstance(value, str):
+        raise ArgumentTypeError(
+            f"cell_width must be a number > 0 or one per axis, got {value!r}"
+        )
+    try:
+        a = np.asarray(value, dtype=np.float64)
+    except (ValueError, TypeError):
+        raise ArgumentTypeError(
+            f"cell_width must be a number > 0 or one per axis, got {value!r}"
+        ) from None
+    if a.ndim > 1 or a.size not in (1, 2, 3) or (a.ndim == 1 and a.size == 0):
+        raise ValueError(
+            f"cell_width must be a number > 0 or one per axis (1-3), got {value!r}"
+        )
+    if not np.isfinite(a).all() or a.min() <= 0:
+        raise ValueError(f"cell_width must be > 0 and finite, got {value!r}")
+    return float(a) if a.ndim == 0 else tuple(a.tolist())
 
 
 @dataclass(frozen=True, eq=False)
@@ -138,6 +351,8 @@ class TaskConfig:
 
     def __post_init__(self) -> None:
         self._validate()
+        for name in self.names():  # copies: the caller's objects stay the caller's
+            self._set(name, _freeze(getattr(self, name)))
 
     def _validate(self) -> None:  # pragma: no cover - every subclass overrides
         raise NotImplementedError
@@ -202,16 +417,22 @@ class TaskConfig:
         return dataclasses.replace(self, **kw)
 
     def to_dict(self) -> dict[str, Any]:
-        """The fields as a dict of plain values (tuples become lists)."""
+        """The fields as a dict of plain values (tuples become lists, mappings dicts)."""
         out: dict[str, Any] = {}
         for name in self.names():
-            v = getattr(self, name)
+            v = _thaw(getattr(self, name))
             out[name] = list(v) if isinstance(v, tuple) else v
         return out
 
     @classmethod
     def from_dict(cls: type[C], d: Mapping[str, Any]) -> C:
-        """Inverse of :meth:`to_dict`; unknown keys raise ``TypeError``."""
+        """Inverse of :meth:`to_dict`, validated like the constructor.
+
+        Raises:
+            TypeError: On an unknown key (with the closest name) or a value of the
+                wrong kind.
+            ValueError: On a bad value, naming the field.
+        """
         if not isinstance(d, Mapping):
             raise ArgumentTypeError(
                 f"from_dict needs a mapping, got {type(d).__name__}"
@@ -223,23 +444,31 @@ class TaskConfig:
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
             return NotImplemented
-        for name in self.names():
-            a, b = getattr(self, name), getattr(other, name)
-            if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-                if not np.array_equal(np.asarray(a), np.asarray(b)):
-                    return False
-            elif a != b:
-                return False
-        return True
+        return all(_equal(getattr(self, n), getattr(other, n)) for n in self.names())
 
-    __hash__ = None  # type: ignore[assignment]  # fields may hold arrays
+    def __hash__(self) -> int:
+        # Consistent with __eq__: arrays hash by shape, mappings by their items,
+        # objects without a value hash (a networkx graph) by identity.
+        return hash((type(self), *(_hashable(getattr(self, n)) for n in self.names())))
+
+    def __getstate__(self) -> dict[str, Any]:
+        # (immutable mappings do not pickle: dicts, frozen again when loaded)
+        return {n: _thaw(getattr(self, n)) for n in self.names()}
+
+    def __setstate__(self, state: Mapping[str, Any]) -> None:
+        for name, value in state.items():
+            self._set(name, _freeze(value))
 
     def __repr__(self) -> str:
         parts = []
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if v != f.default:
-                r = repr(v) if not isinstance(v, np.ndarray) else f"array{v.shape}"
+            if not _equal(v, f.default):
+                r = (
+                    repr(_thaw(v))
+                    if not isinstance(v, np.ndarray)
+                    else f"array{v.shape}"
+                )
                 parts.append(f"{f.name}={r}")
         return f"{type(self).__name__}({', '.join(parts)})"
 
@@ -347,7 +576,7 @@ class CoverageConfig(TaskConfig):
         check_choice("streams", self.streams, ("single", "chunked"))
         if self.threads is not None:
             self._set("threads", check_int("threads", self.threads, 1, 1024))
-        _check_domain(self.domain, self.domain_options)
+        self._set("domain", _check_domain(self.domain, self.domain_options))
         check_choice("metric", self.metric, list(METRICS))
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         check_choice("init", self.init, ("gaussian", "uniform"))
@@ -429,6 +658,8 @@ class GraphCoverageConfig(TaskConfig):
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         if isinstance(self.init, str):
             check_choice("init", self.init, ("single", "uniform", "target"))
+        else:
+            self._set("init", _real_array("init", self.init, "node probabilities"))
         if self.graph_options is not None and not isinstance(
             self.graph_options, Mapping
         ):
@@ -444,6 +675,17 @@ class GraphCoverageConfig(TaskConfig):
             )
         if isinstance(self.field, str):
             check_choice("field preset", self.field, preset_names())
+        elif not (isinstance(self.field, ScalarField) or callable(self.field)):
+            self._set("field", _real_array("field", self.field, "node values"))
+        g = self.graph
+        if type(g).__module__.split(".")[0] == "networkx":  # a copy, frozen
+            import networkx as nx
+
+            self._set("graph", nx.freeze(g.copy()))
+        elif type(g).__module__.startswith("scipy.sparse"):
+            self._set("graph", g.copy())  # (a sparse matrix: copied)
+        elif not isinstance(g, str) and not hasattr(g, "n_nodes"):
+            self._set("graph", _real_array("graph", g, "an adjacency matrix"))
 
 
 @dataclass(frozen=True, eq=False, repr=False)
@@ -502,7 +744,7 @@ class FieldEstimationConfig(TaskConfig):
     def _validate(self) -> None:
         self._set("field", _check_field_spec(self.field))
         self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
-        _check_domain(self.domain, self.domain_options)
+        self._set("domain", _check_domain(self.domain, self.domain_options))
         self._set("t1", check_float("t1", self.t1, allow_low=True))
         self._set("t2", check_float("t2", self.t2))
         if self.t2 <= self.t1:
@@ -532,14 +774,6 @@ class FieldEstimationConfig(TaskConfig):
                 f"observed must be (low, high) or a Box, got the string {obs!r}"
             )
         if obs is not None and not hasattr(obs, "dim"):
-            try:
-                pair = tuple(obs)
-            except TypeError:
-                raise ArgumentTypeError(
-                    f"observed must be (low, high) or a Box, got {obs!r}"
-                ) from None
-            if len(pair) != 2:
-                raise ValueError(
-                    "observed must be a pair (low, high) — numbers in 1-D, points in "
-                    f"2-D — got {len(pair)} entries: {obs!r}"
-                )
+            self._set("observed", _check_observed(obs))
+        if self.cell_width is not None:
+            self._set("cell_width", _check_cell_width(self.cell_width))

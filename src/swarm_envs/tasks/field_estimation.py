@@ -123,6 +123,11 @@ class FieldEstimationTask:
         cell_width = cfg.cell_width
         if cell_width is None:
             cell_width = region.lengths / _DEFAULT_OBS_CELLS[d]
+        if np.size(cell_width) not in (1, d):
+            raise ValueError(
+                f"cell_width must be one number or one per axis of the {d}-D domain, "
+                f"got {cell_width!r}"
+            )
         widths = np.broadcast_to(np.asarray(cell_width, dtype=np.float64), (d,))
         if not np.isfinite(widths).all() or widths.min() <= 0:
             raise ValueError(f"cell_width must be > 0 and finite, got {cell_width!r}")
