@@ -17,6 +17,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
+from swarm_envs.core.validate import ArgumentTypeError
 
 __all__ = [
     "FieldTable",
@@ -25,12 +26,14 @@ __all__ = [
     "as_field",
     "case1_field",
     "case2_field",
+    "check_float32_range",
     "constant_field",
     "gaussian_mixture_field",
     "preset_names",
     "quadratic_field",
     "random_field",
     "random_field_params",
+    "real_values",
     "sin_field",
 ]
 
@@ -91,9 +94,14 @@ class ScalarField:
         return self.domain.dim
 
     def value(self, x: ArrayLike) -> NDArray:
-        """F at positions (..., d)."""
+        """F at positions (..., d).
+
+        Raises:
+            ArgumentTypeError: If the field's function returns complex or
+                non-numeric values (never silently made real).
+        """
         x = np.asarray(x, dtype=np.float64)
-        return np.asarray(self._value(x), dtype=np.float64)
+        return real_values(self._value(x), f"field {self.name!r}")
 
     __call__ = value
 
@@ -101,7 +109,9 @@ class ScalarField:
         """∇F at positions (..., d), shape (..., d)."""
         x = np.asarray(x, dtype=np.float64)
         if self._gradient is not None:
-            return np.asarray(self._gradient(x), dtype=np.float64)
+            return real_values(
+                self._gradient(x), f"the gradient of field {self.name!r}"
+            )
         h = 1e-6 * self.domain.lengths
         g = np.empty(x.shape, dtype=np.float64)
         for a in range(self.dim):  # axes, not agents
@@ -287,7 +297,7 @@ class GriddedField(ScalarField):
     """
 
     def __init__(self, domain: Box, values: ArrayLike, name: str = "gridded") -> None:
-        vals = np.asarray(values, dtype=np.float64)
+        vals = real_values(values, f"gridded field {name!r}")
         if vals.ndim != domain.dim:
             raise ValueError(
                 f"gridded field values must have {domain.dim} axes for a "
@@ -343,6 +353,69 @@ class GriddedField(ScalarField):
                         w *= f[..., a] if c else 1 - f[..., a]
                 out[..., g] += w * v
         return out
+
+
+def real_values(values: Any, what: str = "field") -> NDArray[np.float64]:
+    """``values`` as float64, refusing complex and non-numeric values by name.
+
+    numpy would drop an imaginary part with only a ``ComplexWarning``; a field
+    must be real.
+
+    Raises:
+        ArgumentTypeError: On complex, string or object values.
+    """
+    try:
+        arr = np.asarray(values)
+    except (ValueError, TypeError):  # ragged sequences
+        arr = np.asarray(values, dtype=object)
+    kind = arr.dtype.kind
+    if kind == "c":
+        raise ArgumentTypeError(
+            f"{what} has complex values (dtype {arr.dtype}): a field must be real; "
+            "take the real part or the modulus yourself"
+        )
+    if kind not in "biuf":
+        raise ArgumentTypeError(
+            f"{what} must give real numbers, got {type(values).__name__} of dtype "
+            f"{arr.dtype}"
+        )
+    return arr.astype(np.float64, copy=False)
+
+
+def check_float32_range(
+    low: float, high: float, normalizer: float | None = None, name: str = "field"
+) -> None:
+    """Field values (and, with ``normalizer``, F / ∫F) must be normal float32 numbers.
+
+    Observations are float32: a value beyond float32's range would be observed as
+    inf, one below its smallest normal number as 0 or a denormal. Every task checks
+    its field with this (the coverage task, the graph task on its node values, the
+    estimation tasks), with the same message.
+
+    Args:
+        low: The field's minimum (> 0).
+        high: Its maximum.
+        normalizer: ∫F (or Σ f over nodes), to check the density F / ∫F too.
+        name: What the message calls the field.
+
+    Raises:
+        ValueError: Naming the span and float32's normal range.
+    """
+    f32 = np.finfo(np.float32)
+    top, tiny = float(f32.max), float(f32.tiny)
+    if not (high <= top and low >= tiny):
+        raise ValueError(
+            f"{name} values span [{low:.3g}, {high:.3g}], outside the normal float32 "
+            f"range [{tiny:.3g}, {top:.3g}] of observations: rescale the field"
+        )
+    if normalizer is not None:
+        lo, hi = low / normalizer, high / normalizer
+        if not (hi <= top and lo >= tiny):
+            raise ValueError(
+                f"{name} normalised (F / ∫F) spans [{lo:.3g}, {hi:.3g}], outside the "
+                f"normal float32 range [{tiny:.3g}, {top:.3g}]: its contrast max / min "
+                f"= {high / low:.3g} is too large"
+            )
 
 
 # ====================================================================== presets

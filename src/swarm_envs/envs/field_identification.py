@@ -14,7 +14,7 @@ from gymnasium import spaces
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import CellGrid
-from swarm_envs.core.fields import ScalarField, as_field
+from swarm_envs.core.fields import ScalarField, as_field, check_float32_range
 from swarm_envs.core.swarm import Swarm
 from swarm_envs.core.validate import check_float, check_int
 from swarm_envs.envs.face import keep_on_error
@@ -125,6 +125,8 @@ class FieldIdentificationEnv(gym.Env):
         if not isinstance(field, ScalarField):
             dim = int(np.size(np.asarray(observed, dtype=object)[0]))
         self.field: ScalarField = as_field(field, dim=dim)
+        f = self.field  # (checked as on every task)
+        check_float32_range(f.min, f.max, f.normalizer)
         self.domain = self.field.domain
         self.cells = ObservedCells(self.domain, observed, cell_width)
         self.n_agents = check_int("n_agents", n_agents)

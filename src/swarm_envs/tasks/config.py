@@ -34,7 +34,7 @@ from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-from swarm_envs.core.fields import ScalarField, preset_names
+from swarm_envs.core.fields import ScalarField, preset_names, real_values
 from swarm_envs.core.layout import (
     CONTROL_NAMES,
     GRAPH_OBSERVATION_NAMES,
@@ -254,6 +254,8 @@ def _check_field_spec(value: Any, name: str = "field") -> Any:
         arr = np.asarray(value)
     except Exception:  # ragged nested sequences and the like
         arr = np.asarray(value, dtype=object)
+    if arr.dtype.kind == "c":
+        real_values(arr, name)  # (raises: a field must be real)
     if arr.dtype.kind not in "fiu":
         raise ArgumentTypeError(
             f"{name} must be a preset name, a ScalarField, a callable or a numeric "
@@ -275,6 +277,8 @@ def _real_array(name: str, value: Any, what: str) -> np.ndarray:
         arr = np.asarray(value)
     except (ValueError, TypeError):  # ragged sequences
         arr = np.asarray(value, dtype=object)
+    if arr.dtype.kind == "c":
+        real_values(arr, name)  # (raises: complex values, named)
     if arr.dtype.kind not in "biuf":
         raise ArgumentTypeError(
             f"{name} must be {what} (an array of real numbers), got "

@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
 from swarm_envs.core.domain_presets import Domain, domain_for_field
-from swarm_envs.core.fields import ScalarField, as_field
+from swarm_envs.core.fields import ScalarField, as_field, check_float32_range
 from swarm_envs.core.metrics import free_cell_masses
 from swarm_envs.core.swarm import Swarm
 from swarm_envs.core.validate import ArgumentTypeError
@@ -110,6 +110,8 @@ class FieldEstimationTask:
                     f"observed {observed!r} gives dimension {dim}; it must be 1, 2 or 3"
                 )
         self.field: ScalarField = as_field(field, dim=dim)
+        f = self.field  # (the law and the histograms are float32, as on every task)
+        check_float32_range(f.min, f.max, f.normalizer)
         self.box: Box = self.field.domain
         #: The free space: the field's box, or a domain with walls inside it.
         self.domain: Domain = domain_for_field(

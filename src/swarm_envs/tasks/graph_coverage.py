@@ -18,6 +18,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from swarm_envs.core.fields import check_float32_range
 from swarm_envs.core.graph import (
     Graph,
     GraphMetric,
@@ -89,6 +90,9 @@ class GraphCoverageTask(Task):
         self.graph: Graph = as_graph(cfg.graph, **dict(cfg.graph_options or {}))
         self.field_values = node_values(self.graph, cfg.field)
         self.field_values.setflags(write=False)
+        # (observed as float32, as on every task)
+        v = self.field_values
+        check_float32_range(float(v.min()), float(v.max()), float(v.sum()))
         self.n_agents = cfg.n_agents
         self.observations = cfg.observations
         self.r_max = cfg.r_max

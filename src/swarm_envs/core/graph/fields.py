@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_envs.core.fields import ScalarField, as_field
+from swarm_envs.core.fields import ScalarField, as_field, real_values
 from swarm_envs.core.graph.structure import Graph
 
 
@@ -30,7 +30,8 @@ def node_values(graph: Graph, field: Any, **kwargs: Any) -> NDArray[np.float64]:
     Raises:
         ValueError: On a size mismatch, NaN/inf, a non-positive value (the message
             names the minimum and its node), or a spec that needs node positions /
-            a box the graph lacks.
+            a box the graph lacks; ``ArgumentTypeError`` (also a ``TypeError``) on
+            complex or non-numeric values.
     """
     n = graph.n_nodes
     if isinstance(field, str):
@@ -56,7 +57,7 @@ def node_values(graph: Graph, field: Any, **kwargs: Any) -> NDArray[np.float64]:
         if kwargs:
             raise ValueError(f"options {sorted(kwargs)} do not apply to a callable")
         pos = _need_positions(graph, "a callable field")
-        vals = np.asarray(field(pos), dtype=np.float64)
+        vals = real_values(field(pos), "the field callable")
         if vals.shape != (n,):
             raise ValueError(
                 f"the field callable returned shape {vals.shape} for positions of "
@@ -66,9 +67,7 @@ def node_values(graph: Graph, field: Any, **kwargs: Any) -> NDArray[np.float64]:
         if kwargs:
             raise ValueError(f"options {sorted(kwargs)} do not apply to an array")
         arr = np.asarray(field)
-        if arr.dtype.kind not in "biuf":
-            raise ValueError(f"field values must be numeric, got dtype {arr.dtype}")
-        vals = arr.astype(np.float64)
+        vals = real_values(arr, "field values")
         if graph.grid is not None and vals.shape == graph.grid.shape:
             vals = vals.ravel()
         if vals.shape != (n,):
