@@ -1,0 +1,164 @@
+"""The numba twin of :meth:`Diffusive.step_reference` (imported only with numba).
+
+The same operations in the same order as the reference, agent by agent: the
+reference is the specification and ``tests/test_engine.py`` checks the bits.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+from swarm_envs.core.engine.kernels import (
+    cell_of,
+    clip_value,
+    reflect_coordinate,
+)
+from swarm_envs.core.engine.model import ActionBounds, BoxWalls, Lookup
+from swarm_envs.core.engine.streams_numba import (
+    head_blocks,
+    log_unit,
+    normal,
+    uniform_open,
+)
+
+__all__ = ["Args", "run_range"]
+
+#: Agents whose head blocks are computed in one vectorised pass (4 kB, in L1).
+BLOCK = 256
+
+
+class Args(NamedTuple):
+    """The twin's arguments (see :class:`~swarm_envs.core.engine.model.StepJob`)."""
+
+    x: np.ndarray
+    active: np.ndarray
+    x_out: np.ndarray
+    active_out: np.ndarray
+    actions: np.ndarray
+    bounds: ActionBounds
+    col_diffusion: int  # (−1: not a control)
+    col_drift: int
+    col_switching: int
+    k: float
+    dt: float
+    amp: float  # sqrt(2 dt)
+    key0: np.uint32
+    key1: np.uint32
+    step: np.uint32
+    n_agents: int
+    walls: BoxWalls
+    lookup: Lookup
+    has_lookup: bool
+    cells: np.ndarray
+    gathered: np.ndarray
+    counts: np.ndarray
+    ki: np.ndarray
+    wi: np.ndarray
+    fi: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True)
+def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
+    """Agents ``i0 … i1`` (part ``row`` of the step); False (nothing done) on NaN/inf.
+
+    Runs without the GIL: the engine runs the parts of a step on threads.
+    """
+    act_in = a.actions
+    m = act_in.shape[1]
+    # (the fields once, before the loop: see core.engine.kernels)
+    x, x_out, on_in, on_out = a.x, a.x_out, a.active, a.active_out
+    low, high = a.bounds.low, a.bounds.high
+    scale, offset, normalized = a.bounds.scale, a.bounds.offset, a.bounds.normalized
+    cd, ca, ch = a.col_diffusion, a.col_drift, a.col_switching
+    k, dt, amp0, n = a.k, a.dt, a.amp, a.n_agents
+    key0, key1, step = a.key0, a.key1, a.step
+    wlo, whi, wlo32, whi32 = a.walls.low, a.walls.high, a.walls.low32, a.walls.high32
+    ki, wi, fi = a.ki, a.wi, a.fi
+    lk = a.lookup
+    has_lookup, cells, gathered, counts = a.has_lookup, a.cells, a.gathered, a.counts
+    t_low, t_inv, t_shape = lk.table_low, lk.table_inv, lk.table_shape
+    m_low, m_inv, m_shape = lk.metric_low, lk.metric_inv, lk.metric_shape
+    values, gather, n_cells = lk.values, lk.gather, lk.n_cells
+    if has_lookup:
+        counts[row, :] = 0
+    d = x.shape[1]
+    heads = np.empty((4, BLOCK), dtype=np.uint32)
+    base = -BLOCK  # (the flat index of heads[:, 0])
+    b = i0 // n  # (swarm b, its agent ia: counted, not divided, per agent)
+    ia = i0 - b * n - 1
+    for i in range(i0, i1):
+        ia += 1
+        if ia == n:
+            ia = 0
+            b += 1
+        j = i - base
+        if j >= BLOCK or ia < j:  # (a new block, or a new swarm within it)
+            head_blocks(heads, key0, key1, b, ia, step, 0)
+            base = i
+            j = 0
+        for c in range(m):  # (a bad value ends the part: the engine keeps nothing)
+            if not math.isfinite(act_in[i, c]):
+                return False
+        hw = heads[d, j]
+        on = on_in[i]
+        diff = 0.0
+        if cd >= 0:
+            v = clip_value(
+                act_in[i, cd], low[cd], high[cd], scale[cd], offset[cd], normalized
+            )
+            diff = np.float64(v)
+        rate = k
+        if on:
+            rate = 0.0
+            if ch >= 0:
+                v = clip_value(
+                    act_in[i, ch], low[ch], high[ch], scale[ch], offset[ch], normalized
+                )
+                rate = np.float64(v)
+        w = 1.0 if on else 0.0
+        flip = False
+        if rate > 0.0:
+            e = log_unit(uniform_open(hw))
+            q = -rate * dt
+            if e > q:
+                flip = True
+                f = e / q
+                w = f if on else 1.0 - f
+        if w > 0.0:
+            amp = amp0 * diff
+            if w != 1.0:
+                amp = amp * math.sqrt(w)
+            dtw = dt * w
+            for ax in range(d):
+                z = np.float64(
+                    normal(heads[ax, j], key0, key1, b, ia, step, ax, ki, wi, fi)
+                )
+                y = np.float64(x[i, ax])
+                if ca >= 0:
+                    c = ca + ax
+                    v = clip_value(
+                        act_in[i, c], low[c], high[c], scale[c], offset[c], normalized
+                    )
+                    y = y + (amp * z + np.float64(v) * dtw)
+                else:
+                    y = y + amp * z
+                x_out[i, ax] = reflect_coordinate(
+                    y, wlo[ax], whi[ax], wlo32[ax], whi32[ax]
+                )
+        else:
+            for ax in range(d):
+                x_out[i, ax] = x[i, ax]
+        on_out[i] = on != flip
+        if has_lookup:
+            tc = cell_of(x_out, i, t_low, t_inv, t_shape)
+            mc = cell_of(x_out, i, m_low, m_inv, m_shape)
+            cells[0, i] = tc
+            cells[1, i] = mc
+            counts[row, b * n_cells + mc] += 1
+            if gather:
+                gathered[i] = values[tc]
+    return True

@@ -1,0 +1,299 @@
+"""The stepping engine: B swarms × N agents of one dynamics model in a domain.
+
+The one interface between the tasks and the simulation:
+
+* **state**: :attr:`Engine.positions` (B, N, d) float32 and :attr:`Engine.active`
+  (B, N), read-only views of the current buffers (:meth:`Engine.place` writes);
+* **controls**: raw action rows (B·N, m) float32 with the columns of each control
+  and their :class:`~swarm_envs.core.engine.model.ActionBounds` (the **clip**);
+* **step**: :meth:`Engine.step` advances every agent by dt through the model;
+* **cell lookup**: :meth:`Engine.set_lookup` names two grids; after every step
+  and placement :attr:`Engine.cells`, :attr:`Engine.counts` and
+  :attr:`Engine.gathered` hold each agent's cells, the agents per metric cell of
+  each swarm and the gathered table values.
+
+The engine owns its random streams: Philox4x32-10 keyed by :meth:`Engine.seed`
+(two words drawn from the caller's generator) with the counter (agent, step,
+variate, swarm) (:mod:`swarm_envs.core.engine.streams`). The chunks (agents
+``j·chunk_size …``) are only the fast backend's unit of work; a trajectory depends
+on the config, the seed and the package version, never on threads, chunks or
+the backend.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from swarm_envs.core.engine import backend, streams
+from swarm_envs.core.engine.lookup import locate
+from swarm_envs.core.engine.model import (
+    ActionBounds,
+    BoxWalls,
+    Dynamics,
+    Lookup,
+    NonFiniteActions,
+    StepJob,
+)
+
+__all__ = ["DEFAULT_CHUNK", "Engine"]
+
+#: Most agents per part of a step on several threads (about 200 kB of state).
+DEFAULT_CHUNK = 1 << 14
+
+
+class _Frame:
+    """One buffer of the state and its lookup (the engine keeps two)."""
+
+    def __init__(self, total: int, dim: int, n_chunks: int, cells: int) -> None:
+        self.x = np.zeros((total, dim), dtype=np.float32)
+        self.active = np.ones(total, dtype=bool)
+        self.cells = np.zeros((2, total), dtype=np.int32)
+        self.gathered = np.zeros(total, dtype=np.float32)
+        self.rows = np.zeros((n_chunks, cells), dtype=np.int64)
+        self.counts = np.zeros(cells, dtype=np.int64)
+
+
+class Engine:
+    """B swarms × N agents of a dynamics model in a domain, on the engine's streams.
+
+    Args:
+        model: The dynamics model (:mod:`swarm_envs.core.dynamics`).
+        domain: The domain: a :class:`~swarm_envs.core.Box` or any domain with
+            ``contains`` and ``reflect_segment`` (occupancy arrays, polygons).
+        n_swarms: B.
+        n_agents: N.
+        threads: Threads of the fast backend (default: the cores this process
+            may use). Trajectories do not depend on it.
+        chunk_size: Agents per chunk of the fast backend (nor on this).
+
+    Raises:
+        ValueError: On a bad size, thread count or chunk size.
+    """
+
+    def __init__(
+        self,
+        model: Dynamics,
+        domain: Any,
+        n_swarms: int,
+        n_agents: int,
+        *,
+        threads: int | None = None,
+        chunk_size: int = DEFAULT_CHUNK,
+    ) -> None:
+        for name, v in (("n_swarms", n_swarms), ("n_agents", n_agents)):
+            if not isinstance(v, int | np.integer) or v < 1:
+                raise ValueError(f"{name} must be an integer ≥ 1, got {v!r}")
+        if threads is None:
+            threads = backend.default_threads()
+        if not isinstance(threads, int | np.integer) or threads < 1:
+            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
+        if not isinstance(chunk_size, int | np.integer) or chunk_size < 1:
+            raise ValueError(f"chunk_size must be an integer ≥ 1, got {chunk_size!r}")
+        self.model = model
+        self.domain = domain
+        self.n_swarms = int(n_swarms)
+        self.n_agents = int(n_agents)
+        self.dim = int(domain.dim)
+        self.threads = int(threads)
+        self.chunk_size = int(chunk_size)
+        self.walls = BoxWalls.of(domain) if getattr(domain, "is_box", True) else None
+        #: The streams' key and the engine's step counter (set by :meth:`seed`).
+        self.key = np.zeros(2, dtype=np.uint32)
+        self.steps = 0
+        self.lookup: Lookup | None = None
+        self._frames: list[_Frame] = []
+        self._make_frames()
+        self._cur = 0
+
+    def _make_frames(self) -> None:
+        total = self.n_swarms * self.n_agents
+        self._parts = backend.plan_parts(total, self.threads, self.chunk_size)
+        n_chunks = self._parts[0]
+        cells = self.n_swarms * (self.lookup.n_cells if self.lookup else 1)
+        old = self._frames[self._cur] if self._frames else None
+        self._frames = [_Frame(total, self.dim, n_chunks, cells) for _ in range(2)]
+        self._cur = 0
+        if old is not None:
+            self._frames[0].x[...] = old.x
+            self._frames[0].active[...] = old.active
+
+    # ------------------------------------------------------------------ state
+    @property
+    def positions(self) -> NDArray[np.float32]:
+        """Positions (B, N, d), a read-only view of the current state."""
+        v = self._frames[self._cur].x.view()
+        v.flags.writeable = False
+        return v.reshape(self.n_swarms, self.n_agents, self.dim)
+
+    @property
+    def active(self) -> NDArray[np.bool_]:
+        """Active flags (B, N), a read-only view of the current state."""
+        v = self._frames[self._cur].active.view()
+        v.flags.writeable = False
+        return v.reshape(self.n_swarms, self.n_agents)
+
+    @property
+    def cells(self) -> NDArray[np.int32]:
+        """(2, B, N): each agent's table cell and metric cell (read-only)."""
+        v = self._frames[self._cur].cells.view()
+        v.flags.writeable = False
+        return v.reshape(2, self.n_swarms, self.n_agents)
+
+    @property
+    def counts(self) -> NDArray[np.int64]:
+        """(B, cells): the agents of each swarm per metric cell (read-only)."""
+        v = self._frames[self._cur].counts.view()
+        v.flags.writeable = False
+        return v.reshape(self.n_swarms, -1)
+
+    @property
+    def gathered(self) -> NDArray[np.float32] | None:
+        """(B, N) table values at the agents' table cells, or None (no gather)."""
+        if self.lookup is None or not self.lookup.gather:
+            return None
+        v = self._frames[self._cur].gathered.view()
+        v.flags.writeable = False
+        return v.reshape(self.n_swarms, self.n_agents)
+
+    def seed(self, rng: np.random.Generator) -> None:
+        """Key the streams from ``rng`` (two words) and restart the step counter."""
+        self.key = streams.draw_key(rng)
+        self.steps = 0
+
+    def set_lookup(self, lookup: Lookup | None) -> None:
+        """The grids of the cell lookup after each step (None: no lookup)."""
+        self.lookup = lookup
+        self._make_frames()
+        self.locate()
+
+    def place(
+        self,
+        swarms: ArrayLike,
+        positions: ArrayLike,
+        active: ArrayLike | None = None,
+    ) -> None:
+        """Put the agents of some swarms at ``positions`` (all active by default).
+
+        The positions are converted to float32 first and checked after the
+        conversion (a float64 point one ulp inside the free space may round onto
+        a wall: it is refused here rather than by every later step).
+
+        Args:
+            swarms: Indices of the swarms, (n,).
+            positions: (n, N, d) or (N, d) for all of them alike.
+            active: Flags (n, N), or None (all active).
+
+        Raises:
+            ValueError: On a wrong shape, NaN/inf, or a point outside the domain
+                (as float32). Nothing changes then.
+        """
+        idx = np.atleast_1d(np.asarray(swarms, dtype=np.int64))
+        n, d = self.n_agents, self.dim
+        x = np.asarray(positions, dtype=np.float32)
+        if x.shape == (n, d):
+            x = np.broadcast_to(x, (idx.size, n, d))
+        if x.shape != (idx.size, n, d):
+            raise ValueError(
+                f"positions must have shape ({n}, {d}) or ({idx.size}, {n}, {d}), "
+                f"got {np.shape(positions)}"
+            )
+        if not np.isfinite(x).all():
+            raise ValueError("positions contain NaN or inf (as float32)")
+        inside = np.asarray(self.domain.contains(x))
+        if not inside.all():
+            bad = np.argwhere(~inside)[0]
+            raise ValueError(
+                f"positions must lie in {self.domain} as float32: agent "
+                f"{int(bad[-1])} at {x[tuple(bad)].tolist()} does not"
+            )
+        flags = np.ones((idx.size, n), dtype=bool)
+        if active is not None:
+            flags = np.asarray(active, dtype=bool)
+            if flags.shape != (idx.size, n):
+                raise ValueError(
+                    f"active must have shape ({idx.size}, {n}), got {flags.shape}"
+                )
+        f = self._frames[self._cur]
+        xs = f.x.reshape(self.n_swarms, n, d)
+        xs[idx] = x
+        f.active.reshape(self.n_swarms, n)[idx] = flags
+        self.locate()
+
+    def locate(self) -> None:
+        """Recompute the lookup of the current state (after :meth:`place`)."""
+        if self.lookup is None:
+            return
+        f = self._frames[self._cur]
+        cells, counts, gathered = locate(f.x, self.lookup, self.n_agents)
+        f.cells[...] = cells
+        f.counts[...] = counts.reshape(-1)
+        if gathered is not None:
+            f.gathered[...] = gathered
+
+    # ------------------------------------------------------------------- step
+    def step(
+        self,
+        actions: NDArray[np.float32],
+        columns: Mapping[str, int],
+        bounds: ActionBounds,
+        dt: float,
+    ) -> None:
+        """Advance every swarm by ``dt`` under the raw actions.
+
+        Args:
+            actions: (B·N, m) float32, C-ordered (a (B, N, m) array reshaped).
+            columns: The first column of each control present.
+            bounds: The clip of the columns.
+            dt: The step, > 0.
+
+        Raises:
+            NonFiniteActions: When an action is NaN or inf; nothing changed.
+        """
+        cur = self._frames[self._cur]
+        nxt = self._frames[1 - self._cur]
+        job = StepJob(
+            cur.x,
+            cur.active,
+            nxt.x,
+            nxt.active,
+            actions,
+            columns,
+            bounds,
+            float(dt),
+            self.key,
+            self.steps,
+            self.n_agents,
+            self.domain,
+            self.walls,
+            self.lookup,
+            nxt.cells,
+            nxt.gathered,
+            nxt.rows,
+            self._parts[0],
+            self._parts[1],
+            self.threads,
+        )
+        if not self.model.step_fast(job):
+            if not np.isfinite(actions).all():
+                raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
+            self.model.step_reference(job)
+            if self.lookup is not None:
+                cells, counts, gathered = locate(nxt.x, self.lookup, self.n_agents)
+                nxt.cells[...] = cells
+                nxt.counts[...] = counts.reshape(-1)
+                if gathered is not None:
+                    nxt.gathered[...] = gathered
+        elif self.lookup is not None:
+            np.sum(nxt.rows, axis=0, out=nxt.counts)
+        self._cur = 1 - self._cur
+        self.steps += 1
+
+    def __repr__(self) -> str:
+        return (
+            f"Engine({self.model!r}, {self.domain!r}, n_swarms={self.n_swarms}, "
+            f"n_agents={self.n_agents}, threads={self.threads})"
+        )

@@ -1,0 +1,91 @@
+"""numba twins of the engine's reference helpers, for the models' fast steps.
+
+Imported only where numba is installed (:func:`swarm_envs.core.engine.backend.
+fast_available`). Each function is the scalar form of a reference in numpy with the
+same operations in the same order (no fastmath: nothing is contracted or
+reassociated), so a model's fast twin built on them gives the reference's bits:
+
+* :func:`clip_value`: one action value through the clip of
+  :class:`~swarm_envs.core.engine.model.ActionBounds` (``clip_actions``);
+* :func:`reflect_coordinate`: one unfolded float64 coordinate into the box, then
+  float32 (``walls.reflect_box``);
+* :func:`cell_of`: one agent's flat cell on a grid (``lookup.locate``).
+
+They take numbers and arrays, not the named tuples: a kernel unpacks its
+arguments' fields once, before its loop over agents (a named tuple of arrays
+handed to a call in the loop costs reference counting per agent). They are
+inlined into their callers (numba's ``inline="always"``).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["cell_of", "clip_value", "reflect_coordinate"]
+
+
+@numba.njit(cache=True, inline="always")
+def clip_value(
+    v: np.float32,
+    low: np.float32,
+    high: np.float32,
+    scale: np.float32,
+    offset: np.float32,
+    normalized: bool,
+) -> np.float32:
+    """An action value as a physical control (float32): clip (and map)."""
+    if normalized:
+        if v < np.float32(-1.0):
+            v = np.float32(-1.0)
+        if v > np.float32(1.0):
+            v = np.float32(1.0)
+        v = v * scale
+        return v + offset
+    if v < low:
+        v = low
+    if v > high:
+        v = high
+    return v
+
+
+@numba.njit(cache=True, inline="always")
+def reflect_coordinate(
+    y: float, lo: float, hi: float, lo32: np.float32, hi32: np.float32
+) -> np.float32:
+    """An unfolded coordinate ``y`` (float64) reflected into [lo, hi], as float32."""
+    if y < lo:
+        y = (lo + lo) - y
+    if y > hi:
+        y = (hi + hi) - y
+    if y < lo or y > hi:
+        span = hi - lo
+        period = span + span
+        t = y - lo
+        t = t - np.floor(t / period) * period
+        if t > span:
+            t = period - t
+        y = lo + t
+    r = np.float32(y)
+    if r < lo32:
+        r = lo32
+    if r > hi32:
+        r = hi32
+    return r
+
+
+@numba.njit(cache=True, inline="always")
+def cell_of(
+    x: np.ndarray, i: int, low: np.ndarray, inv: np.ndarray, shape: np.ndarray
+) -> int:
+    """The flat (C-ordered) cell of row ``i`` of ``x`` on a regular grid."""
+    flat = 0
+    for a in range(x.shape[1]):
+        c = np.floor((np.float64(x[i, a]) - low[a]) * inv[a])
+        top = np.float64(shape[a] - 1)
+        if c < 0.0:
+            c = 0.0
+        if c > top:
+            c = top
+        flat = flat * shape[a] + int(c)
+    return flat
