@@ -12,7 +12,12 @@ from swarm_envs.policies.laws import (
     DiffusionLaw,
     ReactionLaw,
 )
-from swarm_envs.policies.learned import MLPPolicy, available_policies, load_policy
+from swarm_envs.policies.learned import (
+    MLPPolicy,
+    PolicyFileError,
+    available_policies,
+    load_policy,
+)
 
 __all__ = [
     "AdvectionDiffusionLaw",
@@ -20,6 +25,7 @@ __all__ = [
     "DiffusionLaw",
     "GraphDiffusionLaw",
     "MLPPolicy",
+    "PolicyFileError",
     "ReactionLaw",
     "available_policies",
     "load_policy",

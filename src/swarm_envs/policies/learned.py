@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import json
+import zipfile
 from collections.abc import Callable, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -36,9 +37,11 @@ from swarm_envs.policies.laws import (
 from swarm_envs.tasks.base import task_of
 
 __all__ = [
+    "FORMAT_VERSION",
     "PARAMS_FOR_ENV",
     "RESIDUAL_LAWS",
     "MLPPolicy",
+    "PolicyFileError",
     "available_policies",
     "field_min_of",
     "load_policy",
@@ -52,6 +55,34 @@ _ACTIVATIONS: dict[str, Callable[[NDArray], NDArray]] = {
     "relu": lambda x: np.maximum(x, 0.0),
     "identity": lambda x: x,
 }
+
+
+#: Version of the ``.npz`` policy format :meth:`MLPPolicy.save` writes (files
+#: without one are version 1); :meth:`MLPPolicy.load` refuses newer versions.
+FORMAT_VERSION = 1
+
+#: The metadata keys every policy file holds.
+_META_KEYS = (
+    "activation",
+    "observations",
+    "controls",
+    "dim",
+    "obs_clip",
+    "env_kwargs",
+    "info",
+    "name",
+    "n_layers",
+)
+
+
+class PolicyFileError(ValueError):
+    """A policy file that cannot be loaded, with the file and what is wrong.
+
+    Raised by :func:`load_policy` and :meth:`MLPPolicy.load` for a missing file,
+    one that is not an ``.npz`` archive (or is corrupt), one that lacks an array or
+    a metadata key, holds arrays of the wrong shape or dtype or with NaN/inf, or
+    was written in a newer format version. A ``ValueError``.
+    """
 
 
 FEATURES = ("raw", "log", "log_rel")
@@ -494,6 +525,7 @@ class MLPPolicy(BatchPolicy):
     def save(self, path: str | Path) -> None:
         """Write the policy to an ``.npz`` (arrays) plus metadata in the same file."""
         meta = {
+            "format_version": FORMAT_VERSION,
             "activation": self.activation,
             "observations": list(self.observations),
             "controls": list(self.controls),
@@ -525,18 +557,64 @@ class MLPPolicy(BatchPolicy):
 
     @classmethod
     def load(cls, path: str | Path) -> MLPPolicy:
-        """Read a policy written by :meth:`save`."""
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            n = meta["n_layers"]
-            return cls(
-                [z[f"w{i}"] for i in range(n)],
-                [z[f"b{i}"] for i in range(n)],
+        """Read a policy written by :meth:`save`, checking the file first.
+
+        Raises:
+            PolicyFileError: If the file is missing, not an ``.npz`` archive (or
+                corrupt), lacks an array or a metadata key, holds arrays of the
+                wrong dtype or shape or with NaN/inf, or has a newer format
+                version; the message names the file.
+        """
+        where = f"policy file {str(path)!r}"
+        if not Path(path).is_file():
+            raise PolicyFileError(f"no policy file {str(path)!r}: no such file")
+        if not zipfile.is_zipfile(path):
+            raise PolicyFileError(f"{where} is not an .npz archive (not a zip file)")
+        try:
+            z = np.load(path, allow_pickle=False)
+        except Exception as e:  # BadZipFile, pickled data, a truncated file, ...
+            raise PolicyFileError(
+                f"{where} is not a readable .npz archive ({type(e).__name__}: {e})"
+            ) from None
+        if not hasattr(z, "files"):  # np.load of a .npy file gives one array
+            raise PolicyFileError(f"{where} is a .npy array, not an .npz archive")
+        with z:
+            try:
+                arrays = {k: z[k] for k in z.files}
+            except Exception as e:  # a corrupt member
+                raise PolicyFileError(
+                    f"{where} has an unreadable array ({type(e).__name__}: {e})"
+                ) from None
+        meta = _read_meta(arrays, where)
+        n = meta["n_layers"]
+        names = ["action_low", "action_high"]
+        names += [f"{k}{i}" for i in range(n) for k in ("w", "b")]
+        names += [k for k in ("obs_mean", "obs_std") if k in arrays]
+        for k in names:
+            if k not in arrays:
+                raise PolicyFileError(
+                    f"{where} has no array {k!r} (it has {sorted(arrays)})"
+                )
+            a = arrays[k]
+            if a.dtype.kind not in "iuf":
+                raise PolicyFileError(
+                    f"{where}: array {k!r} must hold real numbers, got dtype {a.dtype}"
+                )
+            if not np.isfinite(a).all():
+                raise PolicyFileError(f"{where}: array {k!r} contains NaN or inf")
+        if ("obs_mean" in arrays) != ("obs_std" in arrays):
+            raise PolicyFileError(f"{where} has one of obs_mean/obs_std, not both")
+        if "obs_std" in arrays and not (arrays["obs_std"] > 0).all():
+            raise PolicyFileError(f"{where}: obs_std must be > 0 everywhere")
+        try:
+            policy = cls(
+                [arrays[f"w{i}"] for i in range(n)],
+                [arrays[f"b{i}"] for i in range(n)],
                 meta["activation"],
-                z["action_low"],
-                z["action_high"],
-                z["obs_mean"] if "obs_mean" in z else None,
-                z["obs_std"] if "obs_std" in z else None,
+                arrays["action_low"],
+                arrays["action_high"],
+                arrays.get("obs_mean"),
+                arrays.get("obs_std"),
                 meta["obs_clip"],
                 meta["observations"],
                 meta["controls"],
@@ -549,12 +627,56 @@ class MLPPolicy(BatchPolicy):
                 meta.get("output_scale", 1.0),
                 meta.get("residual_of"),
             )
+        except (ValueError, TypeError, KeyError, AttributeError) as e:
+            raise PolicyFileError(f"{where}: {e}") from None
+        if not (policy.action_low <= policy.action_high).all():
+            raise PolicyFileError(f"{where}: action_low exceeds action_high")
+        return policy
 
     def __repr__(self) -> str:
         sizes = [self.weights[0].shape[0]] + [w.shape[1] for w in self.weights]
         extra = "" if self.features == "raw" else f", features={self.features}"
         extra += "" if self.output == "linear" else f", output={self.output}"
         return f"MLPPolicy({self.name!r}, layers={sizes}, {self.activation}{extra})"
+
+
+def _read_meta(arrays: Mapping[str, NDArray], where: str) -> dict[str, Any]:
+    """The metadata record of a policy file, checked (keys, version, types)."""
+    if "meta" not in arrays:
+        raise PolicyFileError(f"{where} has no 'meta' record")
+    raw = arrays["meta"]
+    if raw.dtype != np.uint8 or raw.ndim != 1:
+        raise PolicyFileError(
+            f"{where}: 'meta' must be JSON bytes (uint8), got {raw.dtype} {raw.shape}"
+        )
+    try:
+        meta = json.loads(bytes(raw).decode())
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise PolicyFileError(f"{where}: 'meta' is not JSON ({e})") from None
+    if not isinstance(meta, dict):
+        raise PolicyFileError(
+            f"{where}: 'meta' must be a JSON object, got {type(meta).__name__}"
+        )
+    version = meta.get("format_version", 1)
+    if isinstance(version, bool) or not isinstance(version, int) or version < 1:
+        raise PolicyFileError(f"{where}: bad format_version {version!r}")
+    if version > FORMAT_VERSION:
+        raise PolicyFileError(
+            f"{where} has format version {version}; this swarm_envs reads versions "
+            f"≤ {FORMAT_VERSION} (upgrade swarm_envs)"
+        )
+    missing = [k for k in _META_KEYS if k not in meta]
+    if missing:
+        raise PolicyFileError(f"{where}: 'meta' lacks {missing}")
+    n = meta["n_layers"]
+    if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 64:
+        raise PolicyFileError(
+            f"{where}: n_layers must be an integer in [1, 64], got {n!r}"
+        )
+    for key in ("env_kwargs", "info"):
+        if not isinstance(meta[key], dict):
+            raise PolicyFileError(f"{where}: {key!r} must be a JSON object")
+    return meta
 
 
 def _weights_dir() -> Path:
@@ -577,14 +699,16 @@ def load_policy(name: str | Path) -> MLPPolicy:
     settings it was trained for.
 
     Raises:
-        ValueError: Unknown name (the message lists the known ones), or a path that
-            does not exist.
+        ValueError: Unknown name (the message lists the known ones).
+        PolicyFileError: A path that does not exist or a file that is not a valid
+            policy (a ``ValueError`` too; see :meth:`MLPPolicy.load`).
     """
     if isinstance(name, Path) or str(name).endswith(".npz"):
-        path = Path(name)
-        if not path.is_file():
-            raise ValueError(f"no policy file {str(path)!r}")
-        return MLPPolicy.load(path)
+        return MLPPolicy.load(Path(name))
+    if not isinstance(name, str):
+        raise ArgumentTypeError(
+            f"load_policy takes a name or a path, got {type(name).__name__}"
+        )
     known = available_policies()
     if name not in known:
         raise ValueError(f"unknown learned policy {name!r}; known: {known}")
