@@ -84,8 +84,12 @@ def test_cli_options_are_generated_from_the_config():
         "controls": ("diffusion", "drift"),
     }
     assert "agents per swarm" in p.format_help()
-    with pytest.raises(ValueError, match="n_agents"):
-        config_kwargs_from_args(p.parse_args(["--n-agents", "0"]))
+    with pytest.raises(SystemExit):  # refused when parsed (argparse exits with 2)
+        p.parse_args(["--n-agents", "0"])
+    # what needs several options is checked when they are put together
+    args = p.parse_args(["--domain-options", "door_width=0.1"])
+    with pytest.raises(ValueError, match="domain_options given without a domain"):
+        config_kwargs_from_args(args)
 
 
 # ------------------------------------------------------------------ layout

@@ -10,16 +10,27 @@ Subcommands:
   diffusion law with N agents on a field, the distance to μ_F over time against the
   sampling floor and the mean-field prediction, and the paper's Fig. 1 (density at
   three times next to the field).
+
+Bad input never ends in a traceback: every option is checked when it is parsed (type
+functions that name the option and what is wrong), the settings together before
+anything runs, and a top-level handler turns the errors of bad input that only show
+later (a policy file, an ``--out`` folder) into the same one line,
+``swarm-envs: error: <message>``, with exit status 2. ``--debug`` shows the
+traceback instead.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
+import math
+import os
+import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -152,6 +163,23 @@ def run_coverage(
     }
 
 
+#: Exit status for bad input (argparse's).
+EXIT_BAD_INPUT = 2
+
+
+class CLIParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors read ``swarm-envs: error: <message>``.
+
+    argparse would name the subcommand (``swarm-envs benchmark: error: ...``); one
+    prefix for every error of the command, exit status 2.
+    """
+
+    def error(self, message: str) -> NoReturn:
+        """Print the usage and ``swarm-envs: error: <message>``; exit with 2."""
+        self.print_usage(sys.stderr)
+        self.exit(EXIT_BAD_INPUT, f"swarm-envs: error: {message}\n")
+
+
 def _scalar(text: str) -> int | float | str:
     """An option value: an integer, else a number, else the text."""
     for conv in (int, float):
@@ -160,6 +188,164 @@ def _scalar(text: str) -> int | float | str:
         except ValueError:
             pass
     return text
+
+
+def _mapping(text: str) -> dict[str, Any]:
+    """A dict option: a JSON object, or ``key=value`` pairs separated by commas.
+
+    ``'{"door_width": 0.1}'`` or ``door_width=0.1,resolution=32`` (values as
+    :func:`_scalar` reads them).
+    """
+    text = text.strip()
+    if text.startswith("{"):
+        try:
+            value = json.loads(text)
+        except json.JSONDecodeError as e:
+            raise argparse.ArgumentTypeError(f"not a JSON object ({e})") from None
+        if not isinstance(value, dict):
+            raise argparse.ArgumentTypeError("not a JSON object")
+        return value
+    out: dict[str, Any] = {}
+    for part in filter(None, (p.strip() for p in text.split(","))):
+        key, eq, val = part.partition("=")
+        if not eq or not key.strip():
+            raise argparse.ArgumentTypeError(
+                f"expected key=value pairs (door_width=0.1,resolution=32) or a JSON "
+                f"object, got {text!r}"
+            )
+        out[key.strip()] = _scalar(val.strip())
+    if not out:
+        raise argparse.ArgumentTypeError("expected at least one key=value pair")
+    return out
+
+
+def int_option(low: int, high: int | None = None) -> Callable[[str], int]:
+    """A type function: an integer in [low, high] (argparse names the option)."""
+
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected an integer, got {text!r}"
+            ) from None
+        if v < low or (high is not None and v > high):
+            rng = f"≥ {low}" if high is None else f"in [{low}, {high}]"
+            raise argparse.ArgumentTypeError(f"expected an integer {rng}, got {v}")
+        return v
+
+    parse.__name__ = "integer"
+    return parse
+
+
+def float_option(low: float = 0.0) -> Callable[[str], float]:
+    """A type function: a finite number > low."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number, got {text!r}"
+            ) from None
+        if not math.isfinite(v) or v <= low:
+            raise argparse.ArgumentTypeError(
+                f"expected a finite number > {low:g}, got {text!r}"
+            )
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def out_dir(text: str) -> str:
+    """A type function: a folder that exists and is writable, or can be made.
+
+    Refuses a path that is a file, or under a file, or in a folder this user cannot
+    write to (nothing is created here).
+    """
+    path = Path(text)
+    if path.exists() and not path.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is a file, not a folder")
+    probe = path
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise argparse.ArgumentTypeError(f"{text!r} is under the file {str(probe)!r}")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise argparse.ArgumentTypeError(f"{str(probe)!r} is not writable")
+    return text
+
+
+def field_option(text: str) -> str:
+    """A type function: a field preset name or ``random:SEED``."""
+    from swarm_envs.core.fields import parse_random_spec, preset_names
+
+    try:
+        if parse_random_spec(text) is not None or text in preset_names():
+            return text
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    raise argparse.ArgumentTypeError(
+        f"unknown field {text!r}; known: {preset_names()} or random:SEED"
+    )
+
+
+def policy_option(text: str) -> str:
+    """A type function: a benchmark policy name, ``learned:<name>`` or an ``.npz``."""
+    from swarm_envs.benchmark import default_policies
+    from swarm_envs.policies import available_policies
+
+    if text.endswith(".npz"):
+        if not Path(text).is_file():
+            raise argparse.ArgumentTypeError(f"no policy file {text!r}")
+        return text  # (its contents are checked by load_policy, before the run)
+    known = default_policies()
+    if text in known or (
+        text.startswith("learned:") and text.split(":", 1)[1] in available_policies()
+    ):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"unknown policy {text!r}; known: {known} or a path to an .npz"
+    )
+
+
+def fields_option(text: str) -> str:
+    """A type function: ``random:K`` or comma-separated field names."""
+    from swarm_envs.benchmark import field_specs
+
+    try:
+        field_specs(text)
+    except (ValueError, TypeError) as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    return text
+
+
+def _config_value(
+    config_class: type[TaskConfig], name: str, parse: Callable[[str], Any]
+) -> Callable[[str], Any]:
+    """A type function for a config field: parsed, then checked by the config alone.
+
+    Checks that involve other fields (``t2 > t1``, options of a domain preset)
+    come when the settings are put together (:func:`config_kwargs_from_args`).
+    """
+    multi = name in ("controls", "observations", "metric_grid", "grid")
+
+    def check(text: str) -> Any:
+        value = parse(text)
+        if multi or name in ("domain_options", "graph_options"):
+            return value  # (checked as a whole, with the other fields)
+        try:
+            config_class(**{name: value})
+        except (ValueError, TypeError) as e:
+            if name in str(e) or f"{name} " in str(e):
+                raise argparse.ArgumentTypeError(str(e)) from None
+            # (an error of another field's default combined with this value: left
+            # for the check of the whole settings)
+        return value
+
+    check.__name__ = name
+    return check
 
 
 def add_config_options(
@@ -178,11 +364,15 @@ def add_config_options(
             continue
         opt = "--" + f.name.replace("_", "-")
         help_text = f"{f.metadata.get('doc', '')} (default: {f.default!r})"
+        if f.name == "domain_options":
+            help_text += " as a JSON object or key=value,key=value"
         help_text = help_text.replace("%", "%%")
+        parse = _mapping if f.name == "domain_options" else _scalar
+        kind = _config_value(config_class, f.name, parse)
         if isinstance(f.default, tuple) or f.name in ("metric_grid", "grid"):
-            p.add_argument(opt, nargs="+", type=_scalar, default=None, help=help_text)
+            p.add_argument(opt, nargs="+", type=kind, default=None, help=help_text)
         else:
-            p.add_argument(opt, type=_scalar, default=None, help=help_text)
+            p.add_argument(opt, type=kind, default=None, help=help_text)
 
 
 def config_kwargs_from_args(
@@ -221,17 +411,21 @@ def env_kwargs_from_args(args: argparse.Namespace) -> dict[str, Any]:
     return config_kwargs_from_args(args, CoverageConfig)
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``swarm-envs`` command."""
-    ap = argparse.ArgumentParser(
-        prog="swarm-envs", description="Diffusive swarm environments."
-    )
-    sub = ap.add_subparsers(dest="cmd", required=True)
+def _parser() -> CLIParser:
+    """The ``swarm-envs`` parser: every option with a type function that checks it."""
+    ap = CLIParser(prog="swarm-envs", description="Diffusive swarm environments.")
+    debug = "show the Python traceback of an error instead of one line"
+    ap.add_argument("--debug", action="store_true", help=debug)
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=CLIParser)
+    seeds, seed, out = int_option(1, 10**6), int_option(0), out_dir
     p = sub.add_parser(
         "demo", help="quick benchmark + the paper's Fig. 1 (what `make demo` runs)"
     )
-    p.add_argument("--seeds", type=int, default=4)
-    p.add_argument("--out", default="results/demo")
+    p.add_argument("--seeds", type=seeds, default=4)
+    p.add_argument("--out", type=out, default="results/demo")
+    p.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help=debug
+    )
     p = sub.add_parser(
         "benchmark", help="analytic vs learned vs baseline policies on one task"
     )
@@ -239,15 +433,17 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument(
         "--policies",
         nargs="*",
+        type=policy_option,
         default=None,
         help="names (default: all); learned:<name> or a .npz path",
     )
-    p.add_argument("--seeds", type=int, default=8, help="swarms per policy")
-    p.add_argument("--seed", type=int, default=0, help="batch seed")
-    p.add_argument("--out", default="results/benchmark")
+    p.add_argument("--seeds", type=seeds, default=8, help="swarms per policy")
+    p.add_argument("--seed", type=seed, default=0, help="batch seed")
+    p.add_argument("--out", type=out, default="results/benchmark")
     p.add_argument("--no-figure", action="store_true")
     p.add_argument(
         "--fields",
+        type=fields_option,
         default=None,
         help="benchmark over several fields: 'random:K' (K held-out seeded random "
         "fields, seeds from --field-seed) or comma-separated field names (presets, "
@@ -255,20 +451,63 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument(
         "--field-seed",
-        type=int,
+        type=seed,
         default=None,
         help="first seed of --fields random:K (default 10000, the held-out range)",
+    )
+    p.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help=debug
     )
     p = sub.add_parser(
         "coverage", help="the paper's coverage run on the simulator core (Fig. 1)"
     )
-    p.add_argument("--field", default="case1")
-    p.add_argument("--n-agents", type=int, default=3000)
-    p.add_argument("--d-max", type=float, default=1.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="results/coverage")
+    p.add_argument("--field", type=field_option, default="case1")
+    p.add_argument("--n-agents", type=int_option(1, 10**8), default=3000)
+    p.add_argument("--d-max", type=float_option(), default=1.0)
+    p.add_argument("--seed", type=seed, default=0)
+    p.add_argument("--out", type=out, default="results/coverage")
+    p.add_argument(
+        "--debug", action="store_true", default=argparse.SUPPRESS, help=debug
+    )
+    return ap
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``swarm-envs`` command.
+
+    Returns:
+        0, or 2 after printing ``swarm-envs: error: <message>`` for bad input
+        (argparse exits with 2 itself for an option it refuses).
+    """
+    ap = _parser()
     args = ap.parse_args(argv)
+    try:
+        return _run(args, ap)
+    except (ValueError, TypeError, OSError) as e:  # bad input found after parsing
+        if args.debug:
+            raise
+        print(f"swarm-envs: error: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+
+def _check_policies(names: Sequence[str] | None) -> None:
+    """Load the ``.npz`` policies once before the run (a bad file fails now)."""
+    from swarm_envs.policies import load_policy
+
+    for name in names or ():
+        if name.endswith(".npz"):
+            load_policy(name)
+
+
+def _make_out(out: str) -> None:
+    """Make the output folder before the run (an unusable one fails now)."""
+    Path(out).mkdir(parents=True, exist_ok=True)
+
+
+def _run(args: argparse.Namespace, ap: CLIParser) -> int:
+    """Run the parsed command; bad input raises ``ValueError``/``TypeError``/``OSError``."""
     if args.cmd == "coverage":
+        _make_out(args.out)
         run_coverage(
             field=args.field,
             n_agents=args.n_agents,
@@ -282,6 +521,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         kw = env_kwargs_from_args(args)
         if "field" in kw:
             ap.error("--field and --fields exclude each other")
+        _check_policies(args.policies)
+        _make_out(args.out)
         run_field_benchmark(
             args.policies,
             fields=args.fields,
@@ -299,11 +540,14 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         if args.field_seed is not None:
             ap.error("--field-seed needs --fields random:K")
+        kw = env_kwargs_from_args(args)
+        _check_policies(args.policies)
+        _make_out(args.out)
         run_benchmark(
             args.policies,
             seeds=args.seeds,
             seed=args.seed,
-            env_kwargs=env_kwargs_from_args(args),
+            env_kwargs=kw,
             out=args.out,
             figure=not args.no_figure,
         )
@@ -314,6 +558,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:  # demo
         from swarm_envs.benchmark import run_benchmark
 
+        _make_out(args.out)
         t0 = time.perf_counter()
         print(
             "== 1. The paper's coverage experiment on the simulator core (Fig. 1) ==\n"
