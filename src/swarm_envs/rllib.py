@@ -32,6 +32,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_envs.core.validate import ArgumentTypeError, check_int
 from swarm_envs.policies.learned import FEATURES, MLPPolicy, log_features
 from swarm_envs.wrappers.agent_slot_vector_env import AgentSlotVectorEnv
 
@@ -123,19 +124,25 @@ def make_agent_slot_env(
 
     Raises:
         ValueError: Without ``num_envs`` (RLlib's ``sync`` mode would build one
-            sub-env per slot), or when it is not a multiple of ``n_agents``.
+            sub-env per slot), when it is not a multiple of ``n_agents``, or on a
+            bad setting (naming it; ``TypeError`` too for one of the wrong kind).
     """
     kw = dict(config or {})
     num_envs = kw.pop("num_envs", None)
     features = kw.pop("features", "raw")
-    normalize = bool(kw.pop("normalize_obs", False))
+    normalize = kw.pop("normalize_obs", False)
     if num_envs is None:
         raise ValueError(
             f"{AGENT_SLOT_ENV} is a vector env of one slot per agent: use it with "
             "config.env_runners(gym_env_vectorize_mode='vector_entry_point', "
             "num_envs_per_env_runner=n_swarms * n_agents) (see agent_slot_config)"
         )
-    probe_n = int(kw.get("n_agents", _default_n_agents()))
+    num_envs = check_int("num_envs", num_envs)
+    probe_n = check_int("n_agents", kw.get("n_agents", _default_n_agents()))
+    if not isinstance(normalize, bool):
+        raise ArgumentTypeError(
+            f"normalize_obs must be True or False, got {normalize!r}"
+        )
     if num_envs < probe_n or num_envs % probe_n:
         raise ValueError(
             f"num_envs ({num_envs}) must be a positive multiple of n_agents "
