@@ -158,12 +158,10 @@ class AgentSlotVectorEnv(VectorEnv):
         self._autoreset = np.zeros(self.n_swarms, dtype=bool)
         self._renderer: Any = None
         self._needs_reset = True
-        n = t.n_agents
 
-        def describe(b: int, i: int) -> str:
-            return f"slot {b * n + i} (agent {i} of swarm {b})"
-
-        self._describe = describe
+    def _describe(self, b: int, i: int) -> str:
+        """Names agent i of swarm b in error messages (its slot first)."""
+        return f"slot {b * self.task.n_agents + i} (agent {i} of swarm {b})"
 
     def _describe_slot(self, b: int, slot: int) -> str:
         n = self.task.n_agents

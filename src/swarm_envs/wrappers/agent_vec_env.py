@@ -36,6 +36,16 @@ from swarm_envs.tasks.config import TaskConfig
 __all__ = ["AgentVecEnv"]
 
 
+class _NoActions:
+    """No actions stored by ``step_async`` (None is an action, if a bad one)."""
+
+    def __reduce__(self) -> str:
+        return "_NO_ACTIONS"  # (the module's one instance, also after pickling)
+
+
+_NO_ACTIONS = _NoActions()
+
+
 class AgentVecEnv(TaskFace, VecEnv):
     r"""B swarms of a task as an SB3 VecEnv with B·R slots, one per agent (or node).
 
@@ -129,7 +139,7 @@ class AgentVecEnv(TaskFace, VecEnv):
         self.task.record_history = self.render_mode is not None
         self._closed = False
         super().__init__(t.n_swarms * t.n_rows, obs_space, act_space)
-        self._actions: NDArray | None = None
+        self._actions: Any = _NO_ACTIONS
 
     # ------------------------------------------------------------ accessors
     def normalize_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
@@ -182,10 +192,10 @@ class AgentVecEnv(TaskFace, VecEnv):
         """Step all swarms; auto-resets them at the end of an episode."""
         if self._needs_reset:
             raise reset_needed()
-        if self._actions is None:
+        if self._actions is _NO_ACTIONS:
             raise RuntimeError("step_wait() called before step_async()")
         t = self.task
-        actions, self._actions = self._actions, None
+        actions, self._actions = self._actions, _NO_ACTIONS
         n = t.n_rows
         row = "agent" if n == t.n_agents else "node"
 
