@@ -34,6 +34,13 @@ def register_envs() -> None:
             "vector_entry_point": "swarm_envs.envs.coverage:CoverageVectorEnv",
             "kwargs": {"version": 1},
         },
+        # v2: the stepping engine's own random streams (trajectories depend on the
+        # config and seed only) and the per-agent difference reward by default.
+        "swarm_envs/Coverage-v2": {
+            "entry_point": "swarm_envs.envs.coverage:CoverageEnv",
+            "vector_entry_point": "swarm_envs.envs.coverage:CoverageVectorEnv",
+            "kwargs": {"version": 2},
+        },
         "swarm_envs/GraphCoverage-v1": {
             "entry_point": "swarm_envs.envs.graph_coverage:GraphCoverageEnv",
             "vector_entry_point": (
@@ -58,6 +65,7 @@ def _register_pettingzoo() -> None:
     for env_id, module in (
         ("swarm_envs/coverage-v0", "swarm_envs.coverage_v0"),
         ("swarm_envs/coverage-v1", "swarm_envs.coverage_v1"),
+        ("swarm_envs/coverage-v2", "swarm_envs.coverage_v2"),
         ("swarm_envs/graph_coverage-v0", "swarm_envs.graph_coverage_v0"),
     ):
         if env_id not in aec_registry:

@@ -128,6 +128,24 @@ class CoverageParallelEnvV1(CoverageParallelEnv):
         super().__init__(**kw)
 
 
+class CoverageParallelEnvV2(CoverageParallelEnv):
+    """``coverage_v2``: :class:`CoverageParallelEnv` with the v2 defaults.
+
+    The v1 time-step rule on the stepping engine's own random streams (a
+    trajectory depends on the config and the seed only: not on threads, nor on
+    numba being installed) and the per-agent difference reward by default.
+    """
+
+    metadata: ClassVar[dict[str, Any]] = {
+        **CoverageParallelEnv.metadata,
+        "name": "coverage_v2",
+    }
+
+    def __init__(self, **kw: Any) -> None:
+        kw.setdefault("version", 2)
+        super().__init__(**kw)
+
+
 #: The AEC form of :class:`CoverageParallelEnv` (PettingZoo's converter).
 CoverageAECEnv = TaskAECEnv
 

@@ -229,6 +229,18 @@ def _hashable(value: Any) -> Any:
     return value
 
 
+def _check_dynamics(name: Any, streams: str) -> None:
+    """A known dynamics model; one other than diffusive only on the engine's streams."""
+    from swarm_envs.core.dynamics import dynamics_class
+
+    dynamics_class(name)
+    if name != "diffusive" and streams != "engine":
+        raise ValueError(
+            f"dynamics={name!r} needs streams='engine' (Coverage-v2); the numpy "
+            f"streams of streams={streams!r} step the diffusive model only"
+        )
+
+
 def _check_field_spec(value: Any, name: str = "field") -> Any:
     """A preset name, a ScalarField, a callable or a finite numeric array."""
     if isinstance(value, str):
@@ -546,9 +558,16 @@ class CoverageConfig(TaskConfig):
         "options of a domain preset, e.g. {'door_width': 0.125}", default=None
     )
     streams: str = _doc(
-        "random streams: single (one stream, the v0 trajectories) or chunked "
-        "(per-chunk streams stepped on threads; trajectories do not depend on threads)",
+        "random streams: single (one numpy stream, the v0 trajectories), chunked "
+        "(numpy's per-chunk streams, the v1 trajectories) or engine (the engine's "
+        "own counter-based streams, v2: trajectories do not depend on threads or "
+        "on numba being installed)",
         default="single",
+    )
+    dynamics: str = _doc(
+        "dynamics model of the agents (a name of swarm_envs.core.dynamics; models "
+        "other than diffusive need streams='engine')",
+        default="diffusive",
     )
     threads: int | None = _doc(
         "worker threads of the chunked step (default: the machine's cores)",
@@ -559,6 +578,14 @@ class CoverageConfig(TaskConfig):
     VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {
         0: {},
         1: {"dt": None, "max_steps": None, "streams": "chunked"},
+        # v2: the engine's own streams, and the per-agent difference reward (the
+        # one stock learners train on) as every face's default.
+        2: {
+            "dt": None,
+            "max_steps": None,
+            "streams": "engine",
+            "reward": "difference",
+        },
     }
 
     def _validate(self) -> None:
@@ -577,7 +604,8 @@ class CoverageConfig(TaskConfig):
         self._set("k", check_float("k", self.k, allow_low=True))
         if self.max_steps is not None:
             self._set("max_steps", check_int("max_steps", self.max_steps))
-        check_choice("streams", self.streams, ("single", "chunked"))
+        check_choice("streams", self.streams, ("single", "chunked", "engine"))
+        _check_dynamics(self.dynamics, self.streams)
         if self.threads is not None:
             self._set("threads", check_int("threads", self.threads, 1, 1024))
         self._set("domain", _check_domain(self.domain, self.domain_options))

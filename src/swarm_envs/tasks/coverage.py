@@ -33,6 +33,13 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.domain import Box, CellGrid
 from swarm_envs.core.domain_presets import Domain, domain_for_field
+from swarm_envs.core.dynamics import dynamics_class
+from swarm_envs.core.engine import (
+    ActionBounds,
+    Engine,
+    NonFiniteActions,
+    grid_lookup,
+)
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
 from swarm_envs.core.parallel import PASS_MIN_CHUNKS, run_chunks
@@ -259,13 +266,19 @@ class CoverageTask(Task):
         b, n, m = self.n_swarms, self.n_agents, self.action_size
         start = np.broadcast_to(self.domain.center, (b, n, self.dim))
         cfg = self.config
-        self.swarm = Swarm(
-            self.domain,
-            start,
-            dtype=np.float32,
-            streams=cfg.streams,
-            threads=cfg.threads,
-        )
+        self.engine: Engine | None = None
+        self.swarm: Any
+        if cfg.streams == "engine":  # (v2: the stepping engine and its streams)
+            self.engine = self._build_engine()
+            self.swarm = self.engine
+        else:  # (v0/v1: numpy's generators, their trajectories bit for bit)
+            self.swarm = Swarm(
+                self.domain,
+                start,
+                dtype=np.float32,
+                streams=cfg.streams,
+                threads=cfg.threads,
+            )
         self.steps = np.zeros(b, dtype=np.int64)
         self.distance = np.zeros(b)
         self._prev_distance = np.zeros(b)
@@ -274,7 +287,8 @@ class CoverageTask(Task):
         )
         # (the agents' table cells, flat metric cells and counts: _locate's)
         self._tidx = np.zeros((b, n), dtype=np.intp)
-        self._flat_cells = np.zeros((b, n), dtype=np.intp)
+        self._flat_cells: NDArray | None = np.zeros((b, n), dtype=np.intp)
+        self._offsets = (np.arange(b, dtype=np.intp) * self.target.size)[:, None]
         self._counts = np.zeros(b * self.target.size, dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
         self._act = np.zeros((m, b, n), dtype=np.float32)
@@ -283,6 +297,33 @@ class CoverageTask(Task):
         self._act_scale = (0.5 * (self.act_high - self.act_low))[:, None, None]
         self._act_offset = (0.5 * (self.act_high + self.act_low))[:, None, None]
         self.history: list[list[float]] = [[] for _ in range(b)]
+
+    def _build_engine(self) -> Engine:
+        """The engine of ``streams="engine"``: the config's dynamics model, its lookup."""
+        cfg = self.config
+        model = dynamics_class(cfg.dynamics).from_config(cfg)
+        unknown = [c for c in self.controls if c not in model.controls]
+        if unknown:
+            raise ValueError(
+                f"controls {unknown} are not controls of dynamics={cfg.dynamics!r} "
+                f"(its controls: {list(model.controls)})"
+            )
+        engine = Engine(
+            model, self.domain, self.n_swarms, self.n_agents, threads=cfg.threads
+        )
+        gather = self.table.values32 if "field" in self.observations else None
+        engine.set_lookup(grid_lookup(self.table.grid, self._grid, gather))
+        center = np.broadcast_to(self.domain.center, (self.n_agents, self.dim))
+        engine.place(np.arange(self.n_swarms), center)
+        cols = self._act_cols
+        self._engine_columns = {name: int(sl.start) for name, sl in cols.items()}
+        self._engine_bounds = {
+            normalized: ActionBounds.from_limits(
+                self.act_low, self.act_high, normalized
+            )
+            for normalized in (False, True)
+        }
+        return engine
 
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
@@ -377,8 +418,13 @@ class CoverageTask(Task):
             x = self.domain.sample_gaussian(rng, (idx.size, n), std=std)
         else:
             x = self.domain.sample_uniform(rng, (idx.size, n))
-        self.swarm.positions[idx] = x
-        self.swarm.active[idx] = True
+        if self.engine is not None:
+            if swarms is None:  # (a new episode of every swarm: new streams)
+                self.engine.seed(rng)
+            self.engine.place(idx, x)
+        else:
+            self.swarm.positions[idx] = x
+            self.swarm.active[idx] = True
         self.steps[idx] = 0
         self._locate()
         self._measure()
@@ -449,6 +495,11 @@ class CoverageTask(Task):
             actions: Physical actions from :meth:`check_actions`, axis-major
                 (m, B, N).
         """
+        if self.engine is not None:
+            m = actions.shape[0]
+            rows = np.ascontiguousarray(actions.reshape(m, -1).T)
+            self._engine_step(rows, normalized=False)
+            return
         cols = self._act_cols
         diffusion: Any = 0.0
         drift = switching = None
@@ -459,6 +510,10 @@ class CoverageTask(Task):
         if "switching" in cols:
             switching = actions[cols["switching"].start]
         self.swarm.step(rng, self.dt, diffusion, drift, switching, self.k, check=False)
+        self._stepped()
+
+    def _stepped(self) -> None:
+        """The bookkeeping after a move: steps, lookup, distances, history."""
         self._prev_distance[:] = self.distance  # (after the step: it may refuse)
         self.steps += 1
         self._locate()
@@ -467,8 +522,59 @@ class CoverageTask(Task):
             for b, dist in enumerate(self.distance.tolist()):
                 self.history[b].append(dist)
 
+    def act(
+        self,
+        rng: np.random.Generator,
+        actions: ArrayLike,
+        *,
+        batched: bool = True,
+        normalized: bool = False,
+        describe: Describe | None = None,
+    ) -> None:
+        """:meth:`check_actions` then :meth:`step`, the clip inside the engine's step.
+
+        On the engine (v2), float32 C-ordered actions of the exact shape go to the
+        engine as they are: it clips them and checks them for NaN/inf while it
+        steps (a bad value: nothing moved, and the door's error naming the agent);
+        anything else goes through the door's conversion first. The same result.
+        """
+        if self.engine is None:
+            super().act(
+                rng, actions, batched=batched, normalized=normalized, describe=describe
+            )
+            return
+        b, n, m = self.n_swarms, self.n_rows, self.action_size
+        if not (
+            isinstance(actions, np.ndarray)
+            and actions.dtype == np.float32
+            and actions.flags.c_contiguous
+            and actions.shape == ((b, n, m) if batched else (n, m))
+        ):
+            actions = self.check_actions_array(
+                actions, batched=batched, describe=describe
+            )
+        rows = np.ascontiguousarray(actions, dtype=np.float32).reshape(b * n, m)
+        try:
+            self._engine_step(rows, normalized)
+        except NonFiniteActions:  # (nothing moved) the door names the agent
+            self.check_actions_array(actions, batched=batched, describe=describe)
+            raise
+
+    def _engine_step(self, rows: NDArray[np.float32], normalized: bool) -> None:
+        assert self.engine is not None
+        self.engine.step(
+            rows, self._engine_columns, self._engine_bounds[normalized], self.dt
+        )
+        self._stepped()
+
     def _locate(self) -> None:
         """Table cell, metric cell and cell counts of every agent (after any move)."""
+        if self.engine is not None:  # (the engine's lookup of the move)
+            cells = self.engine.cells
+            self._tidx = cells[0]
+            self._flat_cells = None  # (with the swarms' offsets when asked for)
+            self._counts = self.engine.counts.reshape(-1)
+            return
         self._tidx, self._flat_cells, self._counts = self._lookup(self.swarm.positions)
 
     def _measure(self) -> None:
@@ -488,6 +594,10 @@ class CoverageTask(Task):
         """Observations of every agent (B, N, k), float32, a new array."""
         table = self.table
         tidx = self._tidx
+        if self.engine is not None and self.obs_size == 1 and "field" in self._obs_cols:
+            gathered = self.engine.gathered  # (read by the engine's lookup)
+            assert gathered is not None
+            return gathered.reshape(self.n_swarms, self.n_agents, 1).copy()
         obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
         cols = self._obs_cols
         for name, sl in cols.items():
@@ -518,7 +628,14 @@ class CoverageTask(Task):
             team = self.team_rewards().astype(np.float32)
             return np.repeat(team[:, None], self.n_agents, axis=1)
         per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
-        return np.take(per_cell.ravel(), self._flat_cells)
+        flat = self._flat_cells
+        if flat is None:  # (the engine's metric cells, each swarm's offset added)
+            assert self.engine is not None
+            flat = self.engine.cells[1]
+            if self.n_swarms > 1:
+                flat = flat + self._offsets
+            self._flat_cells = flat
+        return np.take(per_cell.ravel(), flat)
 
     def team_rewards(self) -> NDArray[np.float64]:
         """The shared reward of each swarm (B,).

@@ -34,7 +34,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from swarm_envs.core.engine import backend, streams
+import swarm_envs.core.engine.backend as backend
+import swarm_envs.core.engine.streams as streams
 from swarm_envs.core.engine.model import (
     Dynamics,
     NonFiniteActions,

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from swarm_envs.core.engine import backend, streams
+import swarm_envs.core.engine.backend as backend
+import swarm_envs.core.engine.streams as streams
 from swarm_envs.core.engine.lookup import locate
 from swarm_envs.core.engine.model import (
     ActionBounds,
