@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from swarm_envs.core.engine.kernels import (
+    any_non_finite,
     cell_of,
     clip_value,
     reflect_coordinate,
@@ -39,6 +40,7 @@ class Args(NamedTuple):
     x_out: np.ndarray
     active_out: np.ndarray
     actions: np.ndarray
+    action_bits: np.ndarray  # (the actions as flat uint32: the finite check)
     bounds: ActionBounds
     col_diffusion: int  # (−1: not a control)
     col_drift: int
@@ -61,7 +63,7 @@ class Args(NamedTuple):
     fi: np.ndarray
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")
 def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     """Agents ``i0 … i1`` (part ``row`` of the step); False (nothing done) on NaN/inf.
 
@@ -69,6 +71,8 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     """
     act_in = a.actions
     m = act_in.shape[1]
+    if any_non_finite(a.action_bits, i0 * m, i1 * m):
+        return False
     # (the fields once, before the loop: see core.engine.kernels)
     x, x_out, on_in, on_out = a.x, a.x_out, a.active, a.active_out
     low, high = a.bounds.low, a.bounds.high
@@ -83,8 +87,11 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     t_low, t_inv, t_shape = lk.table_low, lk.table_inv, lk.table_shape
     m_low, m_inv, m_shape = lk.metric_low, lk.metric_inv, lk.metric_shape
     values, gather, n_cells = lk.values, lk.gather, lk.n_cells
-    if has_lookup:
-        counts[row, :] = 0
+    # Counts in four interleaved rows (consecutive agents often share a cell:
+    # one row would chain every increment through memory), summed at the end.
+    width = counts.shape[1]
+    lanes = 4 if width <= 1 << 14 else 1
+    tally = np.zeros((lanes, width if has_lookup else 1), dtype=np.int64)
     d = x.shape[1]
     heads = np.empty((4, BLOCK), dtype=np.uint32)
     base = -BLOCK  # (the flat index of heads[:, 0])
@@ -100,9 +107,6 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             head_blocks(heads, key0, key1, b, ia, step, 0)
             base = i
             j = 0
-        for c in range(m):  # (a bad value ends the part: the engine keeps nothing)
-            if not math.isfinite(act_in[i, c]):
-                return False
         hw = heads[d, j]
         on = on_in[i]
         diff = 0.0
@@ -158,7 +162,13 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             mc = cell_of(x_out, i, m_low, m_inv, m_shape)
             cells[0, i] = tc
             cells[1, i] = mc
-            counts[row, b * n_cells + mc] += 1
+            tally[i & (lanes - 1), b * n_cells + mc] += 1
             if gather:
                 gathered[i] = values[tc]
+    if has_lookup:
+        for c in range(width):
+            total = 0
+            for lane in range(lanes):
+                total += tally[lane, c]
+            counts[row, c] = total
     return True

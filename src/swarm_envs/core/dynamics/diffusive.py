@@ -145,6 +145,7 @@ class Diffusive(Dynamics):
             job.x_out,
             job.active_out,
             job.actions,
+            job.actions.view(np.uint32).reshape(-1),
             job.bounds,
             cols.get("diffusion", -1),
             cols.get("drift", -1),

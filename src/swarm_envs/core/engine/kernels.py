@@ -9,12 +9,13 @@ reassociated), so a model's fast twin built on them gives the reference's bits:
   :class:`~swarm_envs.core.engine.model.ActionBounds` (``clip_actions``);
 * :func:`reflect_coordinate`: one unfolded float64 coordinate into the box, then
   float32 (``walls.reflect_box``);
-* :func:`cell_of`: one agent's flat cell on a grid (``lookup.locate``).
+* :func:`cell_of`: one agent's flat cell on a grid (``lookup.locate``);
+* :func:`any_non_finite`: whether a run of action values holds NaN or inf.
 
 They take numbers and arrays, not the named tuples: a kernel unpacks its
 arguments' fields once, before its loop over agents (a named tuple of arrays
-handed to a call in the loop costs reference counting per agent). They are
-inlined into their callers (numba's ``inline="always"``).
+handed to a call in the loop costs reference counting per agent). All but
+``any_non_finite`` are inlined into their callers (numba's ``inline="always"``).
 """
 
 from __future__ import annotations
@@ -22,7 +23,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["cell_of", "clip_value", "reflect_coordinate"]
+__all__ = ["any_non_finite", "cell_of", "clip_value", "reflect_coordinate"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -78,14 +79,32 @@ def reflect_coordinate(
 def cell_of(
     x: np.ndarray, i: int, low: np.ndarray, inv: np.ndarray, shape: np.ndarray
 ) -> int:
-    """The flat (C-ordered) cell of row ``i`` of ``x`` on a regular grid."""
+    """The flat (C-ordered) cell of row ``i`` of ``x`` on a regular grid.
+
+    Per axis ``int((x − low) · inv)`` (truncation) clipped to ``[0, shape − 1]``:
+    after the clip the same integer as the floor, since both are 0 below 0.
+    """
     flat = 0
     for a in range(x.shape[1]):
-        c = np.floor((np.float64(x[i, a]) - low[a]) * inv[a])
-        top = np.float64(shape[a] - 1)
-        if c < 0.0:
-            c = 0.0
+        c = int((np.float64(x[i, a]) - low[a]) * inv[a])
+        if c < 0:
+            c = 0
+        top = shape[a] - 1
         if c > top:
             c = top
-        flat = flat * shape[a] + int(c)
+        flat = flat * shape[a] + c
     return flat
+
+
+@numba.njit(cache=True, nogil=True)
+def any_non_finite(bits: np.ndarray, j0: int, j1: int) -> bool:
+    """Whether values ``j0 … j1`` of flat float32 actions (as uint32) hold NaN/inf.
+
+    An exponent of all ones is NaN or inf: one integer max over the values, a
+    loop the compiler vectorises.
+    """
+    exp = np.uint32(0x7F800000)
+    top = np.uint32(0)
+    for j in range(j0, j1):
+        top = max(top, bits[j] & exp)
+    return top == exp

@@ -54,10 +54,10 @@ def _flat_cells(
 ) -> NDArray[np.int64]:
     flat = np.zeros(x.shape[0], dtype=np.int64)
     for a in range(x.shape[1]):  # axes (≤ 3), not agents
-        c = np.floor((x[:, a].astype(np.float64) - low[a]) * inv[a])
-        np.clip(c, 0.0, float(shape[a] - 1), out=c)
+        c = ((x[:, a].astype(np.float64) - low[a]) * inv[a]).astype(np.int64)
+        np.clip(c, 0, int(shape[a] - 1), out=c)
         flat *= shape[a]
-        flat += c.astype(np.int64)
+        flat += c
     return flat
 
 

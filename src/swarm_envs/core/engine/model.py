@@ -104,8 +104,8 @@ class Lookup(NamedTuple):
     The *table* grid gives each agent's table cell (and, with ``gather``, the
     table's value there: the field observation); the *metric* grid gives each
     agent's metric cell and the counts per swarm and cell. A cell's index on an
-    axis is ``floor((x − low) · inv_width)`` clipped to ``[0, shape − 1]``
-    (float64), the flat index C-ordered (first axis slowest).
+    axis is ``(x − low) · inv_width`` (float64) truncated to an integer and
+    clipped to ``[0, shape − 1]``, the flat index C-ordered (first axis slowest).
     """
 
     table_low: NDArray[np.float64]  # (d,)
