@@ -1,11 +1,11 @@
 """The stepping engine: one boundary between the tasks and the simulation.
 
-A task builds an :class:`Engine` over a dynamics model (:mod:`swarm_envs.core.
-dynamics`) and a domain, seeds it, places agents, names its cell lookup and steps
-it with raw action rows; it never touches the backends, the chunks or the random
-streams. A model is a :class:`Dynamics`: a readable numpy reference step and,
-optionally, its compiled twin (the same bits), see :mod:`swarm_envs.core.engine.
-model`.
+A task builds an :class:`Engine` over a dynamics model
+(:mod:`swarm_envs.core.dynamics`) and a domain, seeds it, places agents, names its
+cell lookup and steps it with raw action rows; it never touches the backends, the
+chunks or the random streams. A model is a :class:`Dynamics`: a readable numpy
+reference step and, optionally, its compiled twin (the same bits), see
+:mod:`swarm_envs.core.engine.model`.
 """
 
 from swarm_envs.core.engine.backend import (

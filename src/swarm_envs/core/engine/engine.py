@@ -289,7 +289,10 @@ class Engine:
                 if gathered is not None:
                     nxt.gathered[...] = gathered
         elif self.lookup is not None:
-            np.sum(nxt.rows, axis=0, out=nxt.counts)
+            if len(nxt.rows) == 1:
+                nxt.counts[...] = nxt.rows[0]
+            else:
+                nxt.rows.sum(axis=0, out=nxt.counts)
         self._cur = 1 - self._cur
         self.steps += 1
 

@@ -15,7 +15,7 @@ of every swarm by ``dt``:
   which must produce the same bits; it returns False where it does not apply (no
   numba, a domain other than a box, a dtype it was not written for), and the engine
   then runs the reference. The fast twin fuses the engine's cell lookup into its
-  loop through :func:`swarm_envs.core.engine.kernels.locate_agent`.
+  loop through the numba helpers of ``swarm_envs.core.engine.kernels``.
 
 Because every random number is a pure function of (key, swarm, agent, step,
 variate), a trajectory depends on the config, the seed and the package version

@@ -5,7 +5,7 @@ package version: the random numbers come from a generator and transforms written
 here, not from numpy's generators' internals, and every operation in them is one
 IEEE-754 operation (``+``, ``-``, ``*``, ``/``, comparisons, exact conversions and
 power-of-two scalings), so the numpy reference below and the numba twins in
-:mod:`swarm_envs.core.engine.streams_numba` give the same bits on every platform.
+``swarm_envs.core.engine.streams_numba`` give the same bits on every platform.
 
 Generator
 ---------

@@ -1,6 +1,6 @@
 """Specular walls of a box, and of other domains, as the engine's models use them.
 
-Reference (numpy) versions; :mod:`swarm_envs.core.engine.kernels` has their scalar
+Reference (numpy) versions; ``swarm_envs.core.engine.kernels`` has their scalar
 numba twins, written with the same operations in the same order, so that both give
 the same bits.
 
