@@ -93,78 +93,93 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     lanes = 4 if width <= 1 << 14 else 1
     tally = np.zeros((lanes, width if has_lookup else 1), dtype=np.int64)
     d = x.shape[1]
+    # Blocks of agents of one swarm, each in three passes with few live values
+    # (one pass per job keeps the loops' state in registers): the controls and
+    # switches, the move of each axis, the flags and the lookup.
     heads = np.empty((4, BLOCK), dtype=np.uint32)
-    base = -BLOCK  # (the flat index of heads[:, 0])
-    b = i0 // n  # (swarm b, its agent ia: counted, not divided, per agent)
-    ia = i0 - b * n - 1
-    for i in range(i0, i1):
-        ia += 1
-        if ia == n:
-            ia = 0
-            b += 1
-        j = i - base
-        if j >= BLOCK or ia < j:  # (a new block, or a new swarm within it)
-            head_blocks(heads, key0, key1, b, ia, step, 0)
-            base = i
-            j = 0
-        hw = heads[d, j]
-        on = on_in[i]
-        diff = 0.0
-        if cd >= 0:
-            v = clip_value(
-                act_in[i, cd], low[cd], high[cd], scale[cd], offset[cd], normalized
-            )
-            diff = np.float64(v)
-        rate = k
-        if on:
-            rate = 0.0
-            if ch >= 0:
+    amps = np.empty(BLOCK)
+    dtws = np.empty(BLOCK)
+    ws = np.empty(BLOCK)
+    flips = np.empty(BLOCK, dtype=np.bool_)
+    b = i0 // n
+    ia0 = i0 - b * n
+    i = i0
+    while i < i1:
+        cnt = min(BLOCK, i1 - i, n - ia0)
+        head_blocks(heads, key0, key1, b, ia0, step, 0)
+        for j in range(cnt):  # the controls, the switch and the active fraction
+            on = on_in[i + j]
+            diff = 0.0
+            if cd >= 0:
                 v = clip_value(
-                    act_in[i, ch], low[ch], high[ch], scale[ch], offset[ch], normalized
-                )
-                rate = np.float64(v)
-        w = 1.0 if on else 0.0
-        flip = False
-        if rate > 0.0:
-            e = log_unit(uniform_open(hw))
-            q = -rate * dt
-            if e > q:
-                flip = True
-                f = e / q
-                w = f if on else 1.0 - f
-        if w > 0.0:
+                    act_in[i + j, cd], low[cd], high[cd], scale[cd], offset[cd],
+                    normalized,
+                )  # fmt: skip
+                diff = np.float64(v)
+            rate = k
+            if on:
+                rate = 0.0
+                if ch >= 0:
+                    v = clip_value(
+                        act_in[i + j, ch], low[ch], high[ch], scale[ch], offset[ch],
+                        normalized,
+                    )  # fmt: skip
+                    rate = np.float64(v)
+            w = 1.0 if on else 0.0
+            flip = False
+            if rate > 0.0:
+                e = log_unit(uniform_open(heads[d, j]))
+                q = -rate * dt
+                if e > q:
+                    flip = True
+                    f = e / q
+                    w = f if on else 1.0 - f
             amp = amp0 * diff
             if w != 1.0:
                 amp = amp * math.sqrt(w)
-            dtw = dt * w
-            for ax in range(d):
-                z = np.float64(
-                    normal(heads[ax, j], key0, key1, b, ia, step, ax, ki, wi, fi)
-                )
-                y = np.float64(x[i, ax])
-                if ca >= 0:
-                    c = ca + ax
-                    v = clip_value(
-                        act_in[i, c], low[c], high[c], scale[c], offset[c], normalized
+            amps[j] = amp
+            dtws[j] = dt * w
+            ws[j] = w
+            flips[j] = flip
+        for ax in range(d):  # the move and the reflection, axis by axis
+            lo, hi, lo32, hi32 = wlo[ax], whi[ax], wlo32[ax], whi32[ax]
+            for j in range(cnt):
+                if ws[j] > 0.0:
+                    z = np.float64(
+                        normal(
+                            heads[ax, j], key0, key1, b, ia0 + j, step, ax, ki, wi, fi
+                        )
                     )
-                    y = y + (amp * z + np.float64(v) * dtw)
+                    y = np.float64(x[i + j, ax])
+                    if ca >= 0:
+                        c = ca + ax
+                        v = clip_value(
+                            act_in[i + j, c], low[c], high[c], scale[c], offset[c],
+                            normalized,
+                        )  # fmt: skip
+                        y = y + (amps[j] * z + np.float64(v) * dtws[j])
+                    else:
+                        y = y + amps[j] * z
+                    x_out[i + j, ax] = reflect_coordinate(y, lo, hi, lo32, hi32)
                 else:
-                    y = y + amp * z
-                x_out[i, ax] = reflect_coordinate(
-                    y, wlo[ax], whi[ax], wlo32[ax], whi32[ax]
-                )
-        else:
-            for ax in range(d):
-                x_out[i, ax] = x[i, ax]
-        on_out[i] = on != flip
+                    x_out[i + j, ax] = x[i + j, ax]
+        for j in range(cnt):  # the flags and the lookup
+            on_out[i + j] = on_in[i + j] != flips[j]
         if has_lookup:
-            tc = cell_of(x_out, i, t_low, t_inv, t_shape)
-            mc = cell_of(x_out, i, m_low, m_inv, m_shape)
-            cells[0, i] = tc
-            cells[1, i] = mc
-            tally[i & (lanes - 1), b * n_cells + mc] += 1
-            if gather:
-                gathered[i] = values[tc]
+            base = b * n_cells
+            for j in range(cnt):
+                tc = cell_of(x_out, i + j, t_low, t_inv, t_shape)
+                mc = cell_of(x_out, i + j, m_low, m_inv, m_shape)
+                cells[0, i + j] = tc
+                cells[1, i + j] = mc
+                tally[j & (lanes - 1), base + mc] += 1
+                if gather:
+                    gathered[i + j] = values[tc]
+        i += cnt
+        ia0 += cnt
+        if ia0 == n:
+            ia0 = 0
+            b += 1
     if has_lookup:
         for c in range(width):
             total = 0
