@@ -447,20 +447,20 @@ def test_observation_rows_handed_out_never_change():
     np.testing.assert_array_equal(part, part_copy)
 
 
-def test_observation_buffers_are_reused_when_dropped():
-    # The usual loop drops the previous dict: the rows of two buffers alternate.
+def test_observation_rows_do_not_depend_on_holding_the_dicts():
+    # The usual loop drops the previous dict; holding every dict instead gives
+    # the same rows (each step's rows are views of a fresh array, 4f8237f).
     env = coverage_v1.parallel_env(n_agents=300, max_steps=50)
     obs, _ = env.reset(seed=0)
     law = DiffusionLaw.for_env(env)
-    ids = []
     for _ in range(6):
         obs = env.step(law.act(obs))[0]
-        ids.append(id(obs["agent_0"]))
-    assert ids[2] == ids[4] and ids[3] == ids[5] and ids[4] != ids[5]
     ref = coverage_v1.parallel_env(n_agents=300, max_steps=50)
     r_obs, _ = ref.reset(seed=0)
-    for _ in range(6):  # holding every dict: fresh rows each step, same values
+    held = [r_obs]
+    for _ in range(6):  # holding every dict
         r_obs = ref.step(law.act(r_obs))[0]
+        held.append(r_obs)
     assert all(np.array_equal(obs[a], r_obs[a]) for a in obs)
 
 
