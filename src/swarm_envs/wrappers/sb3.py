@@ -34,7 +34,7 @@ from swarm_envs.policies.learned import (
     log_rel_features,
     residual_law,
 )
-from swarm_envs.tasks.base import task_of
+from swarm_envs.tasks.base import check_action_array, reset_needed, task_of
 
 __all__ = [
     "LogActions",
@@ -247,7 +247,7 @@ class ResidualActions(VecEnvWrapper):
     def step_async(self, actions: np.ndarray) -> None:
         """Add the law's action to the network's residual, then step."""
         if self._obs is None:
-            raise RuntimeError("step() called before reset()")
+            raise reset_needed()
         self.venv.step_async(self.compose(self._obs, actions))
 
     def step_wait(self) -> Any:
@@ -374,15 +374,24 @@ class RandomFieldVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         """Store the slots' actions (num_envs, m)."""
-        self._actions = np.asarray(actions)
+        self._actions = actions
 
     def step_wait(self) -> VecEnvStepReturn:
         """Step every sub-env; at an episode end, move them to new fields."""
         if self._actions is None:
             raise RuntimeError("step_wait() called before step_async()")
         a, self._actions = self._actions, None
-        if a.shape[0] != self.num_envs:
-            raise ValueError(f"actions must have {self.num_envs} rows, got {a.shape}")
+        t = self.task
+        n = self._slots
+        # (every slot checked before any sub-env steps: a refusal changes nothing)
+        a = check_action_array(
+            a,
+            (self.num_envs, t.action_size),
+            t.act_layout,
+            lambda b, s: f"slot {s} (field {s // n}, slot {s % n} there)",
+            batched=False,
+            finite=False,
+        )[0]
         obs, rew, done, infos = [], [], [], []
         for i, e in enumerate(self.envs):
             e.step_async(a[i * self._slots : (i + 1) * self._slots])
