@@ -3,8 +3,9 @@
 Run: ``.venv/bin/python benchmarks/bench_envs.py`` (or ``make bench``); ``--n`` sets
 the swarm sizes, ``--swarms`` the number of swarms B of the batched faces.
 
-Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v1`` (``--version
-0``: v0; all three controls, ``"field"`` observation, TV on 8×8 cells), the step on
+Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v2`` (``--version
+0`` or ``1``: the older ids on numpy's generators; all three controls, ``"field"``
+observation, TV on 8×8 cells), the step on
 ``--threads`` worker threads (default 1), actions of the diffusion law computed
 once (the policy is not timed). For each N, in one process and interleaved (so
 drift in machine load hits every row alike), best of ``--rounds`` rounds:
@@ -14,10 +15,11 @@ drift in machine load hits every row alike), best of ``--rounds`` rounds:
   column; ``normals (SFC64)``: the same from an SFC64 generator, what the chunks
   of v1 draw when B·N > 16 384 agents (one chunk draws from the env's
   generator); ``normals (B = 1)``: ``normals`` / B, the reference of the single-swarm faces;
-* ``core``: ``Swarm.step`` on the same (B, N) controls (D, a, H as contiguous
-  arrays, validation on): the simulator alone;
+* ``core``: the simulator alone: v2's ``Engine.step`` on the same action rows (its
+  clip, step and cell lookup), or v0/v1's ``Swarm.step`` on the same (B, N)
+  controls (D, a, H as contiguous arrays, validation on);
 * ``core+obs``: ``core`` plus the agents' field lookup in the same 1024² table the
-  envs use (what a closed loop on the core alone needs);
+  envs use (what a closed loop on the core alone needs; v2's ``core`` has it);
 * ``Env (gym.make)``: the single-swarm Gymnasium face (B = 1) through
   ``gymnasium.make``'s wrappers;
 * ``VectorEnv``: ``CoverageVectorEnv.step`` (B swarms; validation, clipping, the
@@ -26,7 +28,9 @@ drift in machine load hits every row alike), best of ``--rounds`` rounds:
 * ``AgentVecEnv``: ``step_async`` + ``step_wait`` (normalised actions, difference
   reward, per-swarm info dicts);
 * ``Parallel (dict)``: ``CoverageParallelEnv.step`` (one swarm; packing the action
-  dict and unpacking observation, reward, termination and info dicts).
+  dict and unpacking observation, reward, termination and info dicts);
+* ``VectorEnv (numpy backend)``: v2's VectorEnv on the engine's reference backend
+  (what it costs without numba: the same trajectory).
 
 It prints a Markdown table of ms per step, agent-steps/s and the cost relative to
 ``core`` and to the normals. ``--cpu`` times process CPU time instead of wall
@@ -49,8 +53,9 @@ import gymnasium as gym
 import numpy as np
 
 import swarm_envs  # noqa: F401  (registers the ids)
-from swarm_envs import coverage_v0, coverage_v1
+from swarm_envs import coverage_v0, coverage_v1, coverage_v2
 from swarm_envs.core import Swarm
+from swarm_envs.core.engine import ActionBounds, fast_enabled, use_backend
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.wrappers import AgentVecEnv
 
@@ -98,25 +103,36 @@ def bench(
     one_obs, _ = one.reset(seed=0)
     one_acts = law(one_obs)
 
-    swarm = Swarm(
-        task.domain,
-        task.swarm.positions.copy(),
-        dtype=np.float32,
-        streams=task.swarm.streams,
-        threads=task.swarm.threads,
-    )
     rng = np.random.default_rng(0)
-    d = np.ascontiguousarray(acts[..., 0])
-    a = np.ascontiguousarray(acts[..., 1:3])
-    h = np.ascontiguousarray(acts[..., 3])
     table = task.table
+    if task.engine is not None:  # (v2: the engine's step, its lookup included)
+        engine = task.engine
+        rows = np.ascontiguousarray(acts, dtype=np.float32).reshape(n_swarms * n, -1)
+        cols = {name: int(sl.start) for name, sl in task.act_layout.columns.items()}
+        bounds = ActionBounds.from_limits(task.act_low, task.act_high)
 
-    def core() -> None:
-        swarm.step(rng, task.dt, d, a, h, task.k)
+        def core() -> None:
+            engine.step(rows, cols, bounds, task.dt)
 
-    def core_obs() -> None:
-        swarm.step(rng, task.dt, d, a, h, task.k)
-        table.value(swarm.positions)
+        core_obs = core
+    else:
+        swarm = Swarm(
+            task.domain,
+            task.swarm.positions.copy(),
+            dtype=np.float32,
+            streams=task.swarm.streams,
+            threads=task.swarm.threads,
+        )
+        d = np.ascontiguousarray(acts[..., 0])
+        a = np.ascontiguousarray(acts[..., 1:3])
+        h = np.ascontiguousarray(acts[..., 3])
+
+        def core() -> None:
+            swarm.step(rng, task.dt, d, a, h, task.k)
+
+        def core_obs() -> None:
+            swarm.step(rng, task.dt, d, a, h, task.k)
+            table.value(swarm.positions)
 
     agent_vec = AgentVecEnv(n_swarms, version=version, **kw)
     agent_vec.seed(0)
@@ -127,7 +143,7 @@ def bench(
         agent_vec.step_async(norm)
         agent_vec.step_wait()
 
-    module = coverage_v1 if version == 1 else coverage_v0
+    module = {0: coverage_v0, 1: coverage_v1, 2: coverage_v2}[version]
     par = module.parallel_env(**kw)
     par_obs, _ = par.reset(seed=0)
     par_acts = law.act(par_obs)
@@ -144,6 +160,13 @@ def bench(
         "AgentVecEnv": agent_step,
         "Parallel (dict)": lambda: par.step(par_acts),
     }
+    if version == 2 and fast_enabled():  # (the reference backend: the same bits)
+
+        def vec_numpy() -> None:
+            with use_backend("numpy"):
+                vec.step(acts)
+
+        paths["VectorEnv (numpy backend)"] = vec_numpy
     for t in more_threads:  # the VectorEnv on other thread counts, same actions
         other = gym.make_vec(env_id, num_envs=n_swarms, **{**kw, "threads": t})
         other.reset(seed=0)
@@ -235,7 +258,7 @@ def main() -> None:
     ap.add_argument("--n", type=int, nargs="*", default=[3000, 100_000])
     ap.add_argument("--swarms", type=int, default=1, help="B for the batched faces")
     ap.add_argument("--defaults", action="store_true", help="the defaults study")
-    ap.add_argument("--version", type=int, default=1, choices=[0, 1])
+    ap.add_argument("--version", type=int, default=2, choices=[0, 1, 2])
     ap.add_argument(
         "--threads",
         type=int,
