@@ -219,6 +219,15 @@ CHECKED = {
     "parallel": lambda: coverage_v0.parallel_env(**K),
     "AEC": lambda: coverage_v0.env(**K),
     "AgentVecEnv": lambda: AgentVecEnv(2, **K),
+    "v2 Env": lambda: gym.make("swarm_envs/Coverage-v2", **K),
+    "v2 VectorEnv disabled, rooms": lambda: gym.make_vec(
+        "swarm_envs/Coverage-v2",
+        num_envs=2,
+        autoreset_mode="disabled",
+        domain="rooms",
+        **K,
+    ),
+    "v2 AgentVecEnv": lambda: AgentVecEnv(2, version=2, **K),
     "graph Env": lambda: gym.make("swarm_envs/GraphCoverage-v0", **K),
     "graph VectorEnv node": lambda: gym.make_vec(
         "swarm_envs/GraphCoverage-v1", num_envs=2, **K

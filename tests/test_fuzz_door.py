@@ -37,6 +37,7 @@ FUZZ = settings(
 FACES = {
     "Env": lambda: gym.make("swarm_envs/Coverage-v0", **BIG).unwrapped,
     "VectorEnv": lambda: gym.make_vec("swarm_envs/Coverage-v1", num_envs=2, **BIG),
+    "VectorEnv v2": lambda: gym.make_vec("swarm_envs/Coverage-v2", num_envs=2, **BIG),
     "VectorEnv flat": lambda: gym.make_vec(
         "swarm_envs/Coverage-v0", num_envs=2, flatten=True, **BIG
     ),
