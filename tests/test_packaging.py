@@ -84,6 +84,7 @@ def test_ids_are_the_expected_ones():
     assert IDS == [
         "swarm_envs/Coverage-v0",
         "swarm_envs/Coverage-v1",
+        "swarm_envs/Coverage-v2",
         "swarm_envs/FieldEstimation-v0",
         "swarm_envs/FieldIdentification-v0",
         "swarm_envs/GraphCoverage-v0",

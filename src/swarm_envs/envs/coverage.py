@@ -108,6 +108,12 @@ class CoverageEnv(TaskEnv):
     field, active white, passive red, and the distance so far) or `"human"`.
 
     ## Version History
+    * v2 (`swarm_envs/Coverage-v2`, since 0.3): the stepping engine
+      (`swarm_envs.core.engine`, docs/engine.md) with its own counter-based random
+      streams: a trajectory depends on the config and the seed only (not on
+      `threads`, nor on numba being installed); the switch times within a step
+      as v1's chunked streams; the per-agent `"difference"` reward by default;
+      `dynamics=` names the model (`"diffusive"`). v1's `dt` and `max_steps` rule.
     * v1 (`swarm_envs/Coverage-v1`, since 0.2): `dt` and `max_steps` follow the
       faithful rule `dt = min(0.002, 0.9·floor·L²/(9.7·d_max²))`, T = 1.2 (the
       laws' hold bias stays under the sampling floor at every N, docs/defaults.md);
@@ -181,6 +187,7 @@ class CoverageVectorEnv(TaskVectorEnv):
     that reject 2-D Boxes.
 
     ## Version History
+    * v2: as :class:`CoverageEnv` v2.
     * v1: as :class:`CoverageEnv` v1.
     * v0: Initial version (autoreset modes, `flatten` and `config=` since 0.2).
     """

@@ -97,6 +97,9 @@ class CoverageParallelEnv(TaskParallelEnv):
     after the episode `EpisodeOver` (both `RuntimeError` and `ValueError`).
 
     ## Version History
+    * v2 (`coverage_v2`): the stepping engine's own random streams and the
+      difference reward by default (as `Coverage-v2`).
+    * v1 (`coverage_v1`): v1's `dt` and `max_steps` rule, chunked streams.
     * v0: Initial version.
     """
 
