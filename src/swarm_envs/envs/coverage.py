@@ -55,7 +55,9 @@ class CoverageEnv(TaskEnv):
     | `"switching"` H | 1 | 0 | `h_max` |
 
     Finite out-of-range actions are clipped to these bounds; NaN/inf or a wrong
-    shape raise `ValueError` naming the agent and the control.
+    shape raise `ValueError` naming the agent and the control, and booleans,
+    complex numbers or strings `TypeError` (also a `ValueError`; see the Errors
+    page).
 
     ## Observation Space
     Row i is agent i's local observation, features in the order of

@@ -58,7 +58,8 @@ class CoverageParallelEnv(TaskParallelEnv):
     `controls` (default `("diffusion", "drift", "switching")`): D ∈ [0, d_max],
     a ∈ [−v_max, v_max]^d, H ∈ [0, h_max]. Finite out-of-range actions are
     clipped to the box; NaN/inf, a wrong shape, or a missing or unknown agent id
-    raise `ValueError` naming the agent.
+    raise `ValueError` naming the agent, and booleans, complex numbers or strings
+    `TypeError` (also a `ValueError`), as on the Gymnasium faces.
 
     ## Observation Space
     Per agent `Box(low, high, (k,), float32)`, features in the order of

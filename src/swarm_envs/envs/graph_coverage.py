@@ -91,7 +91,8 @@ class GraphCoverageEnv(TaskEnv):
 
     One hop rate per agent (per node in ``action_mode="node"``), shape (rows, 1), in
     [0, r_max]. Finite actions outside the box are clipped to it; NaN/inf or a
-    wrong shape raise ``ValueError``.
+    wrong shape raise ``ValueError``, booleans, complex numbers or strings
+    ``TypeError`` (also a ``ValueError``).
 
     ## Rewards
 
@@ -229,7 +230,8 @@ class GraphCoverageParallelEnv(TaskParallelEnv):
     ## Action Space
 
     ``Box(0, r_max, (1,), float32)``: the hop rate to each neighbour. Clipped;
-    NaN/inf, wrong shapes and unknown or missing agents raise ``ValueError``.
+    NaN/inf, wrong shapes and unknown or missing agents raise ``ValueError``,
+    booleans, complex numbers or strings ``TypeError`` (also a ``ValueError``).
 
     ## Rewards
 
