@@ -51,7 +51,11 @@ def register_envs() -> None:
     }
     for env_id, kw in specs.items():
         if env_id not in registry:
-            register(id=env_id, **kw)
+            # order_enforce=False: the faces check the episode state themselves
+            # (ResetNeeded, EpisodeOver: the same errors on every face), where
+            # Gymnasium's OrderEnforcing wrapper would raise its own ResetNeeded
+            # first, which is not a ValueError.
+            register(id=env_id, order_enforce=False, **kw)
     _register_pettingzoo()
 
 

@@ -424,8 +424,8 @@ class Task(abc.ABC):
         """:meth:`check_actions` then :meth:`step`: what a face does with its actions.
 
         The same errors, before any state changes, and the same result as the two
-        calls; a task may do them in one go (the coverage task clips each chunk of
-        agents just before moving it).
+        calls; a task may do them in one go (the coverage task on the engine hands
+        the raw actions to the engine, which clips them as it steps).
         """
         phys = self.check_actions(
             actions, batched=batched, normalized=normalized, describe=describe

@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 
+from swarm_envs.core import fields
 from swarm_envs.core.fields import ScalarField, as_field
 from swarm_envs.core.swarm import check_resolution
 from swarm_envs.core.validate import ArgumentTypeError
@@ -74,15 +75,13 @@ def build_field(spec: Any, dim: int | None) -> tuple[ScalarField, str | None]:
 
 
 def check_float32_range(field: ScalarField, grad_used: bool) -> None:
-    """Field values (and gradients) must be normal float32 numbers."""
-    f32 = np.finfo(np.float32)
-    top, tiny = float(f32.max), float(f32.tiny)
-    lo, hi = float(field.min), float(field.max)
-    if hi > top or lo < tiny:
-        raise ValueError(
-            f"field values span [{lo:.3g}, {hi:.3g}], outside the normal float32 range "
-            f"[{tiny:.3g}, {top:.3g}] of observations: rescale the field"
-        )
+    """Field values, F / ∫F (and gradients) must be normal float32 numbers.
+
+    The values with :func:`swarm_envs.core.fields.check_float32_range`, the check
+    (and the message) of every task.
+    """
+    top = float(np.finfo(np.float32).max)
+    fields.check_float32_range(float(field.min), float(field.max), field.normalizer)
     if grad_used:
         with np.errstate(over="ignore", invalid="ignore"):
             g = float(np.abs(field.gradient(field.check_points())).max())
