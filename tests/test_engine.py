@@ -52,6 +52,7 @@ def _engine(
     chunk: int = 256,
     domain: object | None = None,
     gather: bool = True,
+    metric: int = 4,
 ) -> Engine:
     box = Box.unit(dim) if domain is None else domain
     eng = Engine(Diffusive(k=k), box, b, n, threads=threads, chunk_size=chunk)
@@ -60,7 +61,7 @@ def _engine(
     table = CellGrid(grid_box, 64 if dim < 3 else 16)
     values = np.linspace(0.1, 2.0, table.n_cells, dtype=np.float32)
     eng.set_lookup(
-        grid_lookup(table, CellGrid(grid_box, 4), values if gather else None)
+        grid_lookup(table, CellGrid(grid_box, metric), values if gather else None)
     )
     start = np.random.default_rng(3).uniform(0.3, 0.7, size=(b, n, dim))
     if domain is not None:
@@ -123,6 +124,18 @@ def test_backends_give_the_same_bits(dim, controls, normalized):
         for threads, chunk in ((1, 256), (2, 100), (4, 4096)):
             eng = _engine(dim, threads=threads, chunk=chunk)
             _same(ref, _run(eng, backend, controls, normalized=normalized))
+
+
+@pytest.mark.parametrize("metric", [4, 5, 64])
+def test_lookups_on_any_metric_grid_give_the_same_bits(metric):
+    # 64 table cells per axis: metric grids that nest in it (4, 64) or not (5).
+    ref = _run(_engine(2, metric=metric), "numpy", ("diffusion",))
+    for backend in BACKENDS[1:]:
+        _same(ref, _run(_engine(2, metric=metric), backend, ("diffusion",)))
+    grid = CellGrid(Box.unit(2), metric)
+    assert (
+        ref["cells"][1] == grid.cell_index(ref["x"].astype(np.float64))
+    ).mean() > 0.99
 
 
 def test_long_moves_fold_the_same_on_every_backend():
