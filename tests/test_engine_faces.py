@@ -277,6 +277,21 @@ def test_a_toy_model_steps_through_every_face(name, toy):
     assert _digest(out) != json.loads(GOLDEN.read_text())[name]  # (not diffusive)
 
 
+def test_a_toy_model_steps_through_the_client_faces(toy):
+    # The RLlib agent-slot env and TorchRL's batched env, on the same model.
+    from swarm_envs.wrappers.agent_slot_vector_env import AgentSlotVectorEnv
+
+    slots = AgentSlotVectorEnv(n_swarms=2, version=2, n_agents=15, **toy)
+    slots.reset(seed=0)
+    before = slots.task.positions
+    slots.step(slots.action_space.sample())
+    assert not np.array_equal(slots.task.positions, before)
+    torchrl = pytest.importorskip("swarm_envs.torchrl")
+    env = torchrl.make_env(num_envs=2, version=2, n_agents=15, **toy)
+    td = env.rollout(3)
+    assert td["next", "agents", "observation"].shape[:3] == (2, 3, 15)
+
+
 def test_a_toy_model_needs_the_engine_and_its_controls(toy):
     with pytest.raises(ValueError, match="streams='engine'"):
         gym.make("swarm_envs/Coverage-v1", **toy)
