@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import pickle
-from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -13,17 +12,14 @@ from swarm_envs.core.domain import CellGrid
 from swarm_envs.core.dynamics import Diffusive
 from swarm_envs.core.engine import (
     ActionBounds,
-    Dynamics,
     Engine,
     NonFiniteActions,
-    StepJob,
-    clip_actions,
     fast_available,
     grid_lookup,
-    streams,
     use_backend,
 )
 from swarm_envs.core.engine.walls import reflect_box
+from toy_dynamics import Hop
 
 BACKENDS = ["numpy"] + (["numba"] if fast_available() else [])
 
@@ -255,32 +251,6 @@ def test_switching_rates_match_exponential_times():
         for _ in range(200):
             eng.step(a, cols, bounds, 0.01)
     assert abs(eng.active.mean() - 0.25) < 5 * np.sqrt(0.25 * 0.75 / 50_000) + 0.01
-
-
-class Hop(Dynamics):
-    """A toy model written against the engine only: uniform jumps of size D·sqrt(dt)."""
-
-    name: ClassVar[str] = "toy_hop"
-    controls: ClassVar[tuple[str, ...]] = ("diffusion",)
-
-    def variates(self, dim: int) -> int:
-        return dim
-
-    def step_reference(self, job: StepJob) -> None:
-        total, d = job.x.shape
-        ctl = clip_actions(job.actions, job.bounds)
-        agent = np.arange(total, dtype=np.int64)
-        swarm = agent // job.n_agents
-        agent -= swarm * job.n_agents
-        head = streams.head_block(job.key, swarm, agent, job.step, 0)
-        size = ctl[:, job.columns["diffusion"]].astype(np.float64) * np.sqrt(job.dt)
-        job.x_out[...] = job.x
-        job.active_out[...] = job.active
-        for a in range(d):
-            u = streams.uniform_open(head[a]) - 0.5
-            y = job.x[:, a].astype(np.float64) + size * u
-            assert job.walls is not None
-            job.x_out[:, a] = reflect_box(y, job.walls, a)
 
 
 def test_a_toy_model_steps_through_the_engine():

@@ -17,7 +17,7 @@ import sys
 import warnings
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -26,16 +26,9 @@ import pytest
 import swarm_envs  # noqa: F401  (registers the ids)
 from swarm_envs import coverage_v2
 from swarm_envs.core.dynamics import DYNAMICS, register_dynamics
-from swarm_envs.core.engine import (
-    Dynamics,
-    StepJob,
-    clip_actions,
-    fast_available,
-    streams,
-    use_backend,
-)
-from swarm_envs.core.engine.walls import reflect_box, reflect_segments
+from swarm_envs.core.engine import fast_available, use_backend
 from swarm_envs.wrappers import AgentVecEnv
+from toy_dynamics import Hop
 
 GOLDEN = Path(__file__).parent / "data" / "golden_v2.json"
 STEPS = 5
@@ -229,34 +222,6 @@ def test_v2_reaches_the_floor_with_the_diffusion_law():
         obs, _, term, trunc, info = env.step(law(obs))
         done = term or trunc
     assert info["distance"] < 1.5 * info["floor"] < 0.2 * start
-
-
-class Hop(Dynamics):
-    """A toy model written against the engine only: uniform jumps of D·sqrt(dt)."""
-
-    name: ClassVar[str] = "toy_hop"
-    controls: ClassVar[tuple[str, ...]] = ("diffusion",)
-
-    def variates(self, dim: int) -> int:
-        return dim
-
-    def step_reference(self, job: StepJob) -> None:
-        total, d = job.x.shape
-        ctl = clip_actions(job.actions, job.bounds)
-        agent = np.arange(total, dtype=np.int64)
-        swarm = agent // job.n_agents
-        agent -= swarm * job.n_agents
-        head = streams.head_block(job.key, swarm, agent, job.step, 0)
-        size = ctl[:, job.columns["diffusion"]].astype(np.float64) * np.sqrt(job.dt)
-        job.active_out[...] = job.active
-        y = np.empty((total, d))
-        for a in range(d):
-            y[:, a] = job.x[:, a] + size * (streams.uniform_open(head[a]) - 0.5)
-        if job.walls is None:
-            job.x_out[...] = reflect_segments(job.domain, job.x, y)
-        else:
-            for a in range(d):
-                job.x_out[:, a] = reflect_box(y[:, a], job.walls, a)
 
 
 @pytest.fixture
