@@ -282,8 +282,13 @@ class CoverageTask(Task):
         self.steps = np.zeros(b, dtype=np.int64)
         self.distance = np.zeros(b)
         self._prev_distance = np.zeros(b)
-        self._lookup = CellLookup(
-            self.table.grid, self.coverage_metric.grid, self.domain.is_box, b, n
+        # (v0/v1's lookup; the engine has its own)
+        self._lookup = (
+            None
+            if self.engine is not None
+            else CellLookup(
+                self.table.grid, self.coverage_metric.grid, self.domain.is_box, b, n
+            )
         )
         # (the agents' table cells, flat metric cells and counts: _locate's)
         self._tidx = np.zeros((b, n), dtype=np.intp)
@@ -575,6 +580,7 @@ class CoverageTask(Task):
             self._flat_cells = None  # (with the swarms' offsets when asked for)
             self._counts = self.engine.counts.reshape(-1)
             return
+        assert self._lookup is not None
         self._tidx, self._flat_cells, self._counts = self._lookup(self.swarm.positions)
 
     def _measure(self) -> None:
