@@ -1,4 +1,4 @@
-"""The engine's cell lookup (reference numpy; the numba twin is ``kernels.locate_agent``).
+"""The engine's cell lookup (reference numpy; its numba twin is ``kernels.cell_of``).
 
 See :class:`swarm_envs.core.engine.model.Lookup` for the grids and the arithmetic.
 """
