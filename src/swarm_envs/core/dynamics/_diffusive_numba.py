@@ -14,7 +14,7 @@ import numpy as np
 
 from swarm_envs.core.engine.kernels import (
     any_non_finite,
-    cell_of,
+    cell_axis,
     clip_value,
     reflect_coordinate,
 )
@@ -101,6 +101,8 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     dtws = np.empty(BLOCK)
     ws = np.empty(BLOCK)
     flips = np.empty(BLOCK, dtype=np.bool_)
+    tcs = np.empty(BLOCK, dtype=np.int64)
+    mcs = np.empty(BLOCK, dtype=np.int64)
     b = i0 // n
     ia0 = i0 - b * n
     i = i0
@@ -165,11 +167,16 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                     x_out[i + j, ax] = x[i + j, ax]
         for j in range(cnt):  # the flags and the lookup
             on_out[i + j] = on_in[i + j] != flips[j]
-        if has_lookup:
+        if has_lookup:  # both cells axis by axis (a simple loop), then the counts
             base = b * n_cells
+            tcs[:cnt] = 0
+            mcs[:cnt] = 0
+            for ax in range(d):
+                cell_axis(x_out, i, cnt, ax, t_low[ax], t_inv[ax], t_shape[ax], tcs)
+                cell_axis(x_out, i, cnt, ax, m_low[ax], m_inv[ax], m_shape[ax], mcs)
             for j in range(cnt):
-                tc = cell_of(x_out, i + j, t_low, t_inv, t_shape)
-                mc = cell_of(x_out, i + j, m_low, m_inv, m_shape)
+                tc = tcs[j]
+                mc = mcs[j]
                 cells[0, i + j] = tc
                 cells[1, i + j] = mc
                 tally[j & (lanes - 1), base + mc] += 1

@@ -9,7 +9,7 @@ reassociated), so a model's fast twin built on them gives the reference's bits:
   :class:`~swarm_envs.core.engine.model.ActionBounds` (``clip_actions``);
 * :func:`reflect_coordinate`: one unfolded float64 coordinate into the box, then
   float32 (``walls.reflect_box``);
-* :func:`cell_of`: one agent's flat cell on a grid (``lookup.locate``);
+* :func:`cell_axis`: one axis of a run of agents' flat cells (``lookup.locate``);
 * :func:`any_non_finite`: whether a run of action values holds NaN or inf.
 
 They take numbers and arrays, not the named tuples: a kernel unpacks its
@@ -23,7 +23,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["any_non_finite", "cell_of", "clip_value", "reflect_coordinate"]
+__all__ = ["any_non_finite", "cell_axis", "clip_value", "reflect_coordinate"]
 
 
 @numba.njit(cache=True, inline="always")
@@ -76,24 +76,28 @@ def reflect_coordinate(
 
 
 @numba.njit(cache=True, inline="always")
-def cell_of(
-    x: np.ndarray, i: int, low: np.ndarray, inv: np.ndarray, shape: np.ndarray
-) -> int:
-    """The flat (C-ordered) cell of row ``i`` of ``x`` on a regular grid.
+def cell_axis(
+    x: np.ndarray,
+    i0: int,
+    cnt: int,
+    a: int,
+    low: float,
+    inv: float,
+    shape: int,
+    flat: np.ndarray,
+) -> None:
+    """Axis ``a`` of the flat (C-ordered) cells of rows ``i0 … i0 + cnt`` of ``x``.
 
-    Per axis ``int((x − low) · inv)`` (truncation) clipped to ``[0, shape − 1]``:
-    after the clip the same integer as the floor, since both are 0 below 0.
+    ``flat[j]`` ← ``flat[j] · shape + c`` with ``c = int((x − low) · inv)``
+    (truncation) clipped to ``[0, shape − 1]``: after the clip the same integer as
+    the floor, since both are 0 below 0. Called axis by axis from ``flat = 0``.
     """
-    flat = 0
-    for a in range(x.shape[1]):
-        c = int((np.float64(x[i, a]) - low[a]) * inv[a])
-        if c < 0:
-            c = 0
-        top = shape[a] - 1
-        if c > top:
-            c = top
-        flat = flat * shape[a] + c
-    return flat
+    top = shape - 1
+    for j in range(cnt):
+        c = int((np.float64(x[i0 + j, a]) - low) * inv)
+        c = max(c, 0)
+        c = min(c, top)
+        flat[j] = flat[j] * shape + c
 
 
 @numba.njit(cache=True, nogil=True)

@@ -1,4 +1,4 @@
-"""The engine's cell lookup (reference numpy; its numba twin is ``kernels.cell_of``).
+"""The engine's cell lookup (reference numpy; its numba twin is ``kernels.cell_axis``).
 
 See :class:`swarm_envs.core.engine.model.Lookup` for the grids and the arithmetic.
 """
