@@ -175,13 +175,13 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                 cell_axis(x_out, i, cnt, ax, t_low[ax], t_inv[ax], t_shape[ax], tcs)
                 cell_axis(x_out, i, cnt, ax, m_low[ax], m_inv[ax], m_shape[ax], mcs)
             for j in range(cnt):
-                tc = tcs[j]
-                mc = mcs[j]
-                cells[0, i + j] = tc
-                cells[1, i + j] = mc
-                tally[j & (lanes - 1), base + mc] += 1
-                if gather:
-                    gathered[i + j] = values[tc]
+                cells[0, i + j] = tcs[j]
+                cells[1, i + j] = mcs[j]
+            for j in range(cnt):
+                tally[j & (lanes - 1), base + mcs[j]] += 1
+            if gather:
+                for j in range(cnt):
+                    gathered[i + j] = values[tcs[j]]
         i += cnt
         ia0 += cnt
         if ia0 == n:
