@@ -42,8 +42,9 @@ from swarm_envs.core.engine.model import (
 
 __all__ = ["DEFAULT_CHUNK", "Engine"]
 
-#: Most agents per part of a step on several threads (about 200 kB of state).
-DEFAULT_CHUNK = 1 << 14
+#: Most agents per part of a step on several threads: a part is one GIL-free call,
+#: and fewer, larger parts cost fewer dispatches (docs/speed.md, "Threads").
+DEFAULT_CHUNK = 1 << 16
 
 
 class _Frame:
