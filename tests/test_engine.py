@@ -130,7 +130,9 @@ def test_lookups_on_any_metric_grid_give_the_same_bits(metric):
         _same(ref, _run(_engine(2, metric=metric), backend, ("diffusion",)))
     grid = CellGrid(Box.unit(2), metric)
     assert (
-        ref["cells"][1] == grid.cell_index(ref["x"].astype(np.float64))
+        ref["cells"][1]
+        == grid.cell_index(ref["x"].astype(np.float64))
+        + np.arange(2)[:, None] * metric**2
     ).mean() > 0.99
 
 
@@ -173,7 +175,8 @@ def test_lookup_counts_and_cells_agree():
     assert eng.counts.sum(axis=1).tolist() == [700, 700]
     metric = CellGrid(Box.unit(2), 4).cell_index(eng.positions.astype(np.float64))
     # (the engine's float64 floor agrees with CellGrid away from cell edges)
-    assert (eng.cells[1] == metric).mean() > 0.999
+    offsets = np.arange(2)[:, None] * 16  # (the flat (B, cells) histogram's)
+    assert (eng.cells[1] == metric + offsets).mean() > 0.999
     table = np.linspace(0.1, 2.0, 64 * 64, dtype=np.float32)
     assert np.array_equal(eng.gathered, table[eng.cells[0]])
 

@@ -292,7 +292,7 @@ class CoverageTask(Task):
         )
         # (the agents' table cells, flat metric cells and counts: _locate's)
         self._tidx = np.zeros((b, n), dtype=np.intp)
-        self._flat_cells: NDArray | None = np.zeros((b, n), dtype=np.intp)
+        self._flat_cells: NDArray = np.zeros((b, n), dtype=np.intp)
         self._offsets = (np.arange(b, dtype=np.intp) * self.target.size)[:, None]
         self._counts = np.zeros(b * self.target.size, dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
@@ -577,7 +577,7 @@ class CoverageTask(Task):
         if self.engine is not None:  # (the engine's lookup of the move)
             cells = self.engine.cells
             self._tidx = cells[0]
-            self._flat_cells = None  # (with the swarms' offsets when asked for)
+            self._flat_cells = cells[1]  # (the swarms' offsets included)
             self._counts = self.engine.counts.reshape(-1)
             return
         assert self._lookup is not None
@@ -634,14 +634,7 @@ class CoverageTask(Task):
             team = self.team_rewards().astype(np.float32)
             return np.repeat(team[:, None], self.n_agents, axis=1)
         per_cell = (1.0 - self._fractions * self._inv_target).astype(np.float32)
-        flat = self._flat_cells
-        if flat is None:  # (the engine's metric cells, each swarm's offset added)
-            assert self.engine is not None
-            flat = self.engine.cells[1]
-            if self.n_swarms > 1:
-                flat = flat + self._offsets
-            self._flat_cells = flat
-        return np.take(per_cell.ravel(), flat)
+        return np.take(per_cell.ravel(), self._flat_cells)
 
     def team_rewards(self) -> NDArray[np.float64]:
         """The shared reward of each swarm (B,).

@@ -176,7 +176,7 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                 cell_axis(x_out, i, cnt, ax, m_low[ax], m_inv[ax], m_shape[ax], mcs)
             for j in range(cnt):
                 cells[0, i + j] = tcs[j]
-                cells[1, i + j] = mcs[j]
+                cells[1, i + j] = base + mcs[j]
             for j in range(cnt):
                 tally[j & (lanes - 1), base + mcs[j]] += 1
             if gather:

@@ -140,7 +140,11 @@ class Engine:
 
     @property
     def cells(self) -> NDArray[np.int32]:
-        """(2, B, N): each agent's table cell and metric cell (read-only)."""
+        """(2, B, N): each agent's table cell and metric cell (read-only).
+
+        The metric cell is that of the flat (B · cells) histogram: swarm b's
+        cells are b · cells … b · cells + cells − 1.
+        """
         v = self._frames[self._cur].cells.view()
         v.flags.writeable = False
         return v.reshape(2, self.n_swarms, self.n_agents)

@@ -67,17 +67,19 @@ def locate(
     """Table cells, metric cells and counts of positions ``x`` (B·N, d).
 
     Returns:
-        ``(cells, counts, gathered)``: cells (2, B·N) (table cell, metric cell),
+        ``(cells, counts, gathered)``: cells (2, B·N) (table cell, and metric
+        cell of the flat (B · cells) histogram: swarm b's cells are b · cells …),
         counts (B, cells) int64 per swarm, and the gathered table values (B·N,)
         float32 (None without ``gather``).
     """
     total = x.shape[0]
     cells = np.empty((2, total), dtype=np.int64)
     cells[0] = _flat_cells(x, lookup.table_low, lookup.table_inv, lookup.table_shape)
-    cells[1] = _flat_cells(x, lookup.metric_low, lookup.metric_inv, lookup.metric_shape)
     nc = lookup.n_cells
     b = total // n_agents
     swarm = np.repeat(np.arange(b, dtype=np.int64) * nc, n_agents)
-    counts = np.bincount(cells[1] + swarm, minlength=b * nc).reshape(b, nc)
+    metric = _flat_cells(x, lookup.metric_low, lookup.metric_inv, lookup.metric_shape)
+    cells[1] = metric + swarm  # (the cell of the flat (B · cells) histogram)
+    counts = np.bincount(cells[1], minlength=b * nc).reshape(b, nc)
     gathered = lookup.values[cells[0]] if lookup.gather else None
     return cells, counts.astype(np.int64, copy=False), gathered

@@ -138,7 +138,8 @@ class StepJob(NamedTuple):
         domain: The domain (its ``reflect_segment`` where it is not a box).
         walls: The box's walls, or None when the domain is not a box.
         lookup: The cell lookup the fast twin fuses into its loop, or None.
-        cells: (2, B·N) int32: rows table cell, metric cell (written by the
+        cells: (2, B·N) int32: rows table cell, metric cell of the flat
+            (B · cells) histogram (written by the
             fast twin's fused lookup).
         gathered: (B·N,) float32 gathered table values (fast twin, if gathering).
         counts: (parts, B·cells) int64 per-part metric cell counts (fast twin).
