@@ -269,3 +269,28 @@ def test_a_toy_model_needs_the_engine_and_its_controls(toy):
 if __name__ == "__main__":
     GOLDEN.write_text(json.dumps(record(), indent=1, sort_keys=True) + "\n")
     print(f"wrote {GOLDEN}")
+
+
+def test_v2_start_positions_are_free_in_float32(monkeypatch):
+    # x < 1/3 is free, x ≥ 1/3 blocked: the float64 point just below 1/3 is free
+    # but rounds to float32 above it; the engine's reset draws that agent again.
+    free = np.zeros((3, 3), dtype=bool)
+    free[0] = True
+    env = gym.make("swarm_envs/Coverage-v2", n_agents=5, domain=free, init="uniform")
+    task = env.unwrapped.task
+    cls = type(task.domain)
+    real = cls.sample_uniform
+    calls = []
+
+    def first_on_the_edge(self, rng, shape):
+        x = real(self, rng, shape)
+        if not calls:
+            x[0, 0, 0] = np.nextafter(1 / 3, 0)
+            assert self.contains(x[0, 0]) and not self.contains(np.float32(x[0, 0]))
+        calls.append(shape)
+        return x
+
+    monkeypatch.setattr(cls, "sample_uniform", first_on_the_edge)
+    env.reset(seed=0)
+    assert len(calls) == 2 and calls[1] == (1,)
+    assert task.domain.contains(env.unwrapped.positions).all()

@@ -418,11 +418,8 @@ class CoverageTask(Task):
                 )
             if not self.domain.contains(x).all():
                 raise ValueError(f"positions must lie in {self.domain}")
-        elif self.init == "gaussian":
-            std = self.init_std * self.domain.lengths
-            x = self.domain.sample_gaussian(rng, (idx.size, n), std=std)
         else:
-            x = self.domain.sample_uniform(rng, (idx.size, n))
+            x = self._sample_start(rng, (idx.size, n))
         if self.engine is not None:
             if swarms is None:  # (a new episode of every swarm: new streams)
                 self.engine.seed(rng)
@@ -437,6 +434,29 @@ class CoverageTask(Task):
         if self.record_history:
             for b in idx.tolist():
                 self.history[b] = [float(self.distance[b])]
+
+    def _sample_start(self, rng: np.random.Generator, shape: tuple) -> NDArray:
+        """Start positions by ``init``; on the engine, free in float32 as well.
+
+        A float64 sample a few ulp from a wall can round (to the engine's
+        float32 state) into a blocked cell; those few agents are drawn again.
+        """
+
+        def draw(size: tuple) -> NDArray:
+            if self.init == "gaussian":
+                std = self.init_std * self.domain.lengths
+                return self.domain.sample_gaussian(rng, size, std=std)
+            return self.domain.sample_uniform(rng, size)
+
+        x = draw(shape)
+        if self.engine is None or self.domain.is_box:
+            return x  # (v0/v1 as before; a box holds its float32 roundings)
+        for _ in range(100):
+            bad = ~np.asarray(self.domain.contains(x.astype(np.float32)))
+            if not bad.any():
+                break
+            x[bad] = draw((int(bad.sum()),))
+        return x
 
     # ------------------------------------------------------------------- step
     def check_actions(
