@@ -294,3 +294,21 @@ def test_v2_start_positions_are_free_in_float32(monkeypatch):
     env.reset(seed=0)
     assert len(calls) == 2 and calls[1] == (1,)
     assert task.domain.contains(env.unwrapped.positions).all()
+
+
+@pytest.mark.skipif(not fast_available(), reason="the fast backend's compiled twin")
+def test_the_twin_compiles_one_signature():
+    # numba's on-disk cache index is not safe against two processes saving two
+    # versions of one function at once: every way in gives the twin the same types.
+    from swarm_envs.core.dynamics import _diffusive_numba as twin
+    from swarm_envs.core.engine.kernels import any_non_finite
+
+    for name in ("gym2d", "vector", "parallel", "agent_vec", "gym3d"):
+        _run(name, "numba")
+    env = gym.make("swarm_envs/Coverage-v2", n_agents=20)
+    env.reset(seed=0)
+    frozen = np.zeros(env.action_space.shape, dtype=np.float32)
+    frozen.flags.writeable = False
+    env.step(frozen)
+    assert len(twin.run_range.signatures) == 1
+    assert len(any_non_finite.signatures) <= 1

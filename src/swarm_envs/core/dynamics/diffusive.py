@@ -139,13 +139,16 @@ class Diffusive(Dynamics):
 
         cols = job.columns
         lookup = job.lookup
+        actions = job.actions
+        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
+            actions = actions.copy()
         args = fast.Args(
             job.x,
             job.active,
             job.x_out,
             job.active_out,
-            job.actions,
-            job.actions.view(np.uint32).reshape(-1),
+            actions,
+            actions.view(np.uint32).reshape(-1),
             job.bounds,
             cols.get("diffusion", -1),
             cols.get("drift", -1),

@@ -30,17 +30,19 @@ def grid_lookup(
             C-ordered over ``table_grid``; None to gather nothing.
     """
 
+    # (fresh writable arrays throughout: the fast twin is then compiled for one
+    # set of argument types, whatever the grids' arrays were)
     def axes(g: Any) -> tuple[NDArray, NDArray, NDArray]:
-        shape = np.asarray(g.shape, dtype=np.int64)
-        low = np.ascontiguousarray(g.box.low, dtype=np.float64)
-        inv = shape / np.asarray(g.box.lengths, dtype=np.float64)
+        shape = np.array(g.shape, dtype=np.int64)
+        low = np.array(g.box.low, dtype=np.float64)
+        inv = shape / np.array(g.box.lengths, dtype=np.float64)
         return low, inv, shape
 
     t_low, t_inv, t_shape = axes(table_grid)
     m_low, m_inv, m_shape = axes(metric_grid)
     gather = values is not None
     vals = (
-        np.ascontiguousarray(values, dtype=np.float32).reshape(-1)
+        np.array(values, dtype=np.float32).reshape(-1)
         if values is not None
         else np.zeros(1, dtype=np.float32)
     )

@@ -70,8 +70,8 @@ class ActionBounds(NamedTuple):
         cls, low: NDArray, high: NDArray, normalized: bool = False
     ) -> ActionBounds:
         """Bounds of columns with limits ``low``, ``high`` (float32 arrays (m,))."""
-        lo = np.ascontiguousarray(low, dtype=np.float32)
-        hi = np.ascontiguousarray(high, dtype=np.float32)
+        lo = np.array(low, dtype=np.float32)  # (fresh, writable: one signature of
+        hi = np.array(high, dtype=np.float32)  # the fast twins, whatever came in)
         scale = (0.5 * (hi - lo)).astype(np.float32)
         offset = (0.5 * (hi + lo)).astype(np.float32)
         return cls(lo, hi, scale, offset, bool(normalized))
@@ -93,8 +93,8 @@ class BoxWalls(NamedTuple):
     @classmethod
     def of(cls, domain: Any) -> BoxWalls:
         """The walls of a box domain (``domain.low``, ``domain.high``)."""
-        lo32 = np.ascontiguousarray(domain.low, dtype=np.float32)
-        hi32 = np.ascontiguousarray(domain.high, dtype=np.float32)
+        lo32 = np.array(domain.low, dtype=np.float32)  # (fresh and writable)
+        hi32 = np.array(domain.high, dtype=np.float32)
         return cls(lo32.astype(np.float64), hi32.astype(np.float64), lo32, hi32)
 
 
