@@ -312,3 +312,25 @@ def test_the_twin_compiles_one_signature():
     env.step(frozen)
     assert len(twin.run_range.signatures) == 1
     assert len(any_non_finite.signatures) <= 1
+
+
+def test_v2_falls_back_to_the_reference_when_the_twin_does_not_import():
+    # numba installed but the fast backend unusable (here: its streams module
+    # cannot be imported): a warning, then the reference's same digest.
+    here = str(Path(__file__).parent)
+    code = (
+        "import sys, warnings\n"
+        "sys.modules['swarm_envs.core.engine.streams_numba'] = None\n"
+        f"sys.path.insert(0, {here!r})\n"
+        "import test_engine_faces as t\n"
+        "from swarm_envs.core.engine import fast_enabled\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    assert not fast_enabled()\n"
+        "assert any('does not import' in str(x.message) for x in w)\n"
+        "print(t._digest(t._run('gym2d', 'numba')))\n"
+    )
+    got = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    ).stdout.split()[-1]
+    assert got == json.loads(GOLDEN.read_text())["gym2d"]

@@ -53,9 +53,39 @@ def fast_available() -> bool:
     return _FAST
 
 
+_PROBE: dict[str, bool] = {}
+
+
+def _fast_works() -> bool:
+    """Whether the fast backend imports (once per process; else a warning, numpy).
+
+    numba may be installed but unusable (an incompatible numpy), and the streams'
+    twins check themselves against the numpy module at import (a stale on-disk
+    cache raises ImportError there): either way the reference steps instead, with
+    the same results.
+    """
+    if "ok" not in _PROBE:
+        try:
+            import swarm_envs.core.engine.kernels
+            import swarm_envs.core.engine.streams_numba  # noqa: F401
+        except ImportError as exc:
+            import warnings
+
+            warnings.warn(
+                f"the engine's fast backend (numba) does not import ({exc}); the "
+                "numpy reference steps instead (the same results, slower)",
+                RuntimeWarning,
+                stacklevel=3,
+            )
+            _PROBE["ok"] = False
+        else:
+            _PROBE["ok"] = True
+    return _PROBE["ok"]
+
+
 def fast_enabled() -> bool:
     """Whether the fast backend runs the steps now."""
-    return _FAST and _CHOICE["backend"] == "numba"
+    return _FAST and _CHOICE["backend"] == "numba" and _fast_works()
 
 
 @contextlib.contextmanager
