@@ -102,6 +102,7 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
     ws = np.empty(BLOCK)
     flips = np.empty(BLOCK, dtype=np.bool_)
     tcs = np.empty(BLOCK, dtype=np.int64)
+    zs = np.empty(BLOCK, dtype=np.float32)
     mcs = np.empty(BLOCK, dtype=np.int64)
     b = i0 // n
     ia0 = i0 - b * n
@@ -143,15 +144,15 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             dtws[j] = dt * w
             ws[j] = w
             flips[j] = flip
-        for ax in range(d):  # the move and the reflection, axis by axis
+        for ax in range(d):  # the normals, then the move and the reflection
             lo, hi, lo32, hi32 = wlo[ax], whi[ax], wlo32[ax], whi32[ax]
+            for j in range(cnt):  # (every agent's: each a function of its counters)
+                zs[j] = normal(
+                    heads[ax, j], key0, key1, b, ia0 + j, step, ax, ki, wi, fi
+                )
             for j in range(cnt):
                 if ws[j] > 0.0:
-                    z = np.float64(
-                        normal(
-                            heads[ax, j], key0, key1, b, ia0 + j, step, ax, ki, wi, fi
-                        )
-                    )
+                    z = np.float64(zs[j])
                     y = np.float64(x[i + j, ax])
                     if ca >= 0:
                         c = ca + ax
