@@ -243,7 +243,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         return check_options(options, self.task.reset_options, ignore=("options",))
 
     def _pack(self, actions: Mapping[str, Any]) -> Any:
-        """The action dict as one (1, N, m) array, validated and clipped."""
+        """The action dict as one (N, m) array of its rows (the task's door checks it)."""
         if not isinstance(actions, Mapping):
             raise ArgumentTypeError(
                 f"actions must be a dict {{agent: action}}, got {type(actions).__name__}"
@@ -265,7 +265,7 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         if arr is None:
             layout = t.act_layout.describe()
             arr = np.array([_row(a, actions[a], m, layout) for a in names])
-        return t.check_actions(arr, batched=False, describe=lambda b, i: names[i])
+        return arr
 
     def step(
         self, actions: Mapping[str, Any]
@@ -284,8 +284,9 @@ class TaskParallelEnv(TaskFace, ParallelEnv):
         t = self.task
         a = self._pack(actions)
         rng = self.np_random
-        with guard_rng(rng):
-            t.step(rng, a)
+        names = self.possible_agents
+        with guard_rng(rng):  # (the task's act: its door, then its step)
+            t.act(rng, a, batched=False, describe=lambda b, i: names[i])
         agents = self.agents
         obs = self._obs_dict()
         if t.agent_reward_mode:
