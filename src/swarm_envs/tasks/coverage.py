@@ -293,7 +293,6 @@ class CoverageTask(Task):
         # (the agents' table cells, flat metric cells and counts: _locate's)
         self._tidx = np.zeros((b, n), dtype=np.intp)
         self._flat_cells: NDArray = np.zeros((b, n), dtype=np.intp)
-        self._offsets = (np.arange(b, dtype=np.intp) * self.target.size)[:, None]
         self._counts = np.zeros(b * self.target.size, dtype=np.intp)
         self._fractions = np.zeros((b, self.target.size))
         self._act = np.zeros((m, b, n), dtype=np.float32)

@@ -10,7 +10,6 @@ reference step and, optionally, its compiled twin (the same bits), see
 
 from swarm_envs.core.engine.backend import (
     BACKENDS,
-    default_threads,
     fast_available,
     fast_enabled,
     use_backend,
@@ -26,6 +25,7 @@ from swarm_envs.core.engine.model import (
     StepJob,
     clip_actions,
 )
+from swarm_envs.core.parallel import default_threads
 
 __all__ = [
     "BACKENDS",

@@ -26,11 +26,10 @@ from typing import Any
 import numpy as np
 
 from swarm_envs.core.engine.model import Lookup, StepJob
-from swarm_envs.core.parallel import default_threads, run_chunks
+from swarm_envs.core.parallel import run_chunks
 
 __all__ = [
     "BACKENDS",
-    "default_threads",
     "fast_available",
     "fast_enabled",
     "no_lookup",

@@ -39,6 +39,8 @@ from swarm_envs.core.engine.model import (
     NonFiniteActions,
     StepJob,
 )
+from swarm_envs.core.parallel import default_threads
+from swarm_envs.core.validate import check_int
 
 __all__ = ["DEFAULT_CHUNK", "Engine"]
 
@@ -86,15 +88,12 @@ class Engine:
         threads: int | None = None,
         chunk_size: int = DEFAULT_CHUNK,
     ) -> None:
-        for name, v in (("n_swarms", n_swarms), ("n_agents", n_agents)):
-            if not isinstance(v, int | np.integer) or v < 1:
-                raise ValueError(f"{name} must be an integer ≥ 1, got {v!r}")
-        if threads is None:
-            threads = backend.default_threads()
-        if not isinstance(threads, int | np.integer) or threads < 1:
-            raise ValueError(f"threads must be an integer ≥ 1, got {threads!r}")
-        if not isinstance(chunk_size, int | np.integer) or chunk_size < 1:
-            raise ValueError(f"chunk_size must be an integer ≥ 1, got {chunk_size!r}")
+        n_swarms = check_int("n_swarms", n_swarms)
+        n_agents = check_int("n_agents", n_agents)
+        threads = check_int(
+            "threads", default_threads() if threads is None else threads
+        )
+        chunk_size = check_int("chunk_size", chunk_size)
         self.model = model
         self.domain = domain
         self.n_swarms = int(n_swarms)
