@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from swarm_envs.tasks.base import Task, episode_over, reset_needed
 
-__all__ = ["TaskFace", "check_render_mode", "keep_on_error"]
+__all__ = ["TaskFace", "check_render_mode", "keep_on_error", "set_render_backend"]
 
 
 class keep_on_error:
@@ -81,6 +81,31 @@ def check_render_mode(render_mode: str | None, modes: Sequence[str]) -> str | No
     return render_mode
 
 
+def set_render_backend(face: Any, backend: str | None) -> str | None:
+    """Check a face's ``render_backend`` against its task and mode, and set it.
+
+    None keeps the task's default (coverage: numpy raster frames for
+    ``rgb_array``, matplotlib for ``human``); ``"matplotlib"`` or ``"raster"``
+    choose (docs/rendering.md).
+
+    Raises:
+        ValueError: On an unknown backend, one the task does not have, or
+            ``"raster"`` with ``human`` mode.
+    """
+    if backend is not None:
+        from swarm_envs.render.swarm import check_render_backend
+
+        check_render_backend(backend, face.render_mode)
+        have = getattr(type(face.task), "render_backends", ())
+        if backend not in have:
+            raise ValueError(
+                f"render_backend={backend!r}: {type(face.task).__name__} has "
+                f"{list(have) or 'only its own renderer (render_backend=None)'}"
+            )
+    face.__dict__["render_backend"] = backend
+    return backend
+
+
 class TaskFace:
     """Mixin of every face: the task, its attributes, the reset/episode guards."""
 
@@ -94,6 +119,9 @@ class TaskFace:
     render_mode: str | None
     _renderer: Any = None
     _needs_reset: bool = True
+    #: Which renderer draws the frames (None: the task's default; coverage:
+    #: ``"raster"`` or ``"matplotlib"``); set it before the first frame.
+    render_backend: str | None = None
 
     def __getattr__(self, name: str) -> Any:
         # Only called for attributes not found normally: forward the task's public
@@ -150,7 +178,14 @@ class TaskFace:
             return None
         if self._renderer is None:
             fps = getattr(self, "metadata", {}).get("render_fps", 30)
-            self._renderer = self.task.make_renderer(self.render_mode, fps)
+            backend = self.__dict__.get("render_backend")
+            if backend is None:
+                self._renderer = self.task.make_renderer(self.render_mode, fps)
+            else:  # (only tasks with ``render_backends`` take it; checked here)
+                make: Callable[..., Any] = self.task.make_renderer
+                self._renderer = make(
+                    self.render_mode, fps, backend=set_render_backend(self, backend)
+                )
         return self.task.render_frame(self._renderer, swarm)
 
     def _close_renderer(self) -> None:

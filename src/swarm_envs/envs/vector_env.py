@@ -20,14 +20,23 @@ from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.validate import check_int
-from swarm_envs.envs.face import TaskFace, check_render_mode, keep_on_error
-from swarm_envs.envs.gym_env import row_spaces
+from swarm_envs.envs.face import (
+    TaskFace,
+    check_render_mode,
+    keep_on_error,
+    set_render_backend,
+)
+from swarm_envs.envs.gym_env import (
+    check_flatten,
+    flat_spaces,
+    numeric_array,
+    row_spaces,
+)
 from swarm_envs.tasks.base import (
     ResetNeeded,
     check_options,
@@ -54,15 +63,6 @@ def as_autoreset_mode(mode: Any) -> AutoresetMode:
     )
 
 
-def _numeric_array(actions: Any) -> NDArray | None:
-    """``actions`` as a numeric array, or None (then the task's check says why)."""
-    try:
-        a = np.asarray(actions)
-    except (ValueError, TypeError):  # ragged sequences
-        return None
-    return a if a.dtype.kind in "fiu" else None
-
-
 class TaskVectorEnv(TaskFace, VectorEnv):
     """B independent swarms of a task stepped as one (B, R, ·) batch.
 
@@ -72,6 +72,8 @@ class TaskVectorEnv(TaskFace, VectorEnv):
         autoreset_mode: ``"next_step"`` (default), ``"same_step"`` or ``"disabled"``.
         flatten: Flat per-swarm spaces (R·k,) and (R·m,).
         render_mode: ``"rgb_array"``, ``"human"`` or None.
+        render_backend: Which renderer draws frames (as on
+            :class:`~swarm_envs.envs.gym_env.TaskEnv`).
         **kw: Fields of the task's config.
     """
 
@@ -90,23 +92,22 @@ class TaskVectorEnv(TaskFace, VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         flatten: bool = False,
         render_mode: str | None = None,
+        render_backend: str | None = None,
         **kw: Any,
     ) -> None:
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
         self.autoreset_mode = as_autoreset_mode(autoreset_mode)
         self.metadata = {**type(self).metadata, "autoreset_mode": self.autoreset_mode}
-        if not isinstance(flatten, bool):
-            raise TypeError(f"flatten must be True or False, got {flatten!r}")
-        self.flatten = flatten
+        self.flatten = check_flatten(flatten)
         self.task = self.task_class(
             check_int("num_envs", num_envs), config=config, **kw
         )
+        set_render_backend(self, render_backend)
         t = self.task
         self.num_envs = t.n_swarms
         obs, act = row_spaces(t)
         if flatten:
-            obs = spaces.Box(obs.low.ravel(), obs.high.ravel(), dtype=np.float32)
-            act = spaces.Box(act.low.ravel(), act.high.ravel(), dtype=np.float32)
+            obs, act = flat_spaces(obs, act)
         self.single_observation_space, self.single_action_space = obs, act
         self.observation_space = batch_space(obs, self.num_envs)
         self.action_space = batch_space(act, self.num_envs)
@@ -184,7 +185,7 @@ class TaskVectorEnv(TaskFace, VectorEnv):
             if np.count_nonzero(ended):
                 raise episode_over(t.max_steps, np.flatnonzero(ended))
         if self.flatten:
-            a = _numeric_array(actions)
+            a = numeric_array(actions)
             flat = (b, t.n_rows * t.action_size)
             if a is not None:
                 if a.shape != flat:

@@ -3,8 +3,11 @@
 matplotlib (the ``render`` extra) is imported only when something is drawn, never at
 ``import swarm_envs``.
 
+* :mod:`swarm_envs.render.raster`: :class:`RasterRenderer`, :func:`raster_swarm`
+  (coverage ``rgb_array`` frames in numpy, a few ms each; no matplotlib);
 * :mod:`swarm_envs.render.swarm`: :class:`SwarmRenderer`, :func:`render_swarm`
-  (box coverage frames);
+  (coverage frames and figures with matplotlib; ``human`` mode),
+  :func:`coverage_renderer` (which one a face uses);
 * :mod:`swarm_envs.render.graph`: :class:`GraphRenderer`, :func:`render_graph`,
   :func:`convergence_figure` (graph coverage);
 * :mod:`swarm_envs.render.plots`: :func:`density_snapshots` (the paper's Fig. 1),
@@ -22,15 +25,27 @@ from swarm_envs.render.plots import (
     distance_curves,
     require_matplotlib,
 )
-from swarm_envs.render.swarm import SwarmRenderer, render_swarm
+from swarm_envs.render.raster import RasterRenderer, raster_swarm
+from swarm_envs.render.swarm import (
+    RENDER_BACKENDS,
+    SwarmRenderer,
+    check_render_backend,
+    coverage_renderer,
+    render_swarm,
+)
 
 __all__ = [
+    "RENDER_BACKENDS",
     "GraphRenderer",
+    "RasterRenderer",
     "SwarmRenderer",
+    "check_render_backend",
     "convergence_figure",
+    "coverage_renderer",
     "density_snapshots",
     "distance_curves",
     "graph_layout",
+    "raster_swarm",
     "render_graph",
     "render_swarm",
     "require_matplotlib",

@@ -30,9 +30,18 @@ from numpy.typing import ArrayLike, NDArray
 from swarm_envs.core.fields import ScalarField
 from swarm_envs.render.backend import import_matplotlib
 
-__all__ = ["RENDER_MODES", "SwarmRenderer", "render_swarm"]
+__all__ = [
+    "RENDER_BACKENDS",
+    "RENDER_MODES",
+    "SwarmRenderer",
+    "check_render_backend",
+    "coverage_renderer",
+    "render_swarm",
+]
 
 RENDER_MODES = ("human", "rgb_array")
+#: The coverage renderers: numpy raster frames, matplotlib figures.
+RENDER_BACKENDS = ("raster", "matplotlib")
 
 # Backends that cannot show a window; "human" mode only draws there.
 _NON_INTERACTIVE = {"agg", "cairo", "pdf", "pgf", "ps", "svg", "template"}
@@ -285,6 +294,17 @@ class SwarmRenderer:
         fig.canvas.draw()
         return np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
 
+    def draw_task(self, task: Any, swarm: int = 0) -> NDArray[np.uint8] | None:
+        """Draw one swarm of a coverage task (its state, distances and caption)."""
+        return self.draw(
+            task.swarm.positions[swarm],
+            task.swarm.active[swarm],
+            distances=task.history[swarm],
+            floor=task.floor,
+            caption=task.caption(swarm),
+            max_steps=task.max_steps,
+        )
+
     def close(self) -> None:
         """Close the window (``human``) or drop the figure; safe to call twice."""
         if self._fig is not None and self.render_mode == "human":
@@ -324,3 +344,60 @@ def render_swarm(
     r.close()
     assert frame is not None
     return frame
+
+
+def check_render_backend(backend: Any, render_mode: str | None) -> str | None:
+    """``backend`` if it is None or a renderer that draws ``render_mode``.
+
+    Raises:
+        ValueError: On an unknown backend, or ``"raster"`` with ``human`` mode.
+    """
+    if backend is None:
+        return None
+    if not isinstance(backend, str) or backend not in RENDER_BACKENDS:
+        raise ValueError(
+            f"render_backend must be one of {list(RENDER_BACKENDS)} or None, got "
+            f"{backend!r}"
+        )
+    if backend == "raster" and render_mode == "human":
+        raise ValueError(
+            "render_backend='raster' draws rgb_array frames only; human mode is "
+            "drawn by matplotlib (render_backend='matplotlib' or None)"
+        )
+    return backend
+
+
+def coverage_renderer(
+    task: Any, render_mode: str, fps: float, backend: str | None = None
+) -> Any:
+    """The renderer of a coverage task's frames.
+
+    Args:
+        task: A :class:`~swarm_envs.tasks.CoverageTask`.
+        render_mode: ``"rgb_array"`` or ``"human"``.
+        fps: Frames per second of ``human`` mode.
+        backend: ``"raster"`` (the default for ``rgb_array``: numpy frames in a
+            few ms, :class:`~swarm_envs.render.RasterRenderer`) or
+            ``"matplotlib"`` (the default for ``human``, and labelled
+            ``rgb_array`` frames at about 125 ms each: :class:`SwarmRenderer`).
+
+    Returns:
+        A renderer with ``draw_task(task, swarm)`` and ``close()``.
+
+    Raises:
+        ValueError: On an unknown backend or mode.
+    """
+    backend = check_render_backend(backend, render_mode)
+    if backend is None:
+        backend = "raster" if render_mode == "rgb_array" else "matplotlib"
+    if backend == "raster":
+        from swarm_envs.render.raster import RasterRenderer
+
+        return RasterRenderer(task.field, domain=task.domain, fps=fps)
+    return SwarmRenderer(
+        task.field,
+        render_mode,
+        title=f"coverage: {task.field.name}, N = {task.n_agents}",
+        fps=fps,
+        domain=task.domain,
+    )

@@ -712,30 +712,26 @@ class CoverageTask(Task):
         )
 
     def render_frame(self, renderer: Any, swarm: int = 0) -> NDArray[np.uint8] | None:
-        """Draw one swarm with a :class:`~swarm_envs.render.SwarmRenderer`."""
-        return renderer.draw(
-            self.swarm.positions[swarm],
-            self.swarm.active[swarm],
-            distances=self.history[swarm],
-            floor=self.floor,
-            caption=self.caption(swarm),
-            max_steps=self.max_steps,
-        )
+        """Draw one swarm with the renderer of :meth:`make_renderer`."""
+        return renderer.draw_task(self, swarm)
 
-    def make_renderer(self, render_mode: str, fps: float) -> Any:
-        """A renderer for this task's field (imports matplotlib lazily)."""
-        from swarm_envs.render import SwarmRenderer
+    #: The renderers :meth:`make_renderer` can build (docs/rendering.md).
+    render_backends: ClassVar[tuple[str, ...]] = ("raster", "matplotlib")
+
+    def make_renderer(
+        self, render_mode: str, fps: float, backend: str | None = None
+    ) -> Any:
+        """A renderer: numpy raster frames for ``rgb_array``, matplotlib for ``human``.
+
+        ``backend="matplotlib"`` gives matplotlib ``rgb_array`` frames (imported
+        lazily); see :func:`swarm_envs.render.coverage_renderer`.
+        """
+        from swarm_envs.render import coverage_renderer
 
         self.record_history = True
         if not any(self.history):
             self.history = [[float(d)] for d in self.distance]
-        return SwarmRenderer(
-            self.field,
-            render_mode,
-            title=f"coverage: {self.field.name}, N = {self.n_agents}",
-            fps=fps,
-            domain=self.domain,
-        )
+        return coverage_renderer(self, render_mode, fps, backend)
 
     def describe(self) -> str:  # noqa: D102 - documented on the base class
         return (
