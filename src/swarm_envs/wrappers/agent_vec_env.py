@@ -3,8 +3,13 @@
 Stable-Baselines3 treats each slot as an independent env, so a single policy is
 trained on every agent's local observation and reward: parameter-shared
 decentralised control, with no dict or per-agent Python objects in the step.
-SuperSuit's PettingZoo→SB3 path does the same through per-agent dicts and is broken
-upstream; this adapter steps the batched core directly.
+SuperSuit's PettingZoo→SB3 path (``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(
+coverage_v2.parallel_env()), 1, base_class="stable_baselines3")``) does the same
+through per-agent dicts: it trains with SB3's PPO (checked with SuperSuit 3.11 and
+SB3 2.9), except that ``PPO(..., seed=s)`` raises ``AttributeError`` there
+(SuperSuit's ``ConcatVecEnv`` has no ``seed()``, which SB3 calls): leave ``seed``
+out. This adapter steps the batched core directly, without the dicts, and takes
+SB3's seeding (throughputs in docs/clients.md).
 """
 
 from __future__ import annotations
