@@ -1,6 +1,8 @@
 """Raster rgb_array frames: agents where they are, walls, headings, sensing circles."""
 
 import pickle
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -294,3 +296,18 @@ def test_raster_swarm_checks_its_input():
         RasterRenderer(field, size=(32, 400))
     with pytest.raises(ValueError, match="rgb_array"):
         RasterRenderer(field, render_mode="human")
+
+
+def test_rgb_array_frames_do_not_import_matplotlib():
+    code = (
+        "import sys, gymnasium as gym, swarm_envs\n"
+        "env = gym.make('swarm_envs/Coverage-v2', n_agents=50, domain='rooms',"
+        " render_mode='rgb_array')\n"
+        "env.reset(seed=0); env.step(env.action_space.high)\n"
+        "assert env.render().shape == (400, 720, 3)\n"
+        "print('matplotlib' in sys.modules)\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "False"

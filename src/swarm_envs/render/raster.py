@@ -93,7 +93,6 @@ HIST = _rgb("#5fa8d3")
 FLOOR = _rgb("#e4572e")
 
 _MARGIN = 10
-_DOT = np.array([(0, 0), (1, 0), (0, 1), (1, 1)], dtype=np.intp)  # (dx, dy)
 _ARROW_PX = 7  # heading arrow length in pixels
 _SENSING_AGENTS = 8  # sensing circles around this many agents (evenly spaced)
 _MAX_ARROWS = 400  # heading arrows on at most this many agents (every k-th): legible
@@ -362,12 +361,28 @@ class RasterRenderer:
                 self._draw_headings(img, col, row, headings, len(x))
             if sensing_radius is not None and len(x):
                 self._draw_sensing(img, col, row, float(sensing_radius))
-            c = np.floor(col).astype(np.intp)[:, None] + _DOT[:, 0]
-            r = np.floor(row).astype(np.intp)[:, None] + _DOT[:, 1]
-            self._put(img, c[act], r[act], ACTIVE)
-            self._put(img, c[~act], r[~act], PASSIVE)
+            self._draw_dots(img, col, row, act)
         self._draw_curve(img, distances, floor, max_steps)
         return img
+
+    def _draw_dots(
+        self, img: NDArray[np.uint8], col: NDArray, row: NDArray, act: NDArray
+    ) -> None:
+        """2 × 2 dots, active white then passive red over them (flat indices).
+
+        The dot's corner is kept inside the panel (an agent on the high wall
+        is drawn one pixel in), so no point needs a bounds mask.
+        """
+        px, py, fw, fh = self._field_rect
+        c = np.clip(np.floor(col).astype(np.intp), px, px + fw - 2)
+        r = np.clip(np.floor(row).astype(np.intp), py, py + fh - 2)
+        w = img.shape[1]
+        base = r * w + c
+        flat = img.reshape(-1, 3)
+        offsets = np.array([0, 1, w, w + 1], dtype=np.intp)
+        flat[(base[:, None] + offsets).ravel()] = ACTIVE
+        if not act.all():
+            flat[(base[~act][:, None] + offsets).ravel()] = PASSIVE
 
     def _draw_1d(self, img: NDArray[np.uint8], x: NDArray, act: NDArray) -> None:
         px, py, fw, _ = self._field_rect
