@@ -16,7 +16,9 @@ every row alike), the median over ``--rounds`` rounds of the mean time of
   with heading arrows (an (N, 2) array of unit vectors handed to the renderer:
   what a task with headings costs to draw) and with 8 sensing circles;
 * ``matplotlib``: ``env.render()`` with ``render_backend="matplotlib"`` (the
-  renderer before 0.4; fewer frames, it is slow);
+  ``rgb_array`` renderer before; fewer frames, it is slow); ``human (Agg)``: a
+  step of a ``render_mode="human"`` env, which draws its matplotlib window
+  (here on the Agg backend, so no window is shown);
 * ``step + raster``: a step then a frame, what ``RecordVideo`` does per step
   before encoding (moviepy; ``--video`` also times ``RecordVideo`` itself when
   moviepy is installed).
@@ -95,6 +97,16 @@ def _cases(n: int, frames: int) -> dict[str, Callable[[], float]]:
     )
     mpl = _env(n, render_backend="matplotlib")
     cases["matplotlib"] = _timer(mpl.render, max(2, frames // 10))
+    # human mode on the Agg backend (no window): matplotlib's draw, as in a window.
+    import matplotlib
+
+    matplotlib.use("Agg")
+    human = gym.make(ID, n_agents=n, render_mode="human")
+    human.reset(seed=0)
+    human.unwrapped.task.max_steps = 10**9
+    cases["human (Agg): step + draw"] = _timer(
+        lambda: human.step(zero), max(2, frames // 10)
+    )
     return cases
 
 

@@ -1,5 +1,6 @@
 """Raster rgb_array frames: agents where they are, walls, headings, sensing circles."""
 
+import dataclasses
 import pickle
 import subprocess
 import sys
@@ -204,15 +205,27 @@ def test_headings_of_the_wrong_shape_are_refused():
         r.draw(np.full((3, 2), 0.5), headings=np.ones((2, 2)))
 
 
+def _set_sensing_radius(monkeypatch, task, value):
+    """Patch the instance attribute, or the class's (a property there)."""
+    if "sensing_radius" in vars(task):
+        monkeypatch.setattr(task, "sensing_radius", value)
+    else:
+        monkeypatch.setattr(type(task), "sensing_radius", value, raising=False)
+
+
 def test_sensing_circles_on_request(monkeypatch):
     env = gym.make(ID, n_agents=1, field="constant", render_mode="rgb_array")
     x = np.array([[0.5, 0.5]], np.float32)
     env.reset(seed=0, options={"positions": x})
     task = env.unwrapped.task
-    monkeypatch.setattr(task, "sensing_radius", 0.1, raising=False)
+    _set_sensing_radius(monkeypatch, task, 0.1)
     plain = env.render()
     assert not _is(plain, SENSING).any()  # radius known, but not asked for
-    monkeypatch.setattr(type(task.config), "render_sensing", True, raising=False)
+    if "render_sensing" in {f.name for f in dataclasses.fields(task.config)}:
+        cfg = dataclasses.replace(task.config, render_sensing=True)
+        monkeypatch.setattr(task, "config", cfg)
+    else:  # (a config without the field yet)
+        monkeypatch.setattr(type(task.config), "render_sensing", True, raising=False)
     frame = env.render()
     ring = np.argwhere(_is(frame, SENSING))
     r = env.unwrapped._renderer
@@ -221,7 +234,7 @@ def test_sensing_circles_on_request(monkeypatch):
     dist = np.hypot(ring[:, 0] + 0.5 - (row[0] + 1), ring[:, 1] + 0.5 - (col[0] + 1))
     assert len(ring) > 2 * np.pi * r_px * 0.7
     assert np.abs(dist - r_px).max() < 2.0
-    monkeypatch.setattr(task, "sensing_radius", None, raising=False)
+    _set_sensing_radius(monkeypatch, task, None)
     assert not _is(env.render(), SENSING).any()
 
 

@@ -106,8 +106,11 @@ class CoverageEnv(TaskEnv):
     ```
     The keywords are the fields of :class:`~swarm_envs.tasks.CoverageConfig` (the
     single source of names, defaults and checks; a misspelt keyword raises
-    ``TypeError``). `render_mode` is `"rgb_array"` (H×W×3 frames: agents over the
-    field, active white, passive red, and the distance so far) or `"human"`.
+    ``TypeError``). `render_mode` is `"rgb_array"` (720×400×3 uint8 frames drawn in
+    numpy: agents over the field and the walls, active white, passive red, and the
+    distance so far; `render_backend="matplotlib"` for matplotlib frames) or
+    `"human"` (a matplotlib window); see docs/rendering.md. `flatten=True` gives
+    1-D spaces (N·k,) and (N·m,) with the same numbers, row-major.
 
     ## Version History
     * v2 (`swarm_envs/Coverage-v2`, since 0.3): the stepping engine

@@ -1,4 +1,9 @@
-"""Drawing a swarm over its field with matplotlib (``rgb_array`` frames and ``human``).
+"""Drawing a swarm over its field with matplotlib (``human`` mode and figures).
+
+The coverage faces' ``rgb_array`` frames are numpy raster frames by default
+(:mod:`swarm_envs.render.raster`, a few ms each); this renderer draws them with
+``render_backend="matplotlib"`` (labelled axes and a caption, ≈ 100 ms or more a
+frame) and draws every ``human`` window. :func:`coverage_renderer` picks one.
 
 matplotlib is the optional extra ``render``; it is imported only when a frame is drawn,
 never at ``import swarm_envs``. ``rgb_array`` frames are drawn on an off-screen Agg
