@@ -167,25 +167,21 @@ def readme_snippets() -> str:
 
 
 def without_render_extra(code: str) -> str:
-    """The snippets for a core install: each ``render()`` line must fail clearly.
+    """The snippets for a core install: each ``render()`` line runs without matplotlib.
 
-    Drawing needs the ``render`` extra (matplotlib); without it a render call must
-    raise gymnasium's ``DependencyNotInstalled`` naming the extra to install.
+    ``rgb_array`` frames are drawn in numpy (the raster renderer); only ``human``
+    windows and figures need the ``render`` extra. After each render line the
+    script checks that matplotlib was not imported.
     """
     out = []
     for line in code.splitlines():
-        if ".render()" not in line:
-            out.append(line)
-            continue
-        indent = line[: len(line) - len(line.lstrip())]
-        out += [
-            f"{indent}try:",
-            f"{indent}    {line.strip()}",
-            f"{indent}except __import__('gymnasium').error.DependencyNotInstalled as e:",
-            f"{indent}    assert 'swarm-envs[render]' in str(e), e",
-            f"{indent}else:",
-            f"{indent}    raise AssertionError('rendered without matplotlib')",
-        ]
+        out.append(line)
+        if ".render()" in line:
+            indent = line[: len(line) - len(line.lstrip())]
+            out.append(
+                f"{indent}assert 'matplotlib' not in __import__('sys').modules, "
+                "'an rgb_array frame imported matplotlib'"
+            )
     return "\n".join(out)
 
 
