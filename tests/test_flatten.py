@@ -209,3 +209,28 @@ def test_every_face_exposes_the_design_attributes_on_unwrapped(module, env_id):
         assert np.asarray(u.domain.contains(pos)).all(), name
         assert not u.domain.contains(np.array([[2.0, 2.0]])).any(), name
         face.close()
+
+
+def test_make_vec_sync_mode_builds_flat_envs_and_takes_the_render_backend():
+    envs = gym.make_vec(
+        IDS[2], num_envs=2, vectorization_mode="sync", n_agents=N, flatten=True
+    )
+    assert isinstance(envs, gym.vector.SyncVectorEnv)
+    m = envs.unwrapped.envs[0].unwrapped.task.action_size
+    assert envs.single_action_space.shape == (N * m,)
+    obs, _ = envs.reset(seed=0)
+    assert obs.shape == (2, envs.single_observation_space.shape[0])
+    envs.step(np.zeros(envs.action_space.shape, np.float32))
+    native = gym.make_vec(
+        IDS[2],
+        num_envs=2,
+        n_agents=N,
+        render_mode="rgb_array",
+        render_backend="matplotlib",
+    )
+    assert native.unwrapped.render_backend == "matplotlib"
+
+
+def test_check_env_with_its_render_check_on_the_flat_env():
+    env = gym.make(IDS[2], n_agents=N, flatten=True, render_mode="rgb_array")
+    check_env(env.unwrapped)

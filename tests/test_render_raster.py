@@ -324,3 +324,19 @@ def test_rgb_array_frames_do_not_import_matplotlib():
         [sys.executable, "-c", code], capture_output=True, text=True, check=True
     )
     assert out.stdout.strip() == "False"
+
+
+def test_agent_vec_env_frames_and_its_render_backend():
+    from swarm_envs.wrappers import AgentVecEnv
+
+    venv = AgentVecEnv(2, n_agents=40, render_mode="rgb_array", version=2)
+    venv.reset()
+    frames = venv.get_images()
+    assert len(frames) == 2 and frames[0].shape == (400, 720, 3)
+    assert isinstance(venv._renderer, RasterRenderer)
+    venv.close()
+    other = AgentVecEnv(1, n_agents=40, render_mode="rgb_array", version=2)
+    other.render_backend = "matplotlib"
+    other.reset()
+    other.render("rgb_array")
+    assert isinstance(other._renderer, SwarmRenderer)

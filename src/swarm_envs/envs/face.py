@@ -178,15 +178,17 @@ class TaskFace:
             return None
         if self._renderer is None:
             fps = getattr(self, "metadata", {}).get("render_fps", 30)
-            backend = self.__dict__.get("render_backend")
-            if backend is None:
-                self._renderer = self.task.make_renderer(self.render_mode, fps)
-            else:  # (only tasks with ``render_backends`` take it; checked here)
-                make: Callable[..., Any] = self.task.make_renderer
-                self._renderer = make(
-                    self.render_mode, fps, backend=set_render_backend(self, backend)
-                )
+            self._renderer = self._make_renderer(self.render_mode, fps)
         return self.task.render_frame(self._renderer, swarm)
+
+    def _make_renderer(self, render_mode: str, fps: float) -> Any:
+        """The task's renderer, with the face's ``render_backend`` if one is set."""
+        backend = self.__dict__.get("render_backend")
+        if backend is None:
+            return self.task.make_renderer(render_mode, fps)
+        # (only tasks with ``render_backends`` take it; checked here)
+        make: Callable[..., Any] = self.task.make_renderer
+        return make(render_mode, fps, backend=set_render_backend(self, backend))
 
     def _close_renderer(self) -> None:
         if self.__dict__.get("_renderer") is not None:

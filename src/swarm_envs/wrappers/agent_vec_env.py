@@ -254,7 +254,7 @@ class AgentVecEnv(TaskFace, VecEnv):
         if mode != self.render_mode:
             raise ValueError(f"this env renders {self.render_mode!r}, not {mode!r}")
         if self._renderer is None:
-            self._renderer = self.task.make_renderer(mode, 30.0)
+            self._renderer = self._make_renderer(mode, 30.0)
         return self.task.render_frame(self._renderer, 0)
 
     def get_images(self) -> Sequence[NDArray[np.uint8] | None]:
@@ -262,7 +262,7 @@ class AgentVecEnv(TaskFace, VecEnv):
         if self.render_mode != "rgb_array":
             return [None] * self.n_swarms
         if self._renderer is None:
-            self._renderer = self.task.make_renderer("rgb_array", 30.0)
+            self._renderer = self._make_renderer("rgb_array", 30.0)
         return [self.task.render_frame(self._renderer, b) for b in range(self.n_swarms)]
 
     def close(self) -> None:
