@@ -19,6 +19,8 @@ every row alike), the median over ``--rounds`` rounds of the mean time of
   ``rgb_array`` renderer before; fewer frames, it is slow); ``human (Agg)``: a
   step of a ``render_mode="human"`` env, which draws its matplotlib window
   (here on the Agg backend, so no window is shown);
+* ``graph raster`` / ``graph matplotlib``: a ``swarm_envs/GraphCoverage-v1`` frame
+  (``grid`` and ``geometric`` graphs) with each renderer;
 * ``step + raster``: a step then a frame, what ``RecordVideo`` does per step
   before encoding (moviepy; ``--video`` also times ``RecordVideo`` itself when
   moviepy is installed).
@@ -95,6 +97,25 @@ def _cases(n: int, frames: int) -> dict[str, Callable[[], float]]:
     cases["raster, sensing"] = _timer(
         lambda: r.draw(x, act, distances=hist, sensing_radius=0.05), frames
     )
+    for graph in ("grid", "geometric"):
+        g = gym.make(
+            "swarm_envs/GraphCoverage-v1",
+            n_agents=n,
+            graph=graph,
+            render_mode="rgb_array",
+        )
+        g.reset(seed=0)
+        g.render()
+        cases[f"graph raster, {graph}"] = _timer(g.render, frames)
+        gm = gym.make(
+            "swarm_envs/GraphCoverage-v1",
+            n_agents=n,
+            graph=graph,
+            render_mode="rgb_array",
+            render_backend="matplotlib",
+        )
+        gm.reset(seed=0)
+        cases[f"graph matplotlib, {graph}"] = _timer(gm.render, max(2, frames // 10))
     mpl = _env(n, render_backend="matplotlib")
     cases["matplotlib"] = _timer(mpl.render, max(2, frames // 10))
     # human mode on the Agg backend (no window): matplotlib's draw, as in a window.

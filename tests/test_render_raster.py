@@ -14,7 +14,12 @@ from swarm_envs import coverage_v2
 from swarm_envs.core import as_field
 from swarm_envs.core.occupancy import OccupancyDomain
 from swarm_envs.core.polygon import PolygonDomain
-from swarm_envs.render import RasterRenderer, SwarmRenderer, raster_swarm
+from swarm_envs.render import (
+    GraphRasterRenderer,
+    RasterRenderer,
+    SwarmRenderer,
+    raster_swarm,
+)
 from swarm_envs.render.raster import (
     ACTIVE,
     HEADING,
@@ -265,11 +270,9 @@ def test_render_backend_option():
         gym.make(ID, render_mode="rgb_array", render_backend="cairo")
     with pytest.raises(ValueError, match="rgb_array frames only"):
         gym.make(ID, render_mode="human", render_backend="raster")
-    with pytest.raises(ValueError, match="GraphCoverageTask"):
+    with pytest.raises(ValueError, match="rgb_array frames only"):
         gym.make(
-            "swarm_envs/GraphCoverage-v0",
-            render_mode="rgb_array",
-            render_backend="raster",
+            "swarm_envs/GraphCoverage-v1", render_mode="human", render_backend="raster"
         )
     # Every face takes it as an attribute before the first frame.
     penv = coverage_v2.parallel_env(n_agents=20, render_mode="rgb_array")
@@ -340,3 +343,49 @@ def test_agent_vec_env_frames_and_its_render_backend():
     other.reset()
     other.render("rgb_array")
     assert isinstance(other._renderer, SwarmRenderer)
+
+
+def test_a_task_without_backends_refuses_one(monkeypatch):
+    from swarm_envs.tasks import CoverageTask
+
+    monkeypatch.setattr(CoverageTask, "render_backends", ())
+    with pytest.raises(ValueError, match="only its own renderer"):
+        gym.make(ID, render_mode="rgb_array", render_backend="raster")
+
+
+def test_graph_frames_draw_nodes_by_occupancy():
+    env = gym.make(
+        "swarm_envs/GraphCoverage-v1",
+        n_agents=300,
+        graph="grid",
+        render_mode="rgb_array",
+    )
+    env.reset(seed=0)
+    frame = env.render()
+    r = env.unwrapped._renderer
+    assert isinstance(r, GraphRasterRenderer)
+    assert frame.shape == (320, 384, 3) and frame.dtype == np.uint8
+    assert np.array_equal(env.render(), frame)
+    n = env.unwrapped.task.graph.n_nodes
+    counts = np.zeros(n)
+    counts[7] = 10.0
+    img = r.frame(counts)
+    c, row = r.node_pixels[7]
+    colour = r._colours[7]
+    # The occupied node is a disc of radius 9 in its colour; an empty one 1.5 px.
+    assert _is(img[row - 8 : row + 9, c], colour).sum() >= 15
+    c0, r0 = r.node_pixels[0]
+    assert _is(img[r0 - 1 : r0 + 2, c0], r._colours[0]).all()
+    assert _is(img[r0 - 4 : r0 + 5, c0 - 4 : c0 + 5], r._colours[0]).sum() <= 9
+    with pytest.raises(ValueError, match="counts must have shape"):
+        r.frame(np.zeros(n + 1))
+    m = gym.make(
+        "swarm_envs/GraphCoverage-v1",
+        n_agents=30,
+        graph="grid",
+        render_mode="rgb_array",
+        render_backend="matplotlib",
+    )
+    m.reset(seed=0)
+    assert m.render().ndim == 3
+    assert not isinstance(m.unwrapped._renderer, GraphRasterRenderer)

@@ -3,8 +3,9 @@
 matplotlib (the ``render`` extra) is imported only when something is drawn, never at
 ``import swarm_envs``.
 
-* :mod:`swarm_envs.render.raster`: :class:`RasterRenderer`, :func:`raster_swarm`
-  (coverage ``rgb_array`` frames in numpy, a few ms each; no matplotlib);
+* :mod:`swarm_envs.render.raster`: :class:`RasterRenderer`, :func:`raster_swarm`,
+  :class:`GraphRasterRenderer` (the ``rgb_array`` frames of the coverage and graph
+  coverage faces in numpy, a few ms each; no matplotlib);
 * :mod:`swarm_envs.render.swarm`: :class:`SwarmRenderer`, :func:`render_swarm`
   (coverage frames and figures with matplotlib; ``human`` mode),
   :func:`coverage_renderer` (which one a face uses);
@@ -25,7 +26,7 @@ from swarm_envs.render.plots import (
     distance_curves,
     require_matplotlib,
 )
-from swarm_envs.render.raster import RasterRenderer, raster_swarm
+from swarm_envs.render.raster import GraphRasterRenderer, RasterRenderer, raster_swarm
 from swarm_envs.render.swarm import (
     RENDER_BACKENDS,
     SwarmRenderer,
@@ -36,6 +37,7 @@ from swarm_envs.render.swarm import (
 
 __all__ = [
     "RENDER_BACKENDS",
+    "GraphRasterRenderer",
     "GraphRenderer",
     "RasterRenderer",
     "SwarmRenderer",

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from swarm_envs.core.fields import ScalarField
 
-__all__ = ["VIRIDIS", "RasterRenderer", "raster_swarm"]
+__all__ = ["VIRIDIS", "GraphRasterRenderer", "RasterRenderer", "raster_swarm"]
 
 # matplotlib's viridis at 17 evenly spaced points, interpolated linearly to 256
 # entries (within 5/255 of matplotlib's table, checked in
@@ -499,6 +499,129 @@ class RasterRenderer:
     def close(self) -> None:
         """Drop the cached background (rebuilt at the next frame); safe twice."""
         self._background = None
+
+
+class GraphRasterRenderer:
+    """Frames of a swarm on a graph as H×W×3 uint8 arrays, numpy only.
+
+    The default ``rgb_array`` renderer of the graph coverage faces: edges in
+    light grey, each node a disc coloured by f (viridis) whose radius grows with
+    the square root of its share of the agents (1.5 pixels when empty, 9 at
+    the most occupied node), as the matplotlib
+    :class:`~swarm_envs.render.GraphRenderer` draws them (which stays the
+    ``human`` renderer and ``render_backend="matplotlib"``). No text. The edges
+    and the node colours are drawn once; a frame writes the discs by fancy
+    indexing (no loop over nodes or agents).
+
+    Args:
+        graph: The graph (its node positions, or a spectral layout).
+        values: f on the nodes (n,).
+        size: Frame size (width, height), each ≥ 64 pixels.
+        render_mode: Only ``"rgb_array"``.
+        fps: Kept for the faces' interface.
+
+    Raises:
+        ValueError: On another render mode, a size below 64 pixels or values
+            of the wrong shape.
+    """
+
+    render_mode = "rgb_array"
+    _R_MAX = 9
+
+    def __init__(
+        self,
+        graph: Any,
+        values: ArrayLike,
+        *,
+        size: tuple[int, int] = (384, 320),
+        render_mode: str = "rgb_array",
+        fps: float = 10.0,
+    ) -> None:
+        from swarm_envs.render.graph import graph_layout
+
+        if render_mode != "rgb_array":
+            raise ValueError(
+                f"the raster renderer draws render_mode 'rgb_array' only, got "
+                f"{render_mode!r} (human mode: GraphRenderer)"
+            )
+        if len(size) != 2 or min(int(size[0]), int(size[1])) < 64:
+            raise ValueError(f"size must be (width, height) ≥ 64 pixels, got {size!r}")
+        v = np.asarray(values, dtype=np.float64)
+        if v.shape != (graph.n_nodes,):
+            raise ValueError(
+                f"values must have shape ({graph.n_nodes},), got {v.shape}"
+            )
+        self.graph = graph
+        self.size = (int(size[0]), int(size[1]))
+        self.fps = float(fps)
+        w, h = self.size
+        pad = _MARGIN + self._R_MAX
+        xy = graph_layout(graph)
+        lo, hi = xy.min(0), xy.max(0)
+        span = np.where(hi - lo > 0, hi - lo, 1.0)
+        scale = min((w - 2 * pad) / span[0], (h - 2 * pad) / span[1])
+        centre = np.array([w / 2, h / 2])
+        px = centre + (xy - (lo + hi) / 2) * scale * np.array([1.0, -1.0])
+        #: Node centres in the frame, (n, 2) as (column, row) pixels.
+        self.node_pixels = np.rint(px).astype(np.intp)
+        bg = np.empty((h, w, 3), np.uint8)
+        bg[:] = PAPER
+        coo = graph.adjacency.tocoo()
+        upper = coo.row < coo.col
+        a, b = coo.row[upper], coo.col[upper]
+        c, r = _segments(px[a, 0], px[a, 1], px[b, 0], px[b, 1])
+        keep = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        bg[r[keep], c[keep]] = _rgb("#c8c8c8")
+        self._background = bg
+        span_v = float(v.max() - v.min())
+        idx = np.zeros(v.shape, np.intp) if span_v <= 0 else (v - v.min()) / span_v
+        self._colours = VIRIDIS[
+            np.clip(np.rint(np.asarray(idx) * 255), 0, 255).astype(np.intp)
+        ]
+        k = np.arange(-self._R_MAX, self._R_MAX + 1)
+        dy, dx = np.meshgrid(k, k, indexing="ij")
+        d = np.hypot(dx, dy).ravel()
+        order = np.argsort(d, kind="stable")
+        self._off = np.stack([dx.ravel()[order], dy.ravel()[order]], 1)
+        self._off_r = d[order]
+
+    def frame(self, counts: ArrayLike, title: str | None = None) -> NDArray[np.uint8]:
+        """Draw one frame from the agents on each node (any non-negative numbers).
+
+        Args:
+            counts: Agents (or fractions) on each node, (n,).
+            title: Ignored (no text on raster frames).
+
+        Returns:
+            An H×W×3 uint8 array.
+
+        Raises:
+            ValueError: If ``counts`` has the wrong shape.
+        """
+        del title
+        n = self.graph.n_nodes
+        cnt = np.asarray(counts, dtype=np.float64)
+        if cnt.shape != (n,):
+            raise ValueError(f"counts must have shape ({n},), got {cnt.shape}")
+        top = float(cnt.max()) if n else 0.0
+        share = cnt / top if top > 0 else np.zeros(n)
+        # 1.5 px (a 3 × 3 plus) when empty, _R_MAX at the most occupied node.
+        radius = 1.5 + np.sqrt(np.clip(share, 0.0, 1.0)) * (self._R_MAX - 1.5)
+        # Offsets within each node's radius: the first m_i of the sorted offsets.
+        m = np.searchsorted(self._off_r, radius, side="right")
+        node = np.repeat(np.arange(n), m)
+        start = np.cumsum(m) - m
+        j = np.arange(node.size) - start[node]
+        c = self.node_pixels[node, 0] + self._off[j, 0]
+        r = self.node_pixels[node, 1] + self._off[j, 1]
+        img = self._background.copy()
+        h, w = img.shape[:2]
+        keep = (c >= 0) & (c < w) & (r >= 0) & (r < h)
+        img[r[keep], c[keep]] = self._colours[node[keep]]
+        return img
+
+    def close(self) -> None:
+        """Nothing to release (the background stays cached)."""
 
 
 def task_headings(task: Any, swarm: int = 0) -> NDArray | None:

@@ -319,8 +319,24 @@ class GraphCoverageTask(Task):
             f"{self.distance[swarm]:.3f} (floor {self.floor:.3f})"
         )
 
-    def make_renderer(self, render_mode: str, fps: float) -> Any:
-        """A :class:`~swarm_envs.render.GraphRenderer` (imports matplotlib lazily)."""
+    #: The renderers :meth:`make_renderer` can build (docs/rendering.md).
+    render_backends: ClassVar[tuple[str, ...]] = ("raster", "matplotlib")
+
+    def make_renderer(
+        self, render_mode: str, fps: float, backend: str | None = None
+    ) -> Any:
+        """Numpy raster frames for ``rgb_array``, matplotlib for ``human``.
+
+        ``backend="matplotlib"`` gives the matplotlib
+        :class:`~swarm_envs.render.GraphRenderer`'s ``rgb_array`` frames.
+        """
+        from swarm_envs.render.swarm import check_render_backend
+
+        backend = check_render_backend(backend, render_mode)
+        if backend == "raster" or (backend is None and render_mode == "rgb_array"):
+            from swarm_envs.render.raster import GraphRasterRenderer
+
+            return GraphRasterRenderer(self.graph, self.field_values, fps=fps)
         from swarm_envs.render.graph import GraphRenderer
 
         return GraphRenderer(self.graph, self.field_values, render_mode, fps=fps)
