@@ -140,6 +140,11 @@ class GraphCoverageEnv(TaskEnv):
     )
     ```
 
+    ``rgb_array`` frames (384×320) are drawn in numpy: edges, nodes coloured by f
+    and sized by occupancy (``render_backend="matplotlib"`` for the matplotlib
+    figure with its colour bar and title; ``human`` is matplotlib);
+    ``flatten=True`` gives 1-D spaces (R·k,) and (R,) holding the same numbers.
+
     ``graph="grid"`` is the cell-grid graph of the unit square (``graph_options``
     ``shape=10``, ``dim=2``, ``box``); ``"lattice"`` (``shape``, ``spacing``);
     ``"geometric"`` a seeded random geometric graph (``n_nodes=100``,
