@@ -389,3 +389,14 @@ def test_graph_frames_draw_nodes_by_occupancy():
     m.reset(seed=0)
     assert m.render().ndim == 3
     assert not isinstance(m.unwrapped._renderer, GraphRasterRenderer)
+
+
+def test_3d_walls_are_grey_where_every_slice_is_blocked():
+    free = np.ones((6, 6, 6), bool)
+    free[0, 0, :] = False  # a pillar through every slice: grey
+    free[3, 3, :3] = False  # blocked in half the slices: drawn as free
+    r = RasterRenderer(as_field("constant", dim=3), domain=OccupancyDomain(free))
+    frame = r.draw(np.zeros((0, 3)))
+    assert _is(frame[_pixel(r, 0.08, 0.08)], WALL)
+    assert not _is(frame[_pixel(r, 0.58, 0.58)], WALL)
+    assert not _is(frame[_pixel(r, 0.4, 0.8)], WALL)

@@ -222,17 +222,22 @@ class RasterRenderer:
         return [xs, ys]
 
     def _field_pixels(self, fw: int, fh: int) -> NDArray[np.uint8]:
-        """The field image of the panel (rows top to bottom), walls grey."""
+        """The field image of the panel (rows top to bottom), walls grey.
+
+        F is evaluated at the free pixel centres only (a field need not be
+        defined inside the walls).
+        """
         xs, ys = self._pixel_centres(fw, fh)
         gy, gx = np.meshgrid(ys, xs, indexing="ij")  # (fh, fw)
         if self.field.dim == 2:
             pts = np.stack([gx, gy], -1)
-            f = self.field.value(pts)
             free = (
-                np.ones(f.shape, bool)
+                np.ones(pts.shape[:-1], bool)
                 if self.domain is None
-                else self.domain.contains(pts)
+                else np.asarray(self.domain.contains(pts), bool)
             )
+            f = np.zeros(free.shape)
+            f[free] = self.field.value(pts[free])
         else:  # 3-D: F averaged over the third axis, blocked where every slice is
             box = self.field.domain
             nz = 8
@@ -243,12 +248,13 @@ class RasterRenderer:
             inside = (
                 np.ones(pts.shape[:-1], bool)
                 if self.domain is None
-                else self.domain.contains(pts)
+                else np.asarray(self.domain.contains(pts), bool)
             )
-            vals = self.field.value(pts)
+            vals = np.zeros(inside.shape)
+            vals[inside] = self.field.value(pts[inside])
             n_in = inside.sum(-1)
             free = n_in > 0
-            f = np.where(free, (vals * inside).sum(-1) / np.maximum(n_in, 1), 0.0)
+            f = vals.sum(-1) / np.maximum(n_in, 1)
         f = np.asarray(f, np.float64)
         lo, hi = (float(f[free].min()), float(f[free].max())) if free.any() else (0, 1)
         idx = np.zeros(f.shape, np.intp)
@@ -263,12 +269,13 @@ class RasterRenderer:
         x, y, fw, fh = self._field_rect
         box = self.field.domain
         xs = box.low[0] + (np.arange(fw) + 0.5) * box.lengths[0] / fw
-        dens = np.asarray(self.field.density(xs[:, None]), np.float64)
         free = (
             np.ones(fw, bool)
             if self.domain is None
-            else self.domain.contains(xs[:, None])
+            else np.asarray(self.domain.contains(xs[:, None]), bool)
         )
+        dens = np.zeros(fw)
+        dens[free] = self.field.density(xs[free][:, None])
         self._rug = int(0.12 * fh)  # rows below zero for the rug
         self._top = 1.6 * float(dens[free].max())  # the density at the panel's top
         self._zero_row = y + fh - self._rug  # the row of density 0
