@@ -234,3 +234,10 @@ def test_make_vec_sync_mode_builds_flat_envs_and_takes_the_render_backend():
 def test_check_env_with_its_render_check_on_the_flat_env():
     env = gym.make(IDS[2], n_agents=N, flatten=True, render_mode="rgb_array")
     check_env(env.unwrapped)
+
+
+@pytest.mark.parametrize("env_id", [IDS[0], IDS[2]])
+def test_the_flat_env_passes_the_door_checks(env_id):
+    from swarm_envs.testing import check_door
+
+    check_door(lambda: gym.make(env_id, n_agents=8, max_steps=5, flatten=True))
