@@ -124,7 +124,8 @@ class CoverageEnv(TaskEnv):
       laws' hold bias stays under the sampling floor at every N, docs/defaults.md);
       chunked random streams on `threads` worker threads. `domain=` (walls and
       obstacles) works on both versions.
-    * v0: Initial version (keywords and `config=` since 0.2, same dynamics).
+    * v0: Initial version (keywords and `config=` since 0.2, same dynamics;
+      `flatten=True` on `gymnasium.make` since 0.3).
     """
 
     task_class = CoverageTask
