@@ -131,14 +131,15 @@ def _cases(n: int, frames: int) -> dict[str, Callable[[], float]]:
     return cases
 
 
-def _video(n: int, steps: int) -> float | None:
-    """Steps per second through ``RecordVideo`` (None without moviepy)."""
+def _video(n: int, steps: int, backend: str | None = None) -> float | None:
+    """Steps per second through ``RecordVideo``, encoding included (None: no moviepy)."""
     try:
         import moviepy  # noqa: F401
     except ImportError:
         return None
     with tempfile.TemporaryDirectory() as d:
-        env = gym.make(ID, n_agents=n, render_mode="rgb_array", max_steps=steps)
+        kw = {} if backend is None else {"render_backend": backend}
+        env = gym.make(ID, n_agents=n, render_mode="rgb_array", max_steps=steps, **kw)
         env = gym.wrappers.RecordVideo(env, d, episode_trigger=lambda _: True)
         env.reset(seed=0)
         zero = np.zeros(env.action_space.shape, np.float32)
@@ -170,12 +171,14 @@ def main() -> None:
             med = statistics.median(ts)
             print(f"| {k} | {1e3 * med:.2f} | {1 / med:.0f} |")
         if args.video:
-            sps = _video(n, 100)
-            if sps is None:
+            raster = _video(n, 200)
+            if raster is None:
                 print("\nRecordVideo: moviepy is not installed")
             else:
+                mpl_sps = _video(n, 20, "matplotlib")
                 print(
-                    f"\nRecordVideo: {sps:.0f} steps/s (100 steps, encoding included)"
+                    f"\nRecordVideo, encoding included: {raster:.1f} steps/s (raster, "
+                    f"200 steps), {mpl_sps:.1f} steps/s (matplotlib, 20 steps)"
                 )
 
 
