@@ -1,8 +1,10 @@
 """Observation and action layouts: names → columns → bounds → split/assemble.
 
 A per-agent observation concatenates named features and an action concatenates named
-controls, each feature or control taking one column or ``dim`` columns
-(``"gradient"``, ``"drift"``). :class:`Layout` is the one place that knows this: the
+controls, each feature or control taking one column, ``dim`` columns
+(``"gradient"``, ``"density_gradient"``, ``"drift"``) or a width of its own given in
+``widths`` (``"neighbours"``: k·(d + 1) columns, k blocks of d relative coordinates
+and a mask, nearest first; see ``docs/sensing.md``). :class:`Layout` is the one place that knows this: the
 tasks build their spaces from it, the laws and learned policies split observations
 and assemble actions with it, and the RL adapters map normalised actions in [−1, 1]
 to physical ones with it.
@@ -24,11 +26,22 @@ __all__ = [
     "GRAPH_CONTROL_NAMES",
     "GRAPH_OBSERVATION_NAMES",
     "OBSERVATION_NAMES",
+    "SIZED_NAMES",
     "Layout",
+    "neighbours_width",
 ]
 
-#: Per-agent features of the box coverage task (``"gradient"`` has d columns).
-OBSERVATION_NAMES = ("field", "gradient", "state", "time")
+#: Per-agent features of the box coverage task (``"gradient"`` and
+#: ``"density_gradient"`` have d columns, ``"neighbours"`` k·(d + 1)).
+OBSERVATION_NAMES = (
+    "field",
+    "gradient",
+    "state",
+    "time",
+    "density",
+    "density_gradient",
+    "neighbours",
+)
 #: Controls of the box coverage task (``"drift"`` has d columns).
 CONTROL_NAMES = ("diffusion", "drift", "switching")
 #: Per-row features of the graph coverage task.
@@ -36,7 +49,9 @@ GRAPH_OBSERVATION_NAMES = ("field", "degree", "time")
 #: Controls of the graph coverage task: the hop rate.
 GRAPH_CONTROL_NAMES = ("rate",)
 #: Names that take ``dim`` columns.
-VECTOR_NAMES = frozenset({"gradient", "drift"})
+VECTOR_NAMES = frozenset({"gradient", "drift", "density_gradient"})
+#: Names whose width is given by the layout's ``widths`` (no default width).
+SIZED_NAMES = frozenset({"neighbours"})
 
 
 @dataclass(frozen=True)
@@ -50,6 +65,10 @@ class Layout:
         bounds: Optional ``{name: (low, high)}`` per name (scalars, broadcast to the
             name's columns).
         kind: What the names are (``"observations"``, ``"controls"``), for errors.
+        widths: ``{name: columns}`` of the names with a width of their own
+            (:data:`SIZED_NAMES`: ``"neighbours"`` takes k·(d + 1)); such a name
+            splits to (..., width) rows. Bounds of such a name may also be
+            per-column sequences of that width.
 
     Attributes:
         size: Number of columns.
@@ -64,6 +83,7 @@ class Layout:
     known: tuple[str, ...] = OBSERVATION_NAMES + CONTROL_NAMES
     bounds: Mapping[str, tuple[float, float]] | None = None
     kind: str = "layout"
+    widths: Mapping[str, int] | None = None
     columns: dict[str, slice] = field(init=False, repr=False, compare=False)
     labels: tuple[str, ...] = field(init=False, repr=False, compare=False)
     low: NDArray[np.float32] = field(init=False, repr=False, compare=False)
@@ -76,21 +96,36 @@ class Layout:
         labels: list[str] = []
         lows: list[float] = []
         highs: list[float] = []
+        widths = dict(self.widths or {})
         for n in names:
-            w = self.dim if n in VECTOR_NAMES else 1
+            w = self._width(n, widths)
             cols[n] = slice(len(labels), len(labels) + w)
             labels += (
-                [f"{n}[{a}]" for a in range(w)] if w > 1 or n in VECTOR_NAMES else [n]
+                [f"{n}[{a}]" for a in range(w)]
+                if w > 1 or n in VECTOR_NAMES or n in SIZED_NAMES
+                else [n]
             )
-            lo, hi = (-np.inf, np.inf)
+            lo: Any = -np.inf
+            hi: Any = np.inf
             if self.bounds is not None and n in self.bounds:
                 lo, hi = self.bounds[n]
-            lows += [lo] * w
-            highs += [hi] * w
+            lows += np.broadcast_to(np.asarray(lo, dtype=np.float64), (w,)).tolist()
+            highs += np.broadcast_to(np.asarray(hi, dtype=np.float64), (w,)).tolist()
         object.__setattr__(self, "columns", cols)
         object.__setattr__(self, "labels", tuple(labels))
         object.__setattr__(self, "low", np.asarray(lows, dtype=np.float32))
         object.__setattr__(self, "high", np.asarray(highs, dtype=np.float32))
+
+    def _width(self, name: str, widths: Mapping[str, int]) -> int:
+        if name in SIZED_NAMES:
+            w = widths.get(name)
+            if isinstance(w, bool) or not isinstance(w, int | np.integer) or w < 1:
+                raise ValueError(
+                    f"{self.kind} name {name!r} needs its width (columns ≥ 1) in "
+                    f"widths, got {w!r}"
+                )
+            return int(w)
+        return self.dim if name in VECTOR_NAMES else 1
 
     # -------------------------------------------------------------- shape
     @property
@@ -100,7 +135,7 @@ class Layout:
 
     # ---------------------------------------------------------- split/join
     def split(self, x: ArrayLike) -> dict[str, NDArray]:
-        """Named parts of ``(..., size)`` rows: vector names (..., d), others (...)."""
+        """Named parts of ``(..., size)`` rows: vector and sized names (..., width), others (...)."""
         arr = np.asarray(x)
         if arr.shape[-1:] != (self.size,):
             raise ValueError(
@@ -108,7 +143,7 @@ class Layout:
                 f"got shape {arr.shape}"
             )
         return {
-            n: arr[..., sl] if n in VECTOR_NAMES else arr[..., sl.start]
+            n: arr[..., sl] if _wide(n) else arr[..., sl.start]
             for n, sl in self.columns.items()
         }
 
@@ -123,7 +158,7 @@ class Layout:
             if v is None:
                 continue
             sl = self.columns[n]
-            if n in VECTOR_NAMES:
+            if _wide(n):
                 out[..., sl] = v
             else:
                 out[..., sl.start] = v
@@ -154,6 +189,22 @@ class Layout:
         return str(list(self.names))
 
 
-def layout_size(names: Sequence[str], dim: int) -> int:
-    """Columns of a layout of these names (no checks)."""
-    return sum(dim if n in VECTOR_NAMES else 1 for n in names)
+def _wide(name: str) -> bool:
+    """Whether a name's part is a (..., width) block rather than one column."""
+    return name in VECTOR_NAMES or name in SIZED_NAMES
+
+
+def layout_size(
+    names: Sequence[str], dim: int, widths: Mapping[str, int] | None = None
+) -> int:
+    """Columns of a layout of these names (no checks; sized names from ``widths``)."""
+    w = dict(widths or {})
+    return sum(
+        int(w.get(n, 0)) if n in SIZED_NAMES else dim if n in VECTOR_NAMES else 1
+        for n in names
+    )
+
+
+def neighbours_width(k: int, dim: int) -> int:
+    """Columns of the ``"neighbours"`` feature: k blocks of d coordinates and a mask."""
+    return int(k) * (int(dim) + 1)

@@ -5,6 +5,12 @@ All of them map a batch of per-agent observations (n, k) to actions (n, m) by
 are built for an env by ``Policy.for_env(env)`` (learned ones by ``load_policy(name)``).
 """
 
+from swarm_envs.policies.feedback_laws import (
+    DensityDiffusionLaw,
+    DensityDriftLaw,
+    DensityFeedbackLaw,
+    FeedbackLaw,
+)
 from swarm_envs.policies.graph_laws import GraphDiffusionLaw
 from swarm_envs.policies.laws import (
     AdvectionDiffusionLaw,
@@ -22,7 +28,11 @@ from swarm_envs.policies.learned import (
 __all__ = [
     "AdvectionDiffusionLaw",
     "AnalyticLaw",
+    "DensityDiffusionLaw",
+    "DensityDriftLaw",
+    "DensityFeedbackLaw",
     "DiffusionLaw",
+    "FeedbackLaw",
     "GraphDiffusionLaw",
     "MLPPolicy",
     "PolicyFileError",

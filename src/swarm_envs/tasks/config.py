@@ -517,7 +517,8 @@ class CoverageConfig(TaskConfig):
     )
     observations: tuple[str, ...] = _doc(
         "observation layout: an ordered subset of field, gradient (d numbers), "
-        "state, time",
+        "state, time, density, density_gradient (d numbers), neighbours (k·(d + 1) "
+        "numbers)",
         default=("field",),
     )
     d_max: float = _doc(
@@ -573,6 +574,30 @@ class CoverageConfig(TaskConfig):
         "worker threads of the chunked step (default: the machine's cores)",
         default=None,
     )
+    sensing_radius: float | None = _doc(
+        "radius r of the agents' sensing of each other (the density, density_gradient "
+        "and neighbours observations; default: the radius whose disk holds 32 agents "
+        "of a uniform swarm)",
+        default=None,
+    )
+    k_neighbours: int = _doc(
+        "k, neighbours in the neighbours observation (the k nearest within "
+        "sensing_radius, zero-padded, with a mask)",
+        default=8,
+    )
+    agent_radius: float = _doc(
+        "radius of an agent's body (≥ 0; used by collisions other than none)",
+        default=0.0,
+    )
+    collisions: str = _doc(
+        "none (point agents), soft (one repulsion pass per step: overlaps shrink) "
+        "or hard (hard cores: no two agents overlap after a step); needs "
+        "streams='engine' and agent_radius > 0",
+        default="none",
+    )
+    render_sensing: bool = _doc(
+        "draw each agent's sensing disk when rendering", default=False
+    )
 
     #: Defaults of each env id version (``Coverage-v0``, ``Coverage-v1``).
     VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {
@@ -609,6 +634,7 @@ class CoverageConfig(TaskConfig):
         if self.threads is not None:
             self._set("threads", check_int("threads", self.threads, 1, 1024))
         self._set("domain", _check_domain(self.domain, self.domain_options))
+        self._check_sensing()
         check_choice("metric", self.metric, list(METRICS))
         check_choice("reward", self.reward, COVERAGE_REWARDS)
         check_choice("init", self.init, ("gaussian", "uniform"))
@@ -620,6 +646,40 @@ class CoverageConfig(TaskConfig):
                 self._set("metric_grid", check_int_tuple("metric_grid", g, len(g)))
             else:
                 self._set("metric_grid", check_int("metric_grid", g))
+
+    def _check_sensing(self) -> None:
+        """Sensing and collision fields; what needs the domain is checked by the task."""
+        if self.sensing_radius is not None:
+            self._set(
+                "sensing_radius", check_float("sensing_radius", self.sensing_radius)
+            )
+        self._set("k_neighbours", check_int("k_neighbours", self.k_neighbours, 1))
+        if "neighbours" in self.observations and self.k_neighbours > self.n_agents - 1:
+            raise ValueError(
+                f"k_neighbours must be ≤ n_agents − 1 = {self.n_agents - 1} (the other "
+                f"agents), got {self.k_neighbours}"
+            )
+        self._set(
+            "agent_radius",
+            check_float("agent_radius", self.agent_radius, allow_low=True),
+        )
+        check_choice("collisions", self.collisions, ("none", "soft", "hard"))
+        if self.collisions != "none":
+            if self.agent_radius <= 0:
+                raise ValueError(
+                    f"collisions={self.collisions!r} needs agent_radius > 0, got "
+                    f"{self.agent_radius!r}"
+                )
+            if self.streams != "engine":
+                raise ValueError(
+                    f"collisions={self.collisions!r} needs streams='engine' "
+                    f"(Coverage-v2), got streams={self.streams!r}"
+                )
+        if not isinstance(self.render_sensing, bool | np.bool_):
+            raise ArgumentTypeError(
+                f"render_sensing must be True or False, got {self.render_sensing!r}"
+            )
+        self._set("render_sensing", bool(self.render_sensing))
 
 
 @dataclass(frozen=True, eq=False, repr=False)

@@ -40,9 +40,11 @@ from swarm_envs.core.engine import (
     NonFiniteActions,
     grid_lookup,
 )
+from swarm_envs.core.engine.collisions import Collisions
 from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
-from swarm_envs.core.parallel import PASS_MIN_CHUNKS, run_chunks
+from swarm_envs.core.parallel import PASS_MIN_CHUNKS, default_threads, run_chunks
+from swarm_envs.core.sensing import SENSING_NAMES, Sensing, default_radius
 from swarm_envs.core.swarm import DEFAULT_CHUNK, Swarm, stationary_dt
 from swarm_envs.core.validate import check_int
 from swarm_envs.tasks.base import Describe, Task, check_options
@@ -135,6 +137,9 @@ class CoverageTask(Task):
             "act_layout",
             "coverage_metric",
             "version",
+            "sensing_radius",
+            "k_neighbours",
+            "agent_radius",
         }
     )
 
@@ -200,6 +205,7 @@ class CoverageTask(Task):
         )
         self.config = cfg
         check_step_resolution(self.domain, cfg, self.dt)
+        self._build_sensing()
         self._build_layout()
         self._build_state()
 
@@ -224,6 +230,38 @@ class CoverageTask(Task):
         self.floor = float(self.coverage_metric.floor(self.n_agents))
         self._cell_metric = self.metric in CELL_METRICS or self.dim > 1
 
+    def _build_sensing(self) -> None:
+        """The sensing radius (exposed: the renderer draws its disks) and sensors."""
+        cfg = self.config
+        self.k_neighbours = cfg.k_neighbours
+        self.agent_radius = cfg.agent_radius
+        self.render_sensing = cfg.render_sensing
+        side = float(np.min(self.domain.lengths))
+        r = cfg.sensing_radius
+        if r is None:
+            vol = float(self.domain.volume)
+            r = min(default_radius(vol, self.n_agents, self.dim), 0.5 * side)
+        self.sensing_radius = float(r)
+        names = tuple(n for n in self.observations if n in SENSING_NAMES)
+        self._sensing_names = names
+        self.sensing: Sensing | None = None
+        if not names:
+            if r >= side:
+                raise ValueError(
+                    f"sensing_radius {r:g} must be smaller than the domain (its "
+                    f"shortest side is {side:g})"
+                )
+            return
+        if self.n_agents < 2:
+            raise ValueError(
+                f"observations {list(names)} need n_agents ≥ 2 (agents sense the "
+                f"others), got {self.n_agents}"
+            )
+        threads = cfg.threads if cfg.threads is not None else default_threads()
+        self.sensing = Sensing(
+            self.domain, r, self.n_agents, cfg.k_neighbours, self.field, threads
+        )
+
     def _build_layout(self) -> None:
         d = self.dim
         table = self.table
@@ -235,17 +273,22 @@ class CoverageTask(Task):
             f_hi = f_lo + max(1e-3 * abs(f_lo), 1e-6)
         g = float(np.abs(table.gradients).max())
         g = g if g > 0 else 1.0
+        bounds: dict[str, Any] = {
+            "field": (f_lo, f_hi),
+            "gradient": (-g, g),
+            "state": (0.0, 1.0),
+            "time": (0.0, 1.0),
+        }
+        if self.sensing is not None:
+            glog = float(np.max(np.abs(table.gradients) / table.values[:, None]))
+            bounds.update(self.sensing.bounds(f_lo, glog))
         self.obs_layout = Layout(
             self.observations,
             d,
             OBSERVATION_NAMES,
-            {
-                "field": (f_lo, f_hi),
-                "gradient": (-g, g),
-                "state": (0.0, 1.0),
-                "time": (0.0, 1.0),
-            },
+            bounds,
             "observations",
+            widths={"neighbours": self.k_neighbours * (d + 1)},
         )
         self.act_layout = Layout(
             self.controls,
@@ -319,6 +362,10 @@ class CoverageTask(Task):
         engine.set_lookup(grid_lookup(self.table.grid, self._grid, gather))
         center = np.broadcast_to(self.domain.center, (self.n_agents, self.dim))
         engine.place(np.arange(self.n_swarms), center)
+        if cfg.collisions != "none":  # (from the first reset's placement on)
+            engine.collisions = Collisions(
+                cfg.collisions, cfg.agent_radius, self.domain, self.n_agents
+            )
         cols = self._act_cols
         self._engine_columns = {name: int(sl.start) for name, sl in cols.items()}
         self._engine_bounds = {
@@ -417,6 +464,14 @@ class CoverageTask(Task):
                 )
             if not self.domain.contains(x).all():
                 raise ValueError(f"positions must lie in {self.domain}")
+            coll = None if self.engine is None else self.engine.collisions
+            if coll is not None and coll.overlaps(
+                np.ascontiguousarray(x, dtype=np.float32).reshape(-1, d)
+            ):
+                raise ValueError(
+                    f"positions overlap: agents of agent_radius {coll.agent_radius:g} "
+                    "(collisions) must be ≥ 2·agent_radius apart"
+                )
         else:
             x = self._sample_start(rng, (idx.size, n))
         if self.engine is not None:
@@ -448,8 +503,16 @@ class CoverageTask(Task):
             return self.domain.sample_uniform(rng, size)
 
         x = draw(shape)
+        if self.engine is not None and self.engine.collisions is not None:
+            return self.engine.collisions.separate(rng, self._free32(x, draw), draw)
         if self.engine is None or self.domain.is_box:
             return x  # (v0/v1 as before; a box holds its float32 roundings)
+        return self._free32(x, draw)
+
+    def _free32(self, x: NDArray, draw: Any) -> NDArray:
+        """Points whose float32 rounding falls in a blocked cell drawn again."""
+        if self.domain.is_box:
+            return x
         for _ in range(100):
             bad = ~np.asarray(self.domain.contains(x.astype(np.float32)))
             if not bad.any():
@@ -635,9 +698,30 @@ class CoverageTask(Task):
                 obs[..., sl] = table.gradients[tidx]
             elif name == "state":
                 obs[..., sl.start] = self.swarm.active
-            else:
+            elif name == "time":
                 obs[..., sl.start] = self.clock[:, None]
+        if self.sensing is not None:
+            self._observe_sensing(obs, tidx)
         return obs
+
+    def _observe_sensing(self, obs: NDArray[np.float32], tidx: NDArray) -> None:
+        """The sensing features into ``obs``, clipped to their bounds."""
+        assert self.sensing is not None
+        table = self.table
+        names = self._sensing_names
+        f = table.values[tidx]
+        glog = None
+        if "density_gradient" in names:
+            glog = table.gradients[tidx] / f[..., None]
+        x = np.ascontiguousarray(self.swarm.positions, dtype=np.float32)
+        feats = self.sensing.features(x, f, glog, names)
+        lo, hi = self.obs_layout.low, self.obs_layout.high
+        for name, v in feats.items():
+            sl = self._obs_cols[name]
+            if v.ndim == 2:
+                np.clip(v, lo[sl.start], hi[sl.start], out=obs[..., sl.start])
+            else:
+                np.clip(v, lo[sl], hi[sl], out=obs[..., sl])
 
     # ---------------------------------------------------------------- rewards
     def agent_rewards(self) -> NDArray[np.float32]:

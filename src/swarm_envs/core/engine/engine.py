@@ -106,6 +106,8 @@ class Engine:
         self.key = np.zeros(2, dtype=np.uint32)
         self.steps = 0
         self.lookup: Lookup | None = None
+        #: Applied after every move and placement (:mod:`.collisions`), or None.
+        self.collisions: Any = None
         self._frames: list[_Frame] = []
         self._make_frames()
         self._cur = 0
@@ -223,9 +225,17 @@ class Engine:
                     f"active must have shape ({idx.size}, {n}), got {flags.shape}"
                 )
         f = self._frames[self._cur]
+        old_x, old_on = f.x.copy(), f.active.copy()
         xs = f.x.reshape(self.n_swarms, n, d)
         xs[idx] = x
         f.active.reshape(self.n_swarms, n)[idx] = flags
+        if self.collisions is not None and self.collisions.overlaps(f.x):
+            f.x[...] = old_x  # (refused: nothing changes)
+            f.active[...] = old_on
+            raise ValueError(
+                f"positions overlap: agents of radius {self.collisions.agent_radius:g} "
+                "(collisions) must be ≥ 2·agent_radius apart"
+            )
         self.locate()
 
     def locate(self) -> None:
@@ -297,6 +307,12 @@ class Engine:
                 nxt.counts[...] = nxt.rows[0]
             else:
                 nxt.rows.sum(axis=0, out=nxt.counts)
+        if self.collisions is not None:  # (after the model's move; then look up)
+            self.collisions(nxt.x)
+            self._cur = 1 - self._cur
+            self.locate()
+            self.steps += 1
+            return
         self._cur = 1 - self._cur
         self.steps += 1
 

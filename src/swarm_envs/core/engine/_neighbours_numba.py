@@ -1,0 +1,211 @@
+"""The numba twin of :func:`swarm_envs.core.engine.neighbours.search_reference`.
+
+Cell lists: one counting sort of every swarm's agents into cells of side ≥ r
+(:func:`build_cells`), then each agent scans the 3^d cells around its own
+(:func:`search_range`, compiled without the GIL, run in parts on threads). The
+same float64 arithmetic as the reference pair by pair; sums are fixed-point
+integers, so their order does not matter (see the reference's module).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numba
+import numpy as np
+
+__all__ = ["Args", "build_cells", "search_range"]
+
+_Q = float(1 << 32)
+#: Adding and subtracting 1.5·2⁵² rounds |v| < 2⁵¹ to the nearest integer (ties to
+#: even) in float64 arithmetic, branch-free (it vectorises; floor does not here).
+_M = 6755399441055744.0
+
+
+class Args(NamedTuple):
+    """The twin's arguments (flat over the B·N agents)."""
+
+    x: np.ndarray  # (B·N, d) float32
+    n_agents: int
+    low: np.ndarray  # (d,) float64
+    side: np.ndarray  # (d,) float64
+    per_axis: np.ndarray  # (d,) int64
+    order: np.ndarray  # (B·N,) int64: agents sorted by (swarm, cell)
+    start: np.ndarray  # (B·cells + 1,) int64
+    xs: np.ndarray  # (3, B·N) float64: the positions in cell order, axis by axis
+    radius: float
+    sums: bool
+    k: int
+    count: np.ndarray
+    ksum: np.ndarray
+    gsum: np.ndarray
+    nearest: np.ndarray
+    offsets: np.ndarray
+
+
+@numba.njit(cache=True, nogil=True)
+def _cell_of(x, i, low, side, per_axis):
+    d = x.shape[1]
+    c = 0
+    for a in range(d):
+        v = math.floor((np.float64(x[i, a]) - low[a]) / side[a])
+        if v < 0:
+            v = 0
+        elif v >= per_axis[a]:
+            v = per_axis[a] - 1
+        c = c * per_axis[a] + v
+    return c
+
+
+@numba.njit(cache=True, nogil=True)
+def build_cells(x, n_agents, low, side, per_axis):
+    """Counting sort of the agents by (swarm, cell): (order, start, sorted positions)."""
+    total = x.shape[0]
+    n_cells = 1
+    for a in range(per_axis.size):
+        n_cells *= per_axis[a]
+    n_swarms = total // n_agents if n_agents > 0 else 0
+    cell = np.empty(total, dtype=np.int64)
+    start = np.zeros(n_swarms * n_cells + 1, dtype=np.int64)
+    for i in range(total):
+        c = (i // n_agents) * n_cells + _cell_of(x, i, low, side, per_axis)
+        cell[i] = c
+        start[c + 1] += 1
+    for c in range(n_swarms * n_cells):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    order = np.empty(total, dtype=np.int64)
+    d = x.shape[1]
+    xs = np.zeros((3, total))
+    for i in range(total):  # (stable: agents in index order within a cell)
+        c = cell[i]
+        p = fill[c]
+        order[p] = i
+        for a in range(d):
+            xs[a, p] = np.float64(x[i, a])
+        fill[c] += 1
+    return order, start, xs
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def search_range(a: Args, p0: int, p1: int) -> bool:
+    """Agents ``order[p0 … p1]`` (in cell order): their counts, sums and k nearest."""
+    x = a.x
+    d = x.shape[1]
+    n = a.n_agents
+    r = a.radius
+    r2 = r * r
+    inv_r2 = 1.0 / r2
+    inv_r = 1.0 / r
+    k = a.k
+    sums = a.sums
+    per = a.per_axis
+    start, order, xs = a.start, a.order, a.xs
+    low, side = a.low, a.side
+    count, ksum, gsum = a.count, a.ksum, a.gsum
+    nearest, offsets = a.nearest, a.offsets
+    per1 = per[1] if d > 1 else 1
+    per2 = per[2] if d > 2 else 1
+    n_cells = per[0] * per1 * per2
+    lo = np.zeros(3, dtype=np.int64)
+    hi = np.zeros(3, dtype=np.int64)
+    bb = np.zeros(max(k, 1))  # the k best s², nearest first
+    bj = np.zeros(max(k, 1), dtype=np.int64)  # their agents
+    for pi in range(p0, p1):
+        i = order[pi]
+        base = (i // n) * n_cells
+        base_agent = (i // n) * n
+        for ax in range(3):
+            lo[ax] = 0
+            hi[ax] = 0
+        for ax in range(d):
+            v = math.floor((np.float64(x[i, ax]) - low[ax]) / side[ax])
+            v = min(max(v, 0), per[ax] - 1)
+            lo[ax] = max(v - 1, 0)
+            hi[ax] = min(v + 1, per[ax] - 1)
+        cnt = np.int64(-1)  # (the agent itself is in its own cell: taken back)
+        ks = -np.int64(_Q)  # (its K = 1 and u = 0)
+        g0 = np.int64(0)
+        g1 = np.int64(0)
+        g2 = np.int64(0)
+        xi0 = xs[0, pi]
+        xi1 = xs[1, pi]
+        xi2 = xs[2, pi]
+        for c0 in range(lo[0], hi[0] + 1):
+            for c1 in range(lo[1], hi[1] + 1):
+                for c2 in range(lo[2], hi[2] + 1):
+                    c = base + (c0 * per1 + c1) * per2 + c2
+                    # Branch-free over the cell, integer sums: it vectorises.
+                    for p in range(start[c], start[c + 1]):
+                        dx0 = xs[0, p] - xi0
+                        dx1 = xs[1, p] - xi1
+                        dx2 = xs[2, p] - xi2
+                        s2 = dx0 * dx0
+                        if d > 1:
+                            s2 += dx1 * dx1
+                        if d > 2:
+                            s2 += dx2 * dx2
+                        w = s2 < r2
+                        cnt += 1 if w else 0
+                        if sums:
+                            tk = np.int64(((1.0 - s2 * inv_r2) * _Q + _M) - _M)
+                            t0 = np.int64((dx0 * inv_r * _Q + _M) - _M)
+                            ks += tk if w else 0
+                            g0 += t0 if w else 0
+                            if d > 1:
+                                t1 = np.int64((dx1 * inv_r * _Q + _M) - _M)
+                                g1 += t1 if w else 0
+                            if d > 2:
+                                t2 = np.int64((dx2 * inv_r * _Q + _M) - _M)
+                                g2 += t2 if w else 0
+        m = 0  # entries in the k-best buffer
+        if k > 0:
+            for c0 in range(lo[0], hi[0] + 1):
+                for c1 in range(lo[1], hi[1] + 1):
+                    for c2 in range(lo[2], hi[2] + 1):
+                        c = base + (c0 * per1 + c1) * per2 + c2
+                        for p in range(start[c], start[c + 1]):
+                            dx0 = xs[0, p] - xi0
+                            s2 = dx0 * dx0
+                            if d > 1:
+                                dx1 = xs[1, p] - xi1
+                                s2 += dx1 * dx1
+                            if d > 2:
+                                dx2 = xs[2, p] - xi2
+                                s2 += dx2 * dx2
+                            if not s2 < r2 or p == pi:
+                                continue
+                            # insert (s2, jl) into the sorted k-best buffer
+                            jl = order[p] - base_agent
+                            if m < k:
+                                pos = m
+                                m += 1
+                            elif s2 < bb[k - 1] or (s2 == bb[k - 1] and jl < bj[k - 1]):
+                                pos = k - 1
+                            else:
+                                continue
+                            while pos > 0 and (
+                                bb[pos - 1] > s2
+                                or (bb[pos - 1] == s2 and bj[pos - 1] > jl)
+                            ):
+                                bb[pos] = bb[pos - 1]
+                                bj[pos] = bj[pos - 1]
+                                pos -= 1
+                            bb[pos] = s2
+                            bj[pos] = jl
+        count[i] = cnt
+        if sums:
+            ksum[i] = ks
+            gsum[i, 0] = g0
+            if d > 1:
+                gsum[i, 1] = g1
+            if d > 2:
+                gsum[i, 2] = g2
+        for q in range(m):
+            nearest[i, q] = bj[q]
+            j = bj[q] + base_agent
+            for ax in range(d):
+                xj = np.float64(x[j, ax])
+                offsets[i, q, ax] = np.float32(xj - np.float64(x[i, ax]))
+    return True
