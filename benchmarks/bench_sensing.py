@@ -8,7 +8,8 @@ named in ``docs/sensing.md`` with the figures.
   three controls, constant actions) at N = ``--n`` (default 10⁵) agents and B = 1
   with observations ``("field",)`` (the plain step), ``("field", "density")`` and
   ``("field", "neighbours")`` (k = 8), on ``--threads`` threads, at
-  ``--neighbours`` expected agents per sensing disk (the radius follows). Rounds
+  ``--neighbours`` expected agents per sensing disk (the radius follows), from a
+  uniform start (``init="uniform"``: the density sensing sees at the target). Rounds
   are interleaved and the ratios are of the medians of one run.
 * ``--search``: the neighbour search alone, numba cell lists against the reference
   (``scipy.spatial.cKDTree.query_pairs`` and the numpy sums).
@@ -65,6 +66,7 @@ def bench_cost(n: int, neighbours: float, threads: int, rounds: int) -> None:
             k_neighbours=8,
             threads=threads,
             max_steps=10**6,
+            init="uniform",
         )
         env.reset(seed=0)
         envs[name] = env
@@ -121,6 +123,7 @@ def run_law(
     swarms: int,
     steps: int,
     seed: int,
+    params: dict,
     **kw: Any,
 ) -> tuple[np.ndarray, float]:
     env = gym.make_vec(
@@ -131,7 +134,7 @@ def run_law(
         max_steps=steps + 1,
         **kw,
     )
-    law = law_cls.for_env(env)
+    law = law_cls.for_env(env, **params)
     o, info = env.reset(seed=seed)
     floor = float(info["floor"][0])
     dist = []
@@ -155,16 +158,30 @@ def bench_laws(swarms: int, steps: int, seed: int) -> None:
             ("field", "density"),
             ("diffusion",),
         ),
-        "DensityDriftLaw (κ = 0.5)": (
+        "DensityDiffusionLaw (α = 2)": (
+            DensityDiffusionLaw,
+            ("field", "density"),
+            ("diffusion",),
+            {"alpha": 2.0},
+        ),
+        "DensityDriftLaw (κ = 0.5) = DensityFeedbackLaw": (
             DensityDriftLaw,
             ("field", "gradient", "density", "density_gradient"),
             ("diffusion", "drift"),
         ),
+        "DensityDriftLaw (κ = 2)": (
+            DensityDriftLaw,
+            ("field", "gradient", "density", "density_gradient"),
+            ("diffusion", "drift"),
+            {"kappa": 2.0},
+        ),
     }
     results = {}
-    for name, (cls, obs, ctl) in cases.items():
+    for name, (cls, obs, ctl, *params) in cases.items():
         t = time.perf_counter()
-        d, floor = run_law(cls, obs, ctl, swarms, steps, seed)
+        d, floor = run_law(
+            cls, obs, ctl, swarms, steps, seed, params[0] if params else {}
+        )
         hit = np.flatnonzero(d <= 1.2 * floor)
         results[name] = (int(hit[0]) + 1 if hit.size else None, d[-200:].mean(), floor)
         print(f"  ({name}: {time.perf_counter() - t:.0f} s)", flush=True)

@@ -139,7 +139,8 @@ class Sensing:
             # ∇M(x) = ∫_Ω ∇_x K(y − x) dy: the kernel −2 s/r² with s = x − y.
             for a in range(d):
                 gker[a] += np.where(inside_disk, -2.0 * pts_s[a] / (r * r), 0.0)
-        cell = float(np.prod(h)) / 4**d
+        # (scaled so that the interior mass is the exact one: a 10⁻⁵ correction)
+        cell = KERNEL_MASS[d] * r**d / ker.sum()
         ker *= cell
         gker *= cell
         mass = np.clip(fftconvolve(free, ker, mode="same"), 0.0, None)
@@ -148,6 +149,24 @@ class Sensing:
         self._cells = cells
         self._mass = mass
         self._mass_grad = np.stack(grads, axis=-1)
+        self._strides = np.array([int(np.prod(cells[a + 1 :])) for a in range(d)])
+        # Cells whose interpolation corners all see the whole disk free.
+        bulk_mass = KERNEL_MASS[d] * r**d
+        full = np.abs(mass - bulk_mass) <= 1e-9 * bulk_mass
+        corners = full.copy()
+        for a in range(d):  # (the corner +1 along each axis too)
+            shifted = np.ones_like(full)
+            sl = [slice(None)] * d
+            sl[a] = slice(0, -1)
+            src = [slice(None)] * d
+            src[a] = slice(1, None)
+            shifted[tuple(sl)] = corners[tuple(src)]
+            corners = corners & shifted
+        self._bulk = corners.reshape(-1)
+        #: (cells, 1 + d): M and ∇M per table cell, gathered together.
+        self._table = np.concatenate(
+            [mass.reshape(-1, 1), self._mass_grad.reshape(-1, d)], axis=1
+        )
         inside = free > 0
         self.mass_floor = 0.5 * float(mass[inside].min())
         self.mass_bulk = KERNEL_MASS[d] * r**d
@@ -156,27 +175,38 @@ class Sensing:
         self.normalizer = float((f * free).sum() * np.prod(h))
         self.grad_mass_max = float(np.abs(self._mass_grad).max())
 
-    def _interp(self, table: NDArray, x: NDArray[np.float64]) -> NDArray[np.float64]:
-        """Multilinear interpolation of a table at cell centres (linear beyond)."""
+    def _interp(self, x: NDArray[np.float64]) -> NDArray[np.float64]:
+        """M and ∇M at points (..., d) as (..., 1 + d), from the table.
+
+        Multilinear between cell centres (linear beyond the outer centres);
+        exactly (bulk mass, 0) where the whole disk is free, which only the agents
+        near walls are not.
+        """
         d = self.dim
-        u = (x - self.low) / self._h - 0.5
+        shape = x.shape[:-1]
+        u = (x.reshape(-1, d) - self.low) / self._h - 0.5
         i0 = np.clip(np.floor(u).astype(np.int64), 0, self._cells - 2)
-        t = u - i0
-        out = np.zeros(x.shape[:-1] + table.shape[d:])
-        for corner in range(1 << d):
-            idx = []
-            w = np.ones(x.shape[:-1])
-            for a in range(d):
-                bit = (corner >> a) & 1
-                idx.append(i0[..., a] + bit)
-                w = w * (t[..., a] if bit else 1.0 - t[..., a])
-            v = table[tuple(idx)]
-            out += (w[..., None] * v) if v.ndim > w.ndim else w * v
-        return out
+        base = i0 @ self._strides
+        out = np.zeros((base.size, 1 + d))
+        out[:, 0] = self.mass_bulk
+        near = np.flatnonzero(~self._bulk[base])
+        if near.size:
+            t = u[near] - i0[near]
+            acc = np.zeros((near.size, 1 + d))
+            for corner in range(1 << d):
+                off = 0
+                w = np.ones(near.size)
+                for a in range(d):
+                    bit = (corner >> a) & 1
+                    off += bit * int(self._strides[a])
+                    w *= t[:, a] if bit else 1.0 - t[:, a]
+                acc += w[:, None] * np.take(self._table, base[near] + off, axis=0)
+            out[near] = acc
+        return out.reshape(*shape, 1 + d)
 
     def mass(self, x: NDArray) -> NDArray[np.float64]:
         """M(x), the kernel's mass inside the free space, at points (..., d)."""
-        m = self._interp(self._mass, np.asarray(x, dtype=np.float64))
+        m = self._interp(np.asarray(x, dtype=np.float64))[..., 0]
         return np.maximum(m, self.mass_floor)
 
     # ------------------------------------------------------------ features
@@ -209,7 +239,8 @@ class Sensing:
         if "density" in names or "density_gradient" in names:
             assert nb.ksum is not None and nb.gsum is not None
             x64 = x.astype(np.float64)
-            m = self.mass(x64)
+            mg = self._interp(x64)
+            m = np.maximum(mg[..., 0], self.mass_floor)
             scale = 1.0 / ((self.n_agents - 1) * m)
             rho = nb.ksum * (scale / FIXED_POINT)
             mu = f / self.normalizer
@@ -219,7 +250,7 @@ class Sensing:
             if "density_gradient" in names:
                 assert grad_log_f is not None
                 grad_s = nb.gsum * (2.0 / (self.radius * FIXED_POINT))
-                gm = self._interp(self._mass_grad, x64)
+                gm = mg[..., 1:]
                 grad_rho = (
                     grad_s * scale[..., None] - rho[..., None] * gm / m[..., None]
                 )

@@ -161,7 +161,8 @@ class FeedbackLaw(BatchPolicy):
         f_min = float(base.field.min)
         if not getattr(base.domain, "is_box", True):
             f_min = float(base.domain.check_field(base.field)[0])
-        law = cls(
+        make: Any = cls  # (the subclasses take f_min and their gains)
+        law = make(
             dim=base.dim,
             observations=base.observations,
             controls=base.controls,

@@ -37,7 +37,7 @@ class Args(NamedTuple):
     radius: float
     sums: bool
     k: int
-    count: np.ndarray
+    counts: np.ndarray
     ksum: np.ndarray
     gsum: np.ndarray
     nearest: np.ndarray
@@ -103,7 +103,7 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
     per = a.per_axis
     start, order, xs = a.start, a.order, a.xs
     low, side = a.low, a.side
-    count, ksum, gsum = a.count, a.ksum, a.gsum
+    count, ksum, gsum = a.counts, a.ksum, a.gsum
     nearest, offsets = a.nearest, a.offsets
     per1 = per[1] if d > 1 else 1
     per2 = per[2] if d > 2 else 1
