@@ -664,20 +664,30 @@ class CoverageConfig(TaskConfig):
             check_float("agent_radius", self.agent_radius, allow_low=True),
         )
         check_choice("collisions", self.collisions, ("none", "soft", "hard"))
+        # (the messages of these cross-field checks name the other field only, so
+        # the CLI's per-option check lets --collisions through to the whole check)
         if self.collisions != "none":
             if self.agent_radius <= 0:
                 raise ValueError(
-                    f"collisions={self.collisions!r} needs agent_radius > 0, got "
+                    f"agent_radius must be > 0 for {self.collisions} bodies, got "
                     f"{self.agent_radius!r}"
                 )
             if self.streams != "engine":
                 raise ValueError(
-                    f"collisions={self.collisions!r} needs streams='engine' "
-                    f"(Coverage-v2), got streams={self.streams!r}"
+                    f"{self.collisions} bodies need streams='engine' (Coverage-v2), "
+                    f"got streams={self.streams!r}"
                 )
+        if isinstance(
+            self.render_sensing, int | np.integer
+        ) and self.render_sensing in (
+            0,
+            1,
+        ):
+            self._set("render_sensing", bool(self.render_sensing))
         if not isinstance(self.render_sensing, bool | np.bool_):
             raise ArgumentTypeError(
-                f"render_sensing must be True or False, got {self.render_sensing!r}"
+                f"render_sensing must be True or False (or 1/0), got "
+                f"{self.render_sensing!r}"
             )
         self._set("render_sensing", bool(self.render_sensing))
 
