@@ -106,7 +106,8 @@ class Engine:
         self.key = np.zeros(2, dtype=np.uint32)
         self.steps = 0
         self.lookup: Lookup | None = None
-        #: Applied after every move and placement (:mod:`.collisions`), or None.
+        #: The collision model applied after every move (checked at placements), or
+        #: None (:class:`swarm_envs.core.engine.collisions.Collisions`).
         self.collisions: Any = None
         self._frames: list[_Frame] = []
         self._make_frames()
