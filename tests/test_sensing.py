@@ -15,6 +15,7 @@ from swarm_envs.core.engine import neighbours as nb
 from swarm_envs.core.engine.collisions import Collisions
 from swarm_envs.core.fields import constant_field
 from swarm_envs.core.layout import OBSERVATION_NAMES, Layout
+from swarm_envs.core.sensing import neighbour_blocks
 from swarm_envs.policies import (
     DensityDiffusionLaw,
     DensityDriftLaw,
@@ -260,6 +261,10 @@ def test_neighbours_feature_layout():
     i = np.flatnonzero(nearest[0, :, 0] >= 0)[0]
     np.testing.assert_allclose(blocks[i, 0, :2], x[nearest[0, i, 0]] - x[i], atol=1e-7)
     assert np.all(blocks[nearest[0] < 0] == 0)
+    offsets, mask = neighbour_blocks(obs, env.unwrapped.obs_layout, 2)
+    assert offsets.shape == (500, 4, 2) and mask.shape == (500, 4)
+    np.testing.assert_array_equal(mask, nearest[0] >= 0)
+    np.testing.assert_array_equal(offsets, blocks[..., :2])
 
 
 def test_old_ids_unchanged_by_the_new_fields():

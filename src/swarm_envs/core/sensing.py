@@ -42,6 +42,7 @@ __all__ = [
     "SENSING_NAMES",
     "Sensing",
     "default_radius",
+    "neighbour_blocks",
 ]
 
 #: The observation names computed here.
@@ -62,6 +63,34 @@ def default_radius(volume: float, n_agents: int, dim: int) -> float:
     return float(
         (DEFAULT_NEIGHBOURS * volume / (max(n_agents, 1) * _BALL[dim])) ** (1 / dim)
     )
+
+
+def neighbour_blocks(
+    obs: NDArray, layout: Any, dim: int
+) -> tuple[NDArray[np.float32], NDArray[np.bool_]]:
+    """The ``"neighbours"`` columns of observations as (offsets, mask).
+
+    For set or graph networks (and TorchRL: ``torch.as_tensor`` of both gives the
+    neighbour tensor and its mask).
+
+    Args:
+        obs: Observations (..., size) of ``layout``.
+        layout: The observation :class:`~swarm_envs.core.layout.Layout` (holding
+            ``"neighbours"``).
+        dim: d.
+
+    Returns:
+        Offsets (..., k, d) float32 (x_j − x_i, zero where none) and the mask
+        (..., k) bool.
+
+    Raises:
+        ValueError: If the layout has no ``"neighbours"`` or ``obs`` the wrong width.
+    """
+    if "neighbours" not in layout.columns:
+        raise ValueError(f"observations {list(layout.names)} hold no 'neighbours'")
+    part = np.asarray(layout.split(obs)["neighbours"], dtype=np.float32)
+    blocks = part.reshape(*part.shape[:-1], -1, dim + 1)
+    return blocks[..., :dim], blocks[..., dim] > 0.5
 
 
 class Sensing:
