@@ -86,9 +86,11 @@ def test_neighbours_other_dimensions(dim):
     rng = np.random.default_rng(dim)
     x = rng.random((2, 300, dim)).astype(np.float32)
     count, nearest = nb.brute_force(x, 0.2, 4)
-    got = nb.search(x, np.zeros(dim), np.ones(dim), 0.2, 4, True, threads=1)
-    np.testing.assert_array_equal(got.count, count)
-    np.testing.assert_array_equal(got.nearest, nearest)
+    for k, sums in ((4, True), (4, False), (0, False)):
+        got = nb.search(x, np.zeros(dim), np.ones(dim), 0.2, k, sums, threads=1)
+        np.testing.assert_array_equal(got.count, count)
+        if k:
+            np.testing.assert_array_equal(got.nearest, nearest)
 
 
 @pytest.mark.skipif(not fast_available(), reason="numba not installed")

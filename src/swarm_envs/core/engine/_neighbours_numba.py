@@ -108,6 +108,7 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
     per1 = per[1] if d > 1 else 1
     per2 = per[2] if d > 2 else 1
     n_cells = per[0] * per1 * per2
+    first = sums or k == 0  # (the branch-free pass: sums, or the count alone)
     lo = np.zeros(3, dtype=np.int64)
     hi = np.zeros(3, dtype=np.int64)
     bb = np.zeros(max(k, 1))  # the k best s², nearest first
@@ -124,7 +125,8 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
             v = min(max(v, 0), per[ax] - 1)
             lo[ax] = max(v - 1, 0)
             hi[ax] = min(v + 1, per[ax] - 1)
-        cnt = np.int64(-1)  # (the agent itself is in its own cell: taken back)
+        # (the first pass meets the agent itself in its own cell: taken back)
+        cnt = np.int64(-1) if first else np.int64(0)
         ks = -np.int64(_Q)  # (its K = 1 and u = 0)
         g0 = np.int64(0)
         g1 = np.int64(0)
@@ -132,11 +134,12 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
         xi0 = xs[0, pi]
         xi1 = xs[1, pi]
         xi2 = xs[2, pi]
-        for c0 in range(lo[0], hi[0] + 1):
+        for c0 in range(lo[0], hi[0] + 1 if first else lo[0]):
             for c1 in range(lo[1], hi[1] + 1):
                 for c2 in range(lo[2], hi[2] + 1):
                     c = base + (c0 * per1 + c1) * per2 + c2
                     # Branch-free over the cell, integer sums: it vectorises.
+                    # (without sums the k-nearest pass counts)
                     for p in range(start[c], start[c + 1]):
                         dx0 = xs[0, p] - xi0
                         dx1 = xs[1, p] - xi1
@@ -176,6 +179,8 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
                                 s2 += dx2 * dx2
                             if not s2 < r2 or p == pi:
                                 continue
+                            if not first:
+                                cnt += 1
                             # insert (s2, jl) into the sorted k-best buffer
                             jl = order[p] - base_agent
                             if m < k:
