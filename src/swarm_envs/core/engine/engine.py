@@ -226,15 +226,15 @@ class Engine:
                     f"active must have shape ({idx.size}, {n}), got {flags.shape}"
                 )
         f = self._frames[self._cur]
-        old_x, old_on = f.x.copy(), f.active.copy()
+        coll = self.collisions
+        old = (f.x.copy(), f.active.copy()) if coll is not None else None
         xs = f.x.reshape(self.n_swarms, n, d)
         xs[idx] = x
         f.active.reshape(self.n_swarms, n)[idx] = flags
-        if self.collisions is not None and self.collisions.overlaps(f.x):
-            f.x[...] = old_x  # (refused: nothing changes)
-            f.active[...] = old_on
+        if coll is not None and old is not None and coll.overlaps(f.x):
+            f.x[...], f.active[...] = old  # (refused: nothing changes)
             raise ValueError(
-                f"positions overlap: agents of radius {self.collisions.agent_radius:g} "
+                f"positions overlap: agents of radius {coll.agent_radius:g} "
                 "(collisions) must be ≥ 2·agent_radius apart"
             )
         self.locate()
