@@ -269,6 +269,11 @@ def test_neighbours_feature_layout():
     np.testing.assert_array_equal(offsets, blocks[..., :2])
 
 
+def test_sensing_is_v2_only():
+    with pytest.raises(ValueError, match="streams='engine'"):
+        gym.make("swarm_envs/Coverage-v1", observations=("field", "density"))
+
+
 def test_old_ids_unchanged_by_the_new_fields():
     # The new config fields default off: the v2 observation of ("field",) is the
     # same array with and without them spelled out.

@@ -63,6 +63,8 @@ C = TypeVar("C", bound="TaskConfig")
 
 #: Reward names of the coverage tasks (box and graph).
 COVERAGE_REWARDS = ("distance", "improvement", "difference")
+#: Observations of the others (Coverage-v2 only; ``swarm_envs.core.sensing``).
+SENSING_OBSERVATIONS = ("density", "density_gradient", "neighbours")
 #: Largest swarm a config accepts (memory: 10⁸ agents × 3-D float32 = 1.2 GB).
 MAX_AGENTS = 10**8
 
@@ -652,6 +654,12 @@ class CoverageConfig(TaskConfig):
         if self.sensing_radius is not None:
             self._set(
                 "sensing_radius", check_float("sensing_radius", self.sensing_radius)
+            )
+        sensed = [n for n in self.observations if n in SENSING_OBSERVATIONS]
+        if sensed and self.streams != "engine":
+            raise ValueError(
+                f"observations {sensed} need streams='engine' (Coverage-v2; the older "
+                f"ids keep their spaces), got streams={self.streams!r}"
             )
         self._set("k_neighbours", check_int("k_neighbours", self.k_neighbours, 1))
         if "neighbours" in self.observations and self.k_neighbours > self.n_agents - 1:
