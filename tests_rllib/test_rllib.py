@@ -23,7 +23,7 @@ KW = dict(n_agents=100, controls=["diffusion"], max_steps=5)
 
 def test_register_names_both_creators():
     names = sr.register()
-    assert names == (sr.AGENT_SLOT_ENV, sr.MULTI_AGENT_ENV)
+    assert names == (sr.AGENT_SLOT_GYM_ID, sr.MULTI_AGENT_ENV)
     for name in names:
         assert _global_registry.contains(ENV_CREATOR, name)
 
@@ -214,3 +214,107 @@ def test_exported_policy_is_the_best_checkpoint(tiny_run):
     assert float(curve[-1].mean()) == pytest.approx(result["final_distance"], abs=1e-9)
     tail = float(curve[-max(1, len(curve) // 5) :].mean())
     assert tail == pytest.approx(result["best_late_distance"], abs=1e-9)
+
+
+# ------------------------------------------------ ids in every process, restore
+SLOT_KW = dict(n_agents=50, controls=["diffusion"], max_steps=4)
+
+
+def _fresh(code: str, timeout: int = 240) -> subprocess.CompletedProcess:
+    """Runs code in a new interpreter (nothing of swarm_envs imported yet)."""
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=ROOT,
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
+    return out
+
+
+def test_agent_slot_id_resolves_in_a_fresh_process():
+    """Gymnasium imports swarm_envs.rllib itself from the qualified id."""
+    code = f"""
+import sys
+import gymnasium as gym
+assert "swarm_envs" not in sys.modules
+env = gym.make_vec({sr.AGENT_SLOT_ENV!r}, num_envs=150,
+                   vectorization_mode="vector_entry_point", n_agents=50)
+assert env.num_envs == 150 and env.unwrapped.n_swarms == 3, env
+obs, _ = env.reset(seed=0)
+assert obs.shape == (150, 1), obs.shape
+import swarm_envs.rllib as sr
+try:
+    gym.make(sr.AGENT_SLOT_GYM_ID)
+except ValueError as e:
+    assert "vector_entry_point" in str(e), e
+else:
+    raise AssertionError("gym.make of the vector-only id did not raise")
+"""
+    _fresh(code, timeout=120)
+
+
+def test_check_config_names_the_missing_env_runner_settings():
+    config = PPOConfig().environment(sr.AGENT_SLOT_ENV, env_config=dict(SLOT_KW))
+    with pytest.raises(ValueError) as err:
+        sr.build_algo(config)  # raises before RLlib starts anything
+    msg = str(err.value)
+    assert "gym_env_vectorize_mode" in msg and "num_envs_per_env_runner" in msg
+    config.env_runners(gym_env_vectorize_mode="vector_entry_point")
+    with pytest.raises(ValueError, match="num_envs_per_env_runner is 1, not"):
+        sr.check_config(config)
+    # agent_slot_config sets both; a later override of one is caught again
+    config = sr.agent_slot_config(PPOConfig(), n_swarms=2, **SLOT_KW)
+    assert sr.check_config(config) is config
+    config.env_runners(num_envs_per_env_runner=75)
+    with pytest.raises(ValueError, match=r"multiple of\s+n_agents \(50\)"):
+        sr.check_config(config)
+    # the plain Gymnasium id is checked too; other envs pass untouched
+    config = PPOConfig().environment(sr.AGENT_SLOT_GYM_ID)
+    with pytest.raises(ValueError, match="vector_entry_point"):
+        sr.check_config(config)
+    other = PPOConfig().environment("CartPole-v1")
+    assert sr.check_config(other) is other
+
+
+def test_restore_in_a_fresh_process(ray_session, tmp_path):
+    """Train one tiny iteration with a remote env runner and no register(), save a
+    checkpoint, restore it in a new process (whose env runner builds the env by
+    its id) and compute the same action there."""
+    config = PPOConfig().framework("torch").debugging(seed=0)
+    sr.agent_slot_config(config, n_swarms=1, **SLOT_KW)
+    config.env_runners(num_env_runners=1, rollout_fragment_length=4)
+    config.training(train_batch_size_per_learner=200, minibatch_size=100, num_epochs=1)
+    config.rl_module(model_config={"fcnet_hiddens": [8], "vf_share_layers": False})
+    assert not _global_registry.contains(ENV_CREATOR, config.env)
+    algo = sr.build_algo(config)
+    result = algo.train()  # sampled by the remote env runner
+    assert result["env_runners"]["num_env_steps_sampled"] >= 200
+    ckpt = tmp_path / "ckpt"
+    algo.save_to_path(str(ckpt))
+    obs = np.random.default_rng(0).uniform(0.01, 0.4, (5, 1)).astype(np.float32)
+    with torch.no_grad():
+        out = algo.get_module().forward_inference({"obs": torch.from_numpy(obs)})
+    want = out["action_dist_inputs"].numpy()
+    algo.stop()
+    np.save(tmp_path / "obs.npy", obs)
+    code = f"""
+import json, sys
+import numpy as np, ray, torch
+from ray.rllib.algorithms.algorithm import Algorithm
+assert "swarm_envs" not in sys.modules
+ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+algo = Algorithm.from_checkpoint({str(ckpt)!r})
+n = algo.env_runner_group.foreach_env_runner(
+    lambda r: r.env.num_envs, local_env_runner=False)
+obs = torch.from_numpy(np.load({str(tmp_path / "obs.npy")!r}))
+with torch.no_grad():
+    out = algo.get_module().forward_inference({{"obs": obs}})
+print(json.dumps({{"num_envs": n, "out": out["action_dist_inputs"].tolist()}}))
+algo.stop()
+ray.shutdown()
+"""
+    got = json.loads(_fresh(code).stdout.strip().splitlines()[-1])
+    assert got["num_envs"] == [50]  # the restored remote env runner built the env
+    np.testing.assert_allclose(np.array(got["out"]), want, rtol=1e-6, atol=1e-7)

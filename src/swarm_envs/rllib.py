@@ -14,13 +14,19 @@ Two ways to train one shared policy on the coverage task with RLlib (new API sta
 Ray is imported only inside the functions that need it: ``import swarm_envs`` and
 ``import swarm_envs.rllib`` work without it.
 
+The agent-slot env is a Gymnasium id, registered when this module is imported:
+:data:`AGENT_SLOT_ENV` is its module-qualified form
+``"swarm_envs.rllib:swarm_envs/CoverageAgentSlots-v0"``, which Gymnasium resolves in
+any process by importing this module first (RLlib's remote env runners, a checkpoint
+restored in a fresh process), with no ``register()`` call anywhere. The plain id
+``swarm_envs/CoverageAgentSlots-v0`` works wherever ``swarm_envs.rllib`` is imported.
+
 Example:
     >>> from ray.rllib.algorithms.ppo import PPOConfig          # doctest: +SKIP
     >>> import swarm_envs.rllib as sr                          # doctest: +SKIP
-    >>> sr.register()                                          # doctest: +SKIP
     >>> config = sr.agent_slot_config(PPOConfig(), n_swarms=2,  # doctest: +SKIP
     ...                               controls=["diffusion"], n_agents=3000)
-    >>> algo = config.build_algo()                             # doctest: +SKIP
+    >>> algo = sr.build_algo(config)  # checks the env runner settings first  # doctest: +SKIP
 """
 
 from __future__ import annotations
@@ -38,9 +44,12 @@ from swarm_envs.wrappers.agent_slot_vector_env import AgentSlotVectorEnv
 
 __all__ = [
     "AGENT_SLOT_ENV",
+    "AGENT_SLOT_GYM_ID",
     "MULTI_AGENT_ENV",
     "AgentSlotVectorEnv",
     "agent_slot_config",
+    "build_algo",
+    "check_config",
     "feature_map",
     "make_agent_slot_env",
     "make_multi_agent_env",
@@ -49,8 +58,18 @@ __all__ = [
     "register",
 ]
 
-#: RLlib name of the agent-slot vector env (use with ``vector_entry_point``).
-AGENT_SLOT_ENV = "swarm_envs/CoverageAgentSlots-v0"
+#: Gymnasium id of the agent-slot vector env (registered at ``import swarm_envs.rllib``).
+AGENT_SLOT_GYM_ID = "swarm_envs/CoverageAgentSlots-v0"
+#: The name to give RLlib: the id qualified by this module, which Gymnasium imports
+#: itself, so it resolves in every env runner and in a fresh process.
+AGENT_SLOT_ENV = f"swarm_envs.rllib:{AGENT_SLOT_GYM_ID}"
+#: Names RLlib may be given for the agent-slot env.
+_SLOT_NAMES = (AGENT_SLOT_ENV, AGENT_SLOT_GYM_ID)
+#: The env runner settings the agent-slot env needs, as a user writes them.
+_RUNNER_HINT = (
+    "config.env_runners(gym_env_vectorize_mode='vector_entry_point', "
+    "num_envs_per_env_runner=n_swarms * n_agents) (see agent_slot_config)"
+)
 #: RLlib name of the multi-agent env (``ParallelPettingZooEnv`` over coverage_v0).
 MULTI_AGENT_ENV = "swarm_envs/coverage_v0"
 
@@ -133,9 +152,8 @@ def make_agent_slot_env(
     normalize = kw.pop("normalize_obs", False)
     if num_envs is None:
         raise ValueError(
-            f"{AGENT_SLOT_ENV} is a vector env of one slot per agent: use it with "
-            "config.env_runners(gym_env_vectorize_mode='vector_entry_point', "
-            "num_envs_per_env_runner=n_swarms * n_agents) (see agent_slot_config)"
+            f"{AGENT_SLOT_GYM_ID} is a vector env of one slot per agent: use it "
+            f"with {_RUNNER_HINT}"
         )
     num_envs = check_int("num_envs", num_envs)
     probe_n = check_int("n_agents", kw.get("n_agents", _default_n_agents()))
@@ -187,18 +205,119 @@ def make_multi_agent_env(config: Mapping[str, Any] | None = None) -> Any:
     return ParallelPettingZooEnv(coverage_v0.parallel_env(**kw))
 
 
+def make_agent_slot_vector_env(
+    num_envs: int | None = None, **kwargs: Any
+) -> gym.vector.VectorEnv:
+    """Gymnasium ``vector_entry_point`` of :data:`AGENT_SLOT_GYM_ID`.
+
+    ``gym.make_vec(AGENT_SLOT_ENV, num_envs=B * N,
+    vectorization_mode="vector_entry_point", **env_config)`` (what RLlib's env
+    runner calls) lands here; the keywords are those of
+    :func:`make_agent_slot_env`.
+    """
+    return make_agent_slot_env({**kwargs, "num_envs": num_envs})
+
+
+class VectorOnlyError(gym.error.Error, ValueError):
+    """The agent-slot id made as a single env (``gym.make``, or sub-envs).
+
+    It exists only as a vector env of one slot per agent.
+    """
+
+
+def _single_agent_slot_env(**kwargs: Any) -> gym.Env:
+    """``entry_point`` of :data:`AGENT_SLOT_GYM_ID`: refuses, naming the settings."""
+    raise VectorOnlyError(
+        f"{AGENT_SLOT_GYM_ID} is a vector env of one slot per agent, not a single "
+        "env: make it with gym.make_vec(..., num_envs=n_swarms * n_agents, "
+        "vectorization_mode='vector_entry_point'); in RLlib, " + _RUNNER_HINT
+    )
+
+
+def _register_gym() -> None:
+    """Register :data:`AGENT_SLOT_GYM_ID` with Gymnasium (idempotent)."""
+    if AGENT_SLOT_GYM_ID not in gym.registry:
+        gym.register(
+            AGENT_SLOT_GYM_ID,
+            entry_point=_single_agent_slot_env,
+            vector_entry_point=make_agent_slot_vector_env,
+            order_enforce=False,
+            disable_env_checker=True,
+        )
+
+
+_register_gym()
+
+
 def register() -> tuple[str, str]:
-    """Register both env creators with ``ray.tune`` (idempotent).
+    """Register both env creators with ``ray.tune`` (idempotent; optional).
+
+    Not needed for the agent-slot env: :data:`AGENT_SLOT_ENV` is a Gymnasium id
+    that resolves in every process. Registers the plain id
+    :data:`AGENT_SLOT_GYM_ID` and :data:`MULTI_AGENT_ENV` with ``ray.tune`` (for
+    the session's Ray instance only: a checkpoint restored in a new process needs
+    it again for these two names, not for :data:`AGENT_SLOT_ENV`).
 
     Returns:
-        The names ``(AGENT_SLOT_ENV, MULTI_AGENT_ENV)``, for
-        ``config.environment(name, env_config=...)``.
+        The names registered, ``(AGENT_SLOT_GYM_ID, MULTI_AGENT_ENV)``.
     """
     from ray.tune.registry import register_env
 
-    register_env(AGENT_SLOT_ENV, make_agent_slot_env)
+    register_env(AGENT_SLOT_GYM_ID, make_agent_slot_env)
     register_env(MULTI_AGENT_ENV, make_multi_agent_env)
-    return AGENT_SLOT_ENV, MULTI_AGENT_ENV
+    return AGENT_SLOT_GYM_ID, MULTI_AGENT_ENV
+
+
+def check_config(config: Any) -> Any:
+    """Check, at the driver, the env runner settings of an agent-slot config.
+
+    RLlib builds the env only in its env runners; with the wrong settings they
+    fail there, and the driver then reports an ``IndexError`` from RLlib's space
+    inference. This names the settings before any env runner starts. Configs of
+    other envs pass unchanged.
+
+    Args:
+        config: An ``AlgorithmConfig``.
+
+    Returns:
+        ``config``, for chaining.
+
+    Raises:
+        ValueError: If ``config.env`` is the agent-slot env and
+            ``gym_env_vectorize_mode`` is not ``"vector_entry_point"`` or
+            ``num_envs_per_env_runner`` is not a positive multiple of ``n_agents``
+            (each named, with the setting to write).
+    """
+    if config.env not in _SLOT_NAMES:
+        return config
+    mode = config.gym_env_vectorize_mode
+    mode = getattr(mode, "value", mode)
+    problems = []
+    if str(mode).lower() != "vector_entry_point":
+        problems.append(f"gym_env_vectorize_mode is {mode!r}, not 'vector_entry_point'")
+    env_config = dict(config.env_config or {})
+    n = check_int("n_agents", env_config.get("n_agents", _default_n_agents()))
+    num_envs = config.num_envs_per_env_runner
+    if not isinstance(num_envs, int) or num_envs < n or num_envs % n:
+        problems.append(
+            f"num_envs_per_env_runner is {num_envs!r}, not a positive multiple of "
+            f"n_agents ({n}): one slot per agent of whole swarms"
+        )
+    if problems:
+        raise ValueError(
+            f"{config.env} needs other env runner settings: {'; '.join(problems)}. "
+            f"Set {_RUNNER_HINT}"
+        )
+    return config
+
+
+def build_algo(config: Any) -> Any:
+    """:func:`check_config`, then ``config.build_algo()``.
+
+    Raises:
+        ValueError: From :func:`check_config`, before RLlib starts its env runners.
+    """
+    return check_config(config).build_algo()
 
 
 def agent_slot_config(
@@ -211,7 +330,7 @@ def agent_slot_config(
 ) -> Any:
     """Point an RLlib ``AlgorithmConfig`` at the agent-slot env of B swarms.
 
-    Registers the envs, checks the keywords by building the env once, and sets
+    Checks the keywords by building the env once, and sets
     ``environment(AGENT_SLOT_ENV, env_config=..., normalize_actions=False,
     clip_actions=False)`` (the env clips its [−1, 1] actions itself) and ``env_runners(
     num_envs_per_env_runner=B·N, gym_env_vectorize_mode="vector_entry_point")``:
@@ -230,7 +349,6 @@ def agent_slot_config(
     Raises:
         ValueError, TypeError: On a bad keyword, from the env itself.
     """
-    register()
     env_config = {**env_kwargs, "features": features, "normalize_obs": normalize_obs}
     probe = AgentSlotVectorEnv(n_swarms, **env_kwargs)
     feature_map(probe, features, normalize_obs)  # validates features
@@ -247,7 +365,7 @@ def agent_slot_config(
         num_envs_per_env_runner=probe.num_envs,
         gym_env_vectorize_mode="vector_entry_point",
     )
-    return config
+    return check_config(config)
 
 
 def multi_agent_config(config: Any, **env_kwargs: Any) -> Any:
