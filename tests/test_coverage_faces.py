@@ -55,7 +55,7 @@ def test_faces_give_identical_trajectories(reward):
     par = coverage_v0.parallel_env(**kw)
     single = gym.make("swarm_envs/Coverage-v0", **kw)
     vec = gym.make_vec("swarm_envs/Coverage-v0", num_envs=1, **kw)
-    agent = AgentVecEnv(1, **kw)
+    agent = AgentVecEnv(1, version=0, **kw)  # the v0 faces above (default: v2)
     u = _quarter_actions(np.random.default_rng(3), 25, N, 4)
     phys = _physical(u, par)
 
@@ -159,7 +159,7 @@ def test_infos_positions_active_and_laws_on_every_face(face):
 
 
 def test_law_runs_on_agent_vec_env_through_normalisation():
-    env = AgentVecEnv(1, **KW, reward="distance")
+    env = AgentVecEnv(1, **KW, version=0, reward="distance")  # coverage_v0 below
     par = coverage_v0.parallel_env(**KW)
     law = DiffusionLaw.for_env(env)  # emits AgentVecEnv's normalised actions
     law_par = DiffusionLaw.for_env(par)  # physical actions

@@ -37,8 +37,8 @@ def test_spaces_and_shapes():
 
 def test_matches_vector_env_with_difference_rewards():
     """Same seed and (physical) actions: same trajectory; slot rewards = agent rewards."""
-    slots = AgentSlotVectorEnv(2, **KW)
-    ref = CoverageVectorEnv(2, reward="difference", **KW)
+    slots = AgentSlotVectorEnv(2, **KW)  # Coverage-v2's defaults
+    ref = CoverageVectorEnv(2, version=2, reward="difference", **KW)
     o1, _ = slots.reset(seed=5)
     o2, _ = ref.reset(seed=5)
     np.testing.assert_array_equal(o1, o2.reshape(-1, 1))
@@ -50,6 +50,21 @@ def test_matches_vector_env_with_difference_rewards():
         np.testing.assert_allclose(slots.positions, ref.positions, atol=1e-6)
         np.testing.assert_array_equal(o1, o2.reshape(-1, 1))
         np.testing.assert_allclose(r1, info["agent_rewards"].reshape(-1), atol=1e-6)
+
+
+def test_version_0_keeps_the_old_defaults():
+    """version=0: Coverage-v0's settings (with the difference reward, as before)."""
+    old = AgentSlotVectorEnv(2, version=0, **KW)
+    ref = CoverageVectorEnv(2, reward="difference", **KW)  # Coverage-v0
+    assert old.task.config == ref.task.config
+    assert AgentSlotVectorEnv(1).task.config.streams == "engine"
+    o1, _ = old.reset(seed=5)
+    o2, _ = ref.reset(seed=5)
+    u = np.random.default_rng(0).uniform(-1, 1, size=(400, 2)).astype(np.float32)
+    o1, r1, *_ = old.step(u)
+    o2, _, _, _, info = ref.step(old.physical_actions(u).reshape(2, 200, 2))
+    np.testing.assert_array_equal(o1, o2.reshape(-1, 1))
+    np.testing.assert_allclose(r1, info["agent_rewards"].reshape(-1), atol=1e-6)
 
 
 def test_shared_reward_is_repeated_per_slot():

@@ -21,7 +21,8 @@ from swarm_envs.torchrl import SwarmTorchEnv, make_env  # noqa: E402
 SMALL = {"n_agents": 40, "max_steps": 6}
 
 OPTIONS = {
-    "team_distance": {},
+    "team_distance": {"reward": "distance"},
+    "v0_defaults": {"version": 0},
     "team_improvement": {"reward": "improvement"},
     "difference": {"reward": "difference"},
     "switching": {"controls": ("diffusion", "switching"), "reward": "difference"},
@@ -33,6 +34,22 @@ OPTIONS = {
     "3d": {"dim": 3, "controls": ("diffusion", "drift")},
     "normalized": {"reward": "difference", "normalize_actions": True},
 }
+
+
+def test_default_is_coverage_v2_and_its_difference_reward():
+    """make_env's defaults are Coverage-v2's (the per-agent difference reward);
+    version=0 keeps the settings and team reward it had before."""
+    from swarm_envs import CoverageConfig
+
+    env = make_env(num_envs=1)
+    assert env.task.config == CoverageConfig.defaults(2)
+    assert env.task.agent_reward_mode and env.task.config.reward == "difference"
+    old = make_env(num_envs=1, version=0)
+    assert old.task.config == CoverageConfig.defaults(0)
+    assert not old.task.agent_reward_mode
+    assert make_env(num_envs=1, version=1).task.config == CoverageConfig.defaults(1)
+    with pytest.raises(ValueError, match="versions"):
+        make_env(num_envs=1, version=7)
 
 
 @pytest.mark.parametrize("name", list(OPTIONS))
@@ -50,17 +67,25 @@ def test_check_env_specs(name):
         assert torch.all(env.full_action_spec["agents", "action"].space.high == 1)
 
 
-def _gym_and_torch(b, seed, **kw):
-    genv = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, **kw)
-    tenv = make_env(num_envs=b, **kw)
+def _gym_and_torch(b, seed, version=2, **kw):
+    """The Gymnasium VectorEnv of Coverage-v{version} and make_env(version=...):
+    make_env without a version is Coverage-v2 (the default this round)."""
+    genv = gym.make_vec(f"swarm_envs/Coverage-v{version}", num_envs=b, **kw)
+    tenv = (
+        make_env(num_envs=b, **kw)
+        if version == 2
+        else make_env(num_envs=b, version=version, **kw)
+    )
     obs, _ = genv.reset(seed=seed)
     tenv.set_seed(seed)
     td = tenv.reset()
     return genv, tenv, obs, td
 
 
-@pytest.mark.parametrize("reward", ["distance", "difference"])
-def test_trajectories_equal_gymnasium_vector_env_across_an_episode_end(reward):
+@pytest.mark.parametrize(
+    ("reward", "version"), [("distance", 2), ("difference", 2), ("distance", 0)]
+)
+def test_trajectories_equal_gymnasium_vector_env_across_an_episode_end(reward, version):
     b, n = 3, 30
     kw = {
         "n_agents": n,
@@ -68,7 +93,7 @@ def test_trajectories_equal_gymnasium_vector_env_across_an_episode_end(reward):
         "controls": ("diffusion", "drift"),
         "reward": reward,
     }
-    genv, tenv, obs, td = _gym_and_torch(b, 123, **kw)
+    genv, tenv, obs, td = _gym_and_torch(b, 123, version=version, **kw)
     np.testing.assert_array_equal(td["agents", "observation"].numpy(), obs)
     act_rng = np.random.default_rng(7)
     low, high = genv.single_action_space.low, genv.single_action_space.high
@@ -106,7 +131,7 @@ def test_trajectories_equal_gymnasium_vector_env_across_an_episode_end(reward):
 def test_normalised_actions_match_physical_ones():
     b = 2
     kw = {"n_agents": 25, "max_steps": 5, "controls": ("diffusion", "switching")}
-    genv = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, **kw)
+    genv = gym.make_vec("swarm_envs/Coverage-v2", num_envs=b, **kw)
     tenv = make_env(num_envs=b, normalize_actions=True, **kw)
     genv.reset(seed=3)
     tenv.set_seed(3)

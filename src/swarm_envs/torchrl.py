@@ -29,8 +29,9 @@ Resets follow TorchRL's protocol: ``reset()`` with ``"_reset"`` masks (at the ro
 
 Randomness: one ``numpy.random.Generator`` per env, made by ``env.set_seed(s)`` exactly
 as Gymnasium seeds its envs (``gymnasium.utils.seeding.np_random(s)``), so for the same
-seed and actions the trajectory equals ``gymnasium.make_vec("swarm_envs/Coverage-v0",
-num_envs=B)`` (or ``GraphCoverage-v0``) after ``reset(seed=s)``.
+seed, actions and ``version`` the trajectory equals
+``gymnasium.make_vec("swarm_envs/Coverage-v2", num_envs=B)`` (``Coverage-v0`` with
+``version=0``; ``GraphCoverage-v0``) after ``reset(seed=s)``.
 
 Bad actions (NaN, inf, a wrong shape) raise the task's ``ValueError``, the same as
 every other face, before any state changes; finite out-of-range actions are clipped.
@@ -72,10 +73,15 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
         "pip install torch==2.13.0 'swarm-envs[torchrl]'"
     ) from e
 
-__all__ = ["TASKS", "SwarmTorchEnv", "make_env"]
+__all__ = ["DEFAULT_VERSIONS", "TASKS", "SwarmTorchEnv", "evaluate_policy", "make_env"]
 
 #: Task names accepted by :func:`make_env`.
 TASKS = ("coverage", "graph_coverage")
+#: The env id version whose defaults :func:`make_env` uses when neither ``config``
+#: nor ``version`` is given: ``Coverage-v2`` (the per-agent difference reward, the
+#: one stock learners train on, as on every per-agent face); the graph task's v0
+#: (its v1 changes the action layout to one row per node).
+DEFAULT_VERSIONS = {"coverage": 2, "graph_coverage": 0}
 
 
 class SwarmTorchEnv(EnvBase):
@@ -280,6 +286,7 @@ def make_env(
     device: str | torch.device = "cpu",
     *,
     config: Any = None,
+    version: int | None = None,
     normalize_actions: bool = False,
     seed: int | None = None,
     **kwargs: Any,
@@ -292,6 +299,11 @@ def make_env(
         device: Torch device of the tensors (see the module docstring).
         config: A task config (``CoverageConfig``, ``GraphCoverageConfig``) or a
             mapping of its fields; keywords override it.
+        version: The env id version whose defaults the keywords override when
+            ``config`` is None (``version=2`` is ``Coverage-v2``'s); default
+            :data:`DEFAULT_VERSIONS` (``Coverage-v2``: the per-agent difference
+            reward). ``version=0`` gives the settings (and team reward) this
+            function used before.
         normalize_actions: Actions in [−1, 1] (see :class:`SwarmTorchEnv`).
         seed: Seed of the env's generator (``env.set_seed`` later reseeds it).
         **kwargs: The task's keywords (``n_agents``, ``field``, ``dim``,
@@ -311,8 +323,78 @@ def make_env(
         raise TypeError(
             f"config must be a task config or a mapping, got {type(config).__name__}"
         )
-    swarms = make_task(task, num_envs, config=config, **kwargs)
+    if version is None:
+        version = DEFAULT_VERSIONS[task]
+    swarms = make_task(task, num_envs, config=config, version=version, **kwargs)
     env = SwarmTorchEnv(swarms, device=device, normalize_actions=normalize_actions)
     if seed is not None:
         env.set_seed(seed)
     return env
+
+
+def evaluate_policy(
+    policy: Any,
+    num_envs: int = 4,
+    seed: int = 10_000,
+    **kwargs: Any,
+) -> dict[str, float]:
+    """Final distance of a TorchRL policy, the diffusion law and random actions.
+
+    Each runs one whole episode on the same ``num_envs`` coverage swarms (built by
+    :func:`make_env` from ``kwargs``, seeded with ``seed``): the policy with
+    deterministic actions (TorchRL's ``ExplorationType.DETERMINISTIC``), the
+    :class:`~swarm_envs.policies.DiffusionLaw` of the env, and actions drawn
+    uniformly from the action box. The distance is the task's coverage distance
+    after the last step, averaged over the swarms.
+
+    Args:
+        policy: A TorchRL module writing ``("agents", "action")``.
+        num_envs: Evaluation swarms.
+        seed: Seed of the evaluation swarms (the same for the three).
+        **kwargs: :func:`make_env` keywords (the training env's).
+
+    Returns:
+        ``policy``, ``law`` and ``random``: the mean final distances, and
+        ``halfway``, (policy − law) / (random − law) (≤ 0.5: at most halfway
+        from the law's distance to the random policy's).
+    """
+    from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+
+    from swarm_envs.policies import DiffusionLaw
+
+    def run(act: Any) -> float:
+        env = make_env(num_envs, seed=seed, **kwargs)
+        td = env.reset()
+        for _ in range(int(env.task.max_steps)):
+            td = step_mdp(env.step(act(env, td)))
+        return float(np.mean(env.task.distance))
+
+    def learned(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return policy(td)
+
+    def law(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
+        t: Any = env.task  # (a coverage task: make_env(task="coverage"))
+        fn = DiffusionLaw.from_bounds(
+            t.field, d_max=t.d_max, dim=t.dim, observations=t.observations,
+            controls=t.controls,
+        )  # fmt: skip
+        a = fn(td["agents", "observation"].numpy())
+        if env.normalize_actions:
+            a = env.task.act_layout.normalize(a)
+        td["agents", "action"] = torch.as_tensor(np.asarray(a, np.float32))
+        return td
+
+    rng = np.random.default_rng(seed)
+
+    def random(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
+        space = env.full_action_spec["agents", "action"].space
+        lo, hi = space.low.numpy(), space.high.numpy()
+        td["agents", "action"] = torch.from_numpy(
+            rng.uniform(lo, hi).astype(np.float32)
+        )
+        return td
+
+    out = {"policy": run(learned), "law": run(law), "random": run(random)}
+    out["halfway"] = (out["policy"] - out["law"]) / (out["random"] - out["law"])
+    return out

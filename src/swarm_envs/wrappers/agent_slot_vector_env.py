@@ -94,16 +94,20 @@ class AgentSlotVectorEnv(VectorEnv):
 
     ## Arguments
     ```python
-    AgentSlotVectorEnv(n_swarms=1, *, reward="difference", slot_infos=True,
-                       render_mode=None, **task_kwargs)
+    AgentSlotVectorEnv(n_swarms=1, *, config=None, version=2, reward="difference",
+                       slot_infos=True, render_mode=None, **task_kwargs)
     ```
+    Without `config`, the keywords override the defaults of `Coverage-v{version}`
+    (`version=2`, the default: the v2 step sizes and engine streams; `version=0`:
+    the settings this env had before v2).
     `task_kwargs` are the coverage task's keywords (`n_agents`, `field`, `dim`,
     `controls`, `observations`, `d_max`, `v_max`, `h_max`, `k`, `dt`,
     `max_steps`, `metric`, `metric_grid`, `init`, `init_std`); a misspelt one
     raises `TypeError`. `render_mode="rgb_array"` renders swarm 0.
 
     ## Version History
-    * v0: Initial version.
+    * v0: Initial version. Its task defaults are `Coverage-v2`'s since v2 (before:
+      `Coverage-v0`'s, still there with `version=0`).
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 (gymnasium's VectorEnv.metadata)
@@ -120,6 +124,7 @@ class AgentSlotVectorEnv(VectorEnv):
         n_swarms: int = 1,
         *,
         config: CoverageConfig | dict[str, Any] | None = None,
+        version: int = 2,
         reward: str | None = None,
         slot_infos: bool = True,
         render_mode: str | None = None,
@@ -139,7 +144,9 @@ class AgentSlotVectorEnv(VectorEnv):
             task_kwargs["reward"] = reward
         elif config is None:
             task_kwargs["reward"] = "difference"
-        self.task = CoverageTask(n_swarms, config=config, **task_kwargs)
+        self.task = CoverageTask(
+            n_swarms, config=config, version=version, **task_kwargs
+        )
         t = self.task
         self.n_swarms = t.n_swarms
         self.num_envs = t.n_swarms * t.n_agents

@@ -108,13 +108,17 @@ class AgentVecEnv(TaskFace, VecEnv):
     AgentVecEnv(n_swarms=1, config=None, task=None, render_mode=None, **kwargs)
     ```
     The keywords are the fields of the task's config
-    (:class:`~swarm_envs.tasks.CoverageConfig` by default); when neither
+    (:class:`~swarm_envs.tasks.CoverageConfig` by default) and `version`: without
+    `config` they override the defaults of `Coverage-v{version}`, `version=2`
+    by default for coverage (the v2 step sizes and engine streams; `version=0` gives
+    the settings this env had before v2), the graph task's v0; when neither
     `config` nor `reward` is given the reward is `"difference"`. `task` is
     `"coverage"` or `"graph_coverage"` (default: from the config's type, else
     coverage). `render_mode` `"rgb_array"` renders swarm 0.
 
     ## Version History
-    * v0: Initial version.
+    * v0: Initial version. Coverage defaults are `Coverage-v2`'s since v2
+      (before: `Coverage-v0`'s, still there with `version=0`).
     """
 
     _batched = True
@@ -129,8 +133,10 @@ class AgentVecEnv(TaskFace, VecEnv):
         **kw: Any,
     ) -> None:
         self.render_mode = check_render_mode(render_mode, ("human", "rgb_array"))
-        if config is None and "reward" not in kw:
-            kw["reward"] = "difference"
+        if config is None:
+            if task in (None, "coverage"):  # Coverage-v2's defaults unless asked
+                kw.setdefault("version", 2)
+            kw.setdefault("reward", "difference")
         self.task = make_task(task, n_swarms, config=config, **kw)
         t = self.task
         self.n_swarms = t.n_swarms

@@ -1,6 +1,8 @@
 # BenchMARL task "swarm_envs/coverage": keywords of swarm_envs.torchrl.make_env on top
 # of the coverage task's defaults (2-D case-1 field, 3000 agents, 600 steps).
 # The setting that learns the diffusion law D = c / sqrt(F) (see docs/clients.md).
+# Coverage-v2's defaults (make_env's default too); version: 0 gives the old ones.
+version: 2
 controls: [diffusion]
 observations: [field]
 # Per-agent difference reward r_i = -(c_j / P_j - 1): credit for each agent's cell.
