@@ -1,15 +1,18 @@
 """Agent-steps per second through each RL client's entry point, N = 3000 agents.
 
 Run: ``.venv/bin/python benchmarks/bench_clients.py`` (``--n``, ``--swarms``,
-``--rounds``; ``--no-benchmarl`` skips the training measurement).
+``--rounds``, ``--version``; ``--no-benchmarl`` skips the training measurement).
 
-Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v0`` (all three
+Setting: 2-D, case-1 field, the defaults of ``swarm_envs/Coverage-v{version}``
+(``--version``, default 2: what ``make_env`` and ``AgentVecEnv`` default to; every
+path runs the same version), all three
 controls, ``"field"`` observation), actions of the diffusion law computed once (the
 policy is not timed), episodes longer than the run (no resets). The stepping paths
 are timed interleaved in one process (drift in machine load hits every row alike),
-best of ``--rounds``:
+best of ``--rounds``; the last column is the median over the rounds of each
+round's ratio to the VectorEnv (the two timed back to back):
 
-* ``Gymnasium VectorEnv``: ``gymnasium.make_vec("swarm_envs/Coverage-v0",
+* ``Gymnasium VectorEnv``: ``gymnasium.make_vec("swarm_envs/Coverage-v2",
   num_envs=B).step(actions)``;
 * ``TorchRL native``: ``swarm_envs.torchrl.make_env(num_envs=B)``, one
   ``env.step_and_maybe_reset(td)`` (the collectors' loop: the step, ``step_mdp``,
@@ -17,7 +20,7 @@ best of ``--rounds``:
 * ``TorchRL native rollout``: ``env.rollout(T, policy)``, per step (the rollout
   also stacks the T steps);
 * ``SB3 AgentVecEnv``: ``step_async`` + ``step_wait`` (B·N agent slots);
-* ``PettingZooWrapper``: ``torchrl.envs.PettingZooWrapper(coverage_v0.parallel_env
+* ``PettingZooWrapper``: ``torchrl.envs.PettingZooWrapper(coverage_v2.parallel_env
   (...)).step(td)`` (one swarm);
 * ``SuperSuit``: ``concat_vec_envs_v1(pettingzoo_env_to_vec_env_v1(parallel_env
   (...)), 1, base_class="stable_baselines3")`` ``step`` (one swarm: N slots).
@@ -31,6 +34,7 @@ collected per second of the whole run, and of the collection phases alone.
 from __future__ import annotations
 
 import argparse
+import importlib
 import time
 from collections.abc import Callable
 
@@ -39,7 +43,6 @@ import numpy as np
 import torch
 
 import swarm_envs  # noqa: F401  (registers the ids)
-from swarm_envs import coverage_v0
 from swarm_envs.policies import DiffusionLaw
 from swarm_envs.torchrl import make_env
 from swarm_envs.wrappers import AgentVecEnv
@@ -54,14 +57,18 @@ def _time(fn: Callable[[], object], inner: int) -> float:
     return (time.perf_counter() - t0) / inner
 
 
-def stepping(n: int, b: int, rounds: int) -> dict[str, tuple[float, int]]:
-    """Best seconds per step and agents per step of each stepping path."""
-    vec = gym.make_vec("swarm_envs/Coverage-v0", num_envs=b, n_agents=n, max_steps=BIG)
+def stepping(
+    n: int, b: int, rounds: int, version: int = 2
+) -> dict[str, tuple[float, int, float]]:
+    """Best seconds per step, agents per step and the median per-round speed ratio
+    to the VectorEnv of each stepping path."""
+    kw = {"n_agents": n, "max_steps": BIG, "version": version}
+    vec = gym.make_vec(f"swarm_envs/Coverage-v{version}", num_envs=b, **kw)
     obs, _ = vec.reset(seed=0)
     law = DiffusionLaw.for_env(vec)
     acts = law(obs.reshape(-1, obs.shape[-1])).reshape(b, n, -1).astype(np.float32)
 
-    tenv = make_env(num_envs=b, n_agents=n, max_steps=BIG, seed=0)
+    tenv = make_env(num_envs=b, seed=0, **kw)
     state = {"td": tenv.reset()}
     action = torch.from_numpy(acts)
 
@@ -80,7 +87,7 @@ def stepping(n: int, b: int, rounds: int) -> dict[str, tuple[float, int]]:
         tenv.rollout(t_roll, policy, auto_reset=False, tensordict=state["td"],
                      break_when_any_done=False)  # fmt: skip
 
-    agent_vec = AgentVecEnv(b, n_agents=n, max_steps=BIG)
+    agent_vec = AgentVecEnv(b, **kw)
     agent_vec.seed(0)
     agent_vec.reset()
     norm = agent_vec.normalize_actions(acts.reshape(b * n, -1))
@@ -91,7 +98,9 @@ def stepping(n: int, b: int, rounds: int) -> dict[str, tuple[float, int]]:
 
     from torchrl.envs import PettingZooWrapper
 
-    pz = PettingZooWrapper(env=coverage_v0.parallel_env(n_agents=n, max_steps=BIG))
+    pz_kw = {"n_agents": n, "max_steps": BIG}
+    pz_mod = importlib.import_module(f"swarm_envs.coverage_v{version}")
+    pz = PettingZooWrapper(env=pz_mod.parallel_env(**pz_kw))
     pz_td = pz.reset()
     (group,) = pz.group_map
     pz_td[group, "action"] = torch.from_numpy(acts[0])
@@ -107,9 +116,7 @@ def stepping(n: int, b: int, rounds: int) -> dict[str, tuple[float, int]]:
         import supersuit as ss
 
         ssv = ss.concat_vec_envs_v1(
-            ss.pettingzoo_env_to_vec_env_v1(
-                coverage_v0.parallel_env(n_agents=n, max_steps=BIG)
-            ),
+            ss.pettingzoo_env_to_vec_env_v1(pz_mod.parallel_env(**pz_kw)),
             1,
             num_cpus=0,
             base_class="stable_baselines3",
@@ -119,11 +126,16 @@ def stepping(n: int, b: int, rounds: int) -> dict[str, tuple[float, int]]:
         paths["SuperSuit"] = (lambda: ssv.step(ss_acts), n, 5)
     except ImportError as e:  # reported, not hidden
         print(f"SuperSuit skipped: {e}")
-    best = {name: np.inf for name in paths}
+    times: dict[str, list[float]] = {name: [] for name in paths}
     for _ in range(rounds):
         for name, (fn, _, inner) in paths.items():
-            best[name] = min(best[name], _time(fn, inner))
-    return {name: (best[name], paths[name][1]) for name in paths}
+            times[name].append(_time(fn, inner))
+    ref = np.array(times["Gymnasium VectorEnv"]) / paths["Gymnasium VectorEnv"][1]
+    out = {}
+    for name, (_, agents, _) in paths.items():
+        per_agent = np.array(times[name]) / agents
+        out[name] = (min(times[name]), agents, float(np.median(ref / per_agent)))
+    return out
 
 
 def _clock_class():
@@ -204,16 +216,26 @@ def main() -> None:
     ap.add_argument("--benchmarl-iters", type=int, default=3)
     ap.add_argument("--benchmarl", action=argparse.BooleanOptionalAction, default=True)
     ap.add_argument("--threads", type=int, default=1, help="torch threads")
+    ap.add_argument("--version", type=int, default=2, help="Coverage-v<version>")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    res = stepping(args.n, args.swarms, args.rounds)
+    res = stepping(args.n, args.swarms, args.rounds, args.version)
     vec_rate = res["Gymnasium VectorEnv"][1] / res["Gymnasium VectorEnv"][0]
-    print(f"N = {args.n}, B = {args.swarms} (1 for PettingZooWrapper and SuperSuit)\n")
-    print("| path | ms per call | agent-steps/s | vs VectorEnv |")
-    print("|---|---|---|---|")
-    for name, (sec, agents) in res.items():
+    print(
+        f"Coverage-v{args.version}, N = {args.n}, B = {args.swarms} "
+        "(1 for PettingZooWrapper and SuperSuit)\n"
+    )
+    print(
+        "| path | ms per call, best | agent-steps/s, best | vs VectorEnv, best "
+        "| vs VectorEnv, median of rounds |"
+    )
+    print("|---|---|---|---|---|")
+    for name, (sec, agents, ratio) in res.items():
         rate = agents / sec
-        print(f"| {name} | {1e3 * sec:.2f} | {rate:,.0f} | {rate / vec_rate:.3f} |")
+        print(
+            f"| {name} | {1e3 * sec:.2f} | {rate:,.0f} | {rate / vec_rate:.3f} "
+            f"| {ratio:.3f} |"
+        )
     if args.benchmarl:
         bm = benchmarl(args.n, args.swarms, args.benchmarl_iters)
         print(

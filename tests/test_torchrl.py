@@ -4,6 +4,7 @@ bad actions and TorchRL's own machinery (rollout, transforms, collectors, Parall
 import functools
 import subprocess
 import sys
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -18,6 +19,7 @@ from torchrl.envs.utils import check_env_specs, step_mdp  # noqa: E402
 import swarm_envs  # noqa: E402, F401  (registers the Gymnasium ids)
 from swarm_envs.torchrl import SwarmTorchEnv, make_env  # noqa: E402
 
+ROOT = Path(__file__).resolve().parents[1]
 SMALL = {"n_agents": 40, "max_steps": 6}
 
 OPTIONS = {
@@ -420,3 +422,76 @@ def test_torchrl_gym_wrapper_zero_fill_quirk_is_documented():
     assert vec.autoreset_mode.name == "SAME_STEP"
     with pytest.raises(AssertionError, match="spec check failed"):
         check_env_specs(GymWrapper(vec))
+
+
+# ------------------------------------------------- features, reward scale
+def test_log_features_and_reward_scale():
+    from torchrl.envs import TransformedEnv
+
+    kw = {"n_agents": 30, "max_steps": 5, "controls": ("diffusion",)}
+    raw = make_env(num_envs=2, seed=4, **kw)
+    env = make_env(num_envs=2, seed=4, features="log", reward_scale=0.1, **kw)
+    assert isinstance(env, TransformedEnv) and env.task is env.base_env.task
+    check_env_specs(env, seed=1)
+    env.set_seed(4)
+    raw.set_seed(4)
+    td, tr = env.reset(), raw.reset()
+    f = tr["agents", "observation"][..., 0]
+    lo, hi = np.log(env.task.obs_low[0]), np.log(env.task.obs_high[0])
+    want = (torch.log(f) - 0.5 * (lo + hi)) / (0.5 * (hi - lo))
+    torch.testing.assert_close(td["agents", "observation"][..., 0], want.float())
+    assert td["agents", "observation"].abs().max() <= 1 + 1e-6
+    a = torch.full((2, 30, 1), 0.5)
+    td["agents", "action"], tr["agents", "action"] = a, a.clone()
+    out, ref = env.step(td), raw.step(tr)
+    torch.testing.assert_close(
+        out["next", "agents", "reward"], 0.1 * ref["next", "agents", "reward"]
+    )
+    with pytest.raises(ValueError, match="features"):
+        make_env(num_envs=1, features="sqrt")
+    with pytest.raises(ValueError, match="reward_scale"):
+        make_env(num_envs=1, reward_scale=-1.0)
+    assert isinstance(make_env(num_envs=1), SwarmTorchEnv)
+
+
+# ------------------------------------------- the stock multi-agent PPO tutorial
+TUTORIAL = ROOT / "baselines" / "clients" / "torchrl_multiagent_ppo.py"
+#: The trimmed run: 50 agents, 4 iterations of 2 swarms x 200 steps, 2 epochs.
+TRIMMED = {
+    "N_ITERS": "4",
+    "FRAMES_PER_BATCH": "400",
+    "MAX_STEPS": "200",
+    "NUM_EPOCHS": "2",
+    "SWARM_KWARGS": '{"n_agents": 50}',
+}
+
+
+def run_tutorial(env: dict[str, str], timeout: float = 300) -> dict:
+    """Runs baselines/clients/torchrl_multiagent_ppo.py; its SWARM_RESULT line."""
+    import json
+    import os
+
+    out = subprocess.run(
+        [sys.executable, str(TUTORIAL)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env={**os.environ, "MPLBACKEND": "Agg", **env},
+        cwd=ROOT,
+    )
+    assert out.returncode == 0, out.stdout[-2000:] + out.stderr[-4000:]
+    line = [x for x in out.stdout.splitlines() if x.startswith("SWARM_RESULT ")]
+    assert line, out.stdout[-2000:]
+    return json.loads(line[-1].split(" ", 1)[1])
+
+
+@pytest.mark.slow
+def test_stock_multiagent_ppo_tutorial_improves():
+    """TorchRL's own multi-agent PPO tutorial, VmasEnv swapped for make_env and the
+    sizes trimmed: its episode reward improves, and the trained policy ends
+    closer to the target than random actions do."""
+    res = run_tutorial(TRIMMED)
+    curve = res["curve"]
+    assert len(curve) == int(TRIMMED["N_ITERS"]) and np.isfinite(curve).all()
+    assert np.mean(curve[-2:]) > curve[0], curve
+    assert res["policy"] < res["random"], res

@@ -49,7 +49,13 @@ except ImportError as e:  # pragma: no cover - exercised only without the extra
         "pip install torch==2.13.0 'swarm-envs[benchmarl]'"
     ) from e
 
-from swarm_envs.torchrl import SwarmTorchEnv, make_env
+from swarm_envs.torchrl import (
+    LogField,
+    SwarmTorchEnv,
+    _log_field,
+    log_field_scaling,
+    make_env,
+)
 
 __all__ = [
     "LogField",
@@ -62,92 +68,6 @@ __all__ = [
 
 #: Keys of a task config that are options of this integration, not task keywords.
 OPTIONS = ("normalize_actions", "log_features")
-
-
-def log_field_scaling(env: SwarmTorchEnv) -> tuple[int, float, float]:
-    """Column of F and the centre and half-width of log F over its bounds.
-
-    Raises:
-        ValueError: If the env's observations have no field value.
-    """
-    names = tuple(env.task.observations)
-    if "field" not in names:
-        raise ValueError(
-            f"log_features needs a 'field' observation, the layout is {list(names)}"
-        )
-    dim = int(getattr(env.task, "dim", 1))
-    col = 0
-    for name in names[: names.index("field")]:
-        col += dim if name == "gradient" else 1
-    lo = math.log(float(env.task.obs_low[col]))
-    hi = math.log(float(env.task.obs_high[col]))
-    return col, 0.5 * (lo + hi), max(0.5 * (hi - lo), 1e-6)
-
-
-class LogField(Transform):
-    """Observation transform: F -> (log F − centre) / half-width, ∇F -> ∇F / F.
-
-    The scaled log lies in [−1, 1] over the field's bounds, so a small MLP sees the
-    steep part of the law c/√F spread over its input range. It is the ``"log"``
-    feature transform of :class:`~swarm_envs.policies.MLPPolicy` followed by a fixed
-    normalisation, so an exported actor reproduces it without torch.
-
-    Args:
-        column: Column of F in the observation.
-        centre: Centre of log F over its bounds.
-        half_width: Half-width of log F over its bounds.
-        gradient: Columns of ∇F (divided by F), or None.
-        key: The observation key.
-    """
-
-    def __init__(
-        self,
-        column: int,
-        centre: float,
-        half_width: float,
-        gradient: slice | None = None,
-        key: tuple[str, str] = ("agents", "observation"),
-    ) -> None:
-        super().__init__(in_keys=[key], out_keys=[key])
-        self.column = int(column)
-        self.centre = float(centre)
-        self.half_width = float(half_width)
-        self.gradient = gradient
-
-    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
-        f = obs[..., self.column]
-        out = obs.clone()
-        out[..., self.column] = (torch.log(f) - self.centre) / self.half_width
-        if self.gradient is not None:
-            out[..., self.gradient] = obs[..., self.gradient] / f.unsqueeze(-1)
-        return out
-
-    def _reset(self, tensordict: Any, tensordict_reset: Any) -> Any:
-        return self._call(tensordict_reset)
-
-    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        """The observation bounds after the transform.
-
-        F's column gets the transform of F's bounds, computed in float32 like the
-        data (rounding is monotone, so transformed observations stay inside); ∇F/F
-        gets ±max|∇F| / min F, one float32 step wider.
-        """
-        spec = observation_spec[self.in_keys[0]]
-        low, high = spec.space.low.clone(), spec.space.high.clone()
-        c = self.column
-        low[..., c] = (
-            torch.log(spec.space.low[..., c]) - self.centre
-        ) / self.half_width
-        high[..., c] = (
-            torch.log(spec.space.high[..., c]) - self.centre
-        ) / self.half_width
-        if self.gradient is not None:
-            f_lo = spec.space.low[..., c].unsqueeze(-1)
-            bound = spec.space.high[..., self.gradient].abs() / f_lo
-            bound = torch.nextafter(bound, torch.full_like(bound, torch.inf))
-            low[..., self.gradient], high[..., self.gradient] = -bound, bound
-        spec.space.low, spec.space.high = low, high
-        return observation_spec
 
 
 class SwarmTaskClass(TaskClass):
@@ -231,17 +151,7 @@ class SwarmTaskClass(TaskClass):
         _, options = self._env_kwargs()
         if not options.get("log_features", False):
             return []
-        base = _base(env)
-        col, centre, half = log_field_scaling(base)
-        grad = None
-        if "gradient" in base.task.observations:
-            names = tuple(base.task.observations)
-            dim = int(getattr(base.task, "dim", 1))  # (a task with a gradient has it)
-            j = sum(
-                dim if n == "gradient" else 1 for n in names[: names.index("gradient")]
-            )
-            grad = slice(j, j + dim)
-        return [LogField(col, centre, half, grad)]
+        return [_log_field(_base(env))]
 
     @staticmethod
     def env_name() -> str:

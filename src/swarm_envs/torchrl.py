@@ -51,6 +51,7 @@ Example:
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -58,7 +59,7 @@ import numpy as np
 from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
-from swarm_envs.core.validate import check_choice
+from swarm_envs.core.validate import check_choice, check_float
 from swarm_envs.tasks.base import Task
 from swarm_envs.tasks.config import TaskConfig
 
@@ -66,14 +67,22 @@ try:
     import torch
     from tensordict import TensorDict, TensorDictBase
     from torchrl.data import Bounded, Categorical, Composite, Unbounded
-    from torchrl.envs import EnvBase
+    from torchrl.envs import EnvBase, RewardScaling, Transform, TransformedEnv
 except ImportError as e:  # pragma: no cover - exercised only without the extra
     raise ImportError(
         "swarm_envs.torchrl needs torch, tensordict and torchrl: "
         "pip install torch==2.13.0 'swarm-envs[torchrl]'"
     ) from e
 
-__all__ = ["DEFAULT_VERSIONS", "TASKS", "SwarmTorchEnv", "evaluate_policy", "make_env"]
+__all__ = [
+    "DEFAULT_VERSIONS",
+    "TASKS",
+    "LogField",
+    "SwarmTorchEnv",
+    "evaluate_policy",
+    "log_field_scaling",
+    "make_env",
+]
 
 #: Task names accepted by :func:`make_env`.
 TASKS = ("coverage", "graph_coverage")
@@ -280,6 +289,92 @@ class SwarmTorchEnv(EnvBase):
         )
 
 
+def log_field_scaling(env: SwarmTorchEnv) -> tuple[int, float, float]:
+    """Column of F and the centre and half-width of log F over its bounds.
+
+    Raises:
+        ValueError: If the env's observations have no field value.
+    """
+    names = tuple(env.task.observations)
+    if "field" not in names:
+        raise ValueError(
+            f"log_features needs a 'field' observation, the layout is {list(names)}"
+        )
+    dim = int(getattr(env.task, "dim", 1))
+    col = 0
+    for name in names[: names.index("field")]:
+        col += dim if name == "gradient" else 1
+    lo = math.log(float(env.task.obs_low[col]))
+    hi = math.log(float(env.task.obs_high[col]))
+    return col, 0.5 * (lo + hi), max(0.5 * (hi - lo), 1e-6)
+
+
+class LogField(Transform):
+    """Observation transform: F -> (log F − centre) / half-width, ∇F -> ∇F / F.
+
+    The scaled log lies in [−1, 1] over the field's bounds, so a small MLP sees the
+    steep part of the law c/√F spread over its input range. It is the ``"log"``
+    feature transform of :class:`~swarm_envs.policies.MLPPolicy` followed by a fixed
+    normalisation, so an exported actor reproduces it without torch.
+
+    Args:
+        column: Column of F in the observation.
+        centre: Centre of log F over its bounds.
+        half_width: Half-width of log F over its bounds.
+        gradient: Columns of ∇F (divided by F), or None.
+        key: The observation key.
+    """
+
+    def __init__(
+        self,
+        column: int,
+        centre: float,
+        half_width: float,
+        gradient: slice | None = None,
+        key: tuple[str, str] = ("agents", "observation"),
+    ) -> None:
+        super().__init__(in_keys=[key], out_keys=[key])
+        self.column = int(column)
+        self.centre = float(centre)
+        self.half_width = float(half_width)
+        self.gradient = gradient
+
+    def _apply_transform(self, obs: torch.Tensor) -> torch.Tensor:
+        f = obs[..., self.column]
+        out = obs.clone()
+        out[..., self.column] = (torch.log(f) - self.centre) / self.half_width
+        if self.gradient is not None:
+            out[..., self.gradient] = obs[..., self.gradient] / f.unsqueeze(-1)
+        return out
+
+    def _reset(self, tensordict: Any, tensordict_reset: Any) -> Any:
+        return self._call(tensordict_reset)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        """The observation bounds after the transform.
+
+        F's column gets the transform of F's bounds, computed in float32 like the
+        data (rounding is monotone, so transformed observations stay inside); ∇F/F
+        gets ±max|∇F| / min F, one float32 step wider.
+        """
+        spec = observation_spec[self.in_keys[0]]
+        low, high = spec.space.low.clone(), spec.space.high.clone()
+        c = self.column
+        low[..., c] = (
+            torch.log(spec.space.low[..., c]) - self.centre
+        ) / self.half_width
+        high[..., c] = (
+            torch.log(spec.space.high[..., c]) - self.centre
+        ) / self.half_width
+        if self.gradient is not None:
+            f_lo = spec.space.low[..., c].unsqueeze(-1)
+            bound = spec.space.high[..., self.gradient].abs() / f_lo
+            bound = torch.nextafter(bound, torch.full_like(bound, torch.inf))
+            low[..., self.gradient], high[..., self.gradient] = -bound, bound
+        spec.space.low, spec.space.high = low, high
+        return observation_spec
+
+
 def make_env(
     num_envs: int = 1,
     task: str = "coverage",
@@ -289,8 +384,10 @@ def make_env(
     version: int | None = None,
     normalize_actions: bool = False,
     seed: int | None = None,
+    features: str = "raw",
+    reward_scale: float | None = None,
     **kwargs: Any,
-) -> SwarmTorchEnv:
+) -> Any:
     """A native TorchRL env of ``num_envs`` swarms of a task.
 
     Args:
@@ -306,14 +403,21 @@ def make_env(
             function used before.
         normalize_actions: Actions in [−1, 1] (see :class:`SwarmTorchEnv`).
         seed: Seed of the env's generator (``env.set_seed`` later reseeds it).
+        features: ``"raw"`` (the task's observations) or ``"log"``: F replaced
+            by its log scaled onto [−1, 1] over F's bounds, ∇F by ∇F/F
+            (:class:`LogField`), for learners whose inputs should be O(1).
+        reward_scale: Multiply the agents' rewards by this (TorchRL's
+            ``RewardScaling``); None: unscaled.
         **kwargs: The task's keywords (``n_agents``, ``field``, ``dim``,
             ``controls``, ``observations``, ``reward``, ``max_steps``, ...).
 
     Returns:
-        The env, not yet reset.
+        The env, not yet reset: a :class:`SwarmTorchEnv`, or with ``features="log"``
+        or a ``reward_scale`` a ``TransformedEnv`` over one.
 
     Raises:
-        ValueError: On an unknown task or a bad task value (from the task).
+        ValueError: On an unknown task or a bad task value (from the task), an
+            unknown ``features``, or a ``reward_scale`` that is not finite and > 0.
         TypeError: On a misspelt keyword or a config of the wrong kind.
     """
     from swarm_envs.tasks import make_task
@@ -323,13 +427,39 @@ def make_env(
         raise TypeError(
             f"config must be a task config or a mapping, got {type(config).__name__}"
         )
+    check_choice("features", features, ("raw", "log"))
+    if reward_scale is not None:
+        reward_scale = check_float("reward_scale", reward_scale)
     if version is None:
         version = DEFAULT_VERSIONS[task]
     swarms = make_task(task, num_envs, config=config, version=version, **kwargs)
     env = SwarmTorchEnv(swarms, device=device, normalize_actions=normalize_actions)
     if seed is not None:
         env.set_seed(seed)
-    return env
+    transforms: list[Transform] = []
+    if features == "log":
+        transforms.append(_log_field(env))
+    if reward_scale is not None:
+        key = (SwarmTorchEnv.group, "reward")
+        transforms.append(RewardScaling(0.0, reward_scale, in_keys=[key]))
+    if not transforms:
+        return env
+    out = TransformedEnv(env)
+    for tf in transforms:
+        out.append_transform(tf)
+    return out
+
+
+def _log_field(env: SwarmTorchEnv) -> LogField:
+    """The :class:`LogField` transform of an env's observation layout."""
+    col, centre, half = log_field_scaling(env)
+    names = tuple(env.task.observations)
+    grad = None
+    if "gradient" in names:
+        dim = int(getattr(env.task, "dim", 1))
+        j = sum(dim if n == "gradient" else 1 for n in names[: names.index("gradient")])
+        grad = slice(j, j + dim)
+    return LogField(col, centre, half, grad)
 
 
 def evaluate_policy(
@@ -379,7 +509,7 @@ def evaluate_policy(
             t.field, d_max=t.d_max, dim=t.dim, observations=t.observations,
             controls=t.controls,
         )  # fmt: skip
-        a = fn(td["agents", "observation"].numpy())
+        a = fn(t.observe())  # the raw observation (under any feature transform)
         if env.normalize_actions:
             a = env.task.act_layout.normalize(a)
         td["agents", "action"] = torch.as_tensor(np.asarray(a, np.float32))
@@ -395,6 +525,7 @@ def evaluate_policy(
         )
         return td
 
-    out = {"policy": run(learned), "law": run(law), "random": run(random)}
+    out = {"policy": run(learned)}
+    out["law"], out["random"] = run(law), run(random)
     out["halfway"] = (out["policy"] - out["law"]) / (out["random"] - out["law"])
     return out
