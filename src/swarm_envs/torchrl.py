@@ -472,7 +472,8 @@ def evaluate_policy(
 
     Each runs one whole episode on the same ``num_envs`` coverage swarms (built by
     :func:`make_env` from ``kwargs``, seeded with ``seed``): the policy with
-    deterministic actions (TorchRL's ``ExplorationType.DETERMINISTIC``), the
+    deterministic actions (TorchRL's ``ExplorationType.DETERMINISTIC``), again with
+    its sampled actions (``ExplorationType.RANDOM``: as it acts in training), the
     :class:`~swarm_envs.policies.DiffusionLaw` of the env, and actions drawn
     uniformly from the action box. The distance is the task's coverage distance
     after the last step, averaged over the swarms.
@@ -484,7 +485,8 @@ def evaluate_policy(
         **kwargs: :func:`make_env` keywords (the training env's).
 
     Returns:
-        ``policy``, ``law`` and ``random``: the mean final distances, and
+        ``policy``, ``policy_sampled``, ``law`` and ``random``: the mean final
+        distances, and
         ``halfway``, (policy − law) / (random − law) (≤ 0.5: at most halfway
         from the law's distance to the random policy's).
     """
@@ -501,6 +503,10 @@ def evaluate_policy(
 
     def learned(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
         with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+            return policy(td)
+
+    def sampled(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
+        with torch.no_grad(), set_exploration_type(ExplorationType.RANDOM):
             return policy(td)
 
     def law(env: SwarmTorchEnv, td: TensorDictBase) -> TensorDictBase:
@@ -525,7 +531,7 @@ def evaluate_policy(
         )
         return td
 
-    out = {"policy": run(learned)}
+    out = {"policy": run(learned), "policy_sampled": run(sampled)}
     out["law"], out["random"] = run(law), run(random)
     out["halfway"] = (out["policy"] - out["law"]) / (out["random"] - out["law"])
     return out
