@@ -31,7 +31,7 @@ def main() -> None:
     info = json.loads((args.run / "train_info.json").read_text())
     hp = dict(info["hyperparams"])
     env_kwargs = dict(hp.get("env", {}))
-    venv = AgentVecEnv(1, **env_kwargs)
+    venv = AgentVecEnv(1, version=0, **env_kwargs)  # train_ppo.py's (v0) settings
     vn = None
     model = PPO.load(args.run / "model.zip", device="cpu")
     features = hp.get("features", "raw")

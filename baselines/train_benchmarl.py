@@ -450,6 +450,9 @@ def make_experiment(args: Args, run: Path) -> tuple[Experiment, Recorder]:
     (run / "benchmarl").mkdir(parents=True, exist_ok=True)
     task = SwarmTask.COVERAGE.get_from_yaml()
     task.config.update(n_agents=args.n_agents, max_steps=args.max_steps)
+    # The published settings: Coverage-v0's (as the evaluation's VectorEnv); the
+    # package's YAML asks for Coverage-v2's since v2.
+    task.config.update(version=0)
     task_config = dict(task.config)
     # Evaluation: the default coverage task (Gaussian start, 8×8 TV) with the layout.
     eval_kwargs = {

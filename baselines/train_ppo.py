@@ -278,11 +278,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             n_swarms,
             field_seeds=range(int(lo), int(hi)),
             seed=args.seed,
+            version=0,  # as below
             **env_kwargs,
         )
         eval_fields = [random_field(seed=v) for v in val]
     else:
-        venv = AgentVecEnv(n_swarms, **env_kwargs)
+        # version=0: the published settings (Coverage-v0's, as the evaluation's
+        # CoverageVectorEnv); AgentVecEnv defaults to Coverage-v2's since v2.
+        venv = AgentVecEnv(n_swarms, version=0, **env_kwargs)
     venv.seed(args.seed)
     # Residual policy learning: the network corrects an analytic law (its params
     # from the training field's bounds unless the setting gives them).

@@ -111,6 +111,9 @@ def ppo_config(
         features=hp.get("features", "raw"),
         normalize_obs=bool(hp.get("normalize_obs", False)),
         slot_infos=False,  # RLlib would turn per-slot infos into B·N dicts per step
+        # The published settings (Coverage-v0's, as the evaluation's VectorEnv);
+        # the agent-slot env defaults to Coverage-v2's since v2.
+        version=0,
         **env_kwargs,
     )
     slots = config.num_envs_per_env_runner
@@ -238,7 +241,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     t_start = time.perf_counter()
     config = ppo_config(hp, env_kwargs, args, n_swarms)
     algo = config.build_algo()
-    probe = sr.AgentSlotVectorEnv(n_swarms, **env_kwargs)  # layout and bounds
+    probe = sr.AgentSlotVectorEnv(n_swarms, version=0, **env_kwargs)  # layout, bounds
     algo.learner_group.foreach_learner(
         lambda learner: sb3_init(learner.module[MODULE_ID])
     )

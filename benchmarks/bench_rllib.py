@@ -74,7 +74,10 @@ def best_rate(fn, repeats: int) -> tuple[float, list[float]]:
 def bench_paths(n_agents: int, steps: int, repeats: int) -> dict[str, Any]:
     """Local env runners: agent slots vs multi-agent, same module, same swarm."""
     env_kw = {**ENV, "n_agents": n_agents}
-    slot_cfg = sr.agent_slot_config(PPOConfig(), n_swarms=1, slot_infos=False, **env_kw)
+    # version=0: the same settings as the multi-agent path's coverage_v0
+    slot_cfg = sr.agent_slot_config(
+        PPOConfig(), n_swarms=1, slot_infos=False, version=0, **env_kw
+    )
     slot = SingleAgentEnvRunner(config=slot_cfg)
     slot.sample(num_timesteps=n_agents, random_actions=False)  # warm-up
     slot_rate, slot_all = best_rate(
@@ -90,7 +93,7 @@ def bench_paths(n_agents: int, steps: int, repeats: int) -> dict[str, Any]:
     )
     ma.stop()
 
-    env = AgentSlotVectorEnv(1, slot_infos=False, **env_kw)
+    env = AgentSlotVectorEnv(1, slot_infos=False, version=0, **env_kw)  # as coverage_v0
     env.reset(seed=0)
     act = np.zeros((n_agents, 1), np.float32)
 
@@ -116,7 +119,12 @@ def build_algo(n_agents: int, n_swarms: int, runners: int, fragment: int) -> Any
     """PPO on the agent-slot env with ``runners`` remote env runners."""
     config = PPOConfig().framework("torch").debugging(seed=0)
     sr.agent_slot_config(
-        config, n_swarms=n_swarms, slot_infos=False, n_agents=n_agents, **ENV
+        config,
+        n_swarms=n_swarms,
+        slot_infos=False,
+        n_agents=n_agents,
+        version=0,  # the settings of the runs in docs/rllib.md
+        **ENV,
     )
     slots = n_agents * n_swarms
     config.env_runners(

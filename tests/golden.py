@@ -111,7 +111,9 @@ def coverage_aec(kw: dict[str, Any]) -> dict[str, np.ndarray]:
 def agent_vec(kw: dict[str, Any]) -> dict[str, np.ndarray]:
     from swarm_envs.wrappers import AgentVecEnv
 
-    env = AgentVecEnv(2, max_steps=3, **kw)
+    # version=0: the recorded trajectory is Coverage-v0's (AgentVecEnv defaults to
+    # Coverage-v2's since v2; a "version" in kw overrides this)
+    env = AgentVecEnv(2, **{"version": 0, "max_steps": 3, **kw})
     env.seed(17)
     obs = env.reset()
     rng = np.random.default_rng(12)

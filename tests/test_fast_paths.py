@@ -168,7 +168,9 @@ CASES: dict[str, Callable[[], str]] = {
         coverage_v0, {"n_agents": 300, "reward": "difference", "max_steps": 6}
     ),
     "pz_v1": lambda: _parallel(coverage_v1, {"n_agents": 500, **RICH}),
-    "agentvec_v0": lambda: _agent_vec(2, {"n_agents": 1000, "max_steps": 5}),
+    "agentvec_v0": lambda: _agent_vec(
+        2, {"n_agents": 1000, "max_steps": 5, "version": 0}
+    ),
     "agentvec_v1": lambda: _agent_vec(
         2, {"n_agents": 9000, "version": 1, "threads": 2}
     ),
