@@ -25,6 +25,8 @@ __all__ = [
     "CONTROL_NAMES",
     "GRAPH_CONTROL_NAMES",
     "GRAPH_OBSERVATION_NAMES",
+    "KINEMATIC_CONTROL_NAMES",
+    "KINEMATIC_OBSERVATION_NAMES",
     "OBSERVATION_NAMES",
     "SIZED_NAMES",
     "Layout",
@@ -48,8 +50,14 @@ CONTROL_NAMES = ("diffusion", "drift", "switching")
 GRAPH_OBSERVATION_NAMES = ("field", "degree", "time")
 #: Controls of the graph coverage task: the hop rate.
 GRAPH_CONTROL_NAMES = ("rate",)
+#: Controls of the kinematic dynamics models (``"force"`` has d columns).
+KINEMATIC_CONTROL_NAMES = ("speed", "turn", "tumble", "force")
+#: Features of the kinematic models' state (``"heading"``, ``"velocity"``: d columns).
+KINEMATIC_OBSERVATION_NAMES = ("heading", "velocity", "wall_contact")
 #: Names that take ``dim`` columns.
-VECTOR_NAMES = frozenset({"gradient", "drift", "density_gradient"})
+VECTOR_NAMES = frozenset(
+    {"gradient", "drift", "density_gradient", "heading", "velocity", "force"}
+)
 #: Names whose width is given by the layout's ``widths`` (no default width).
 SIZED_NAMES = frozenset({"neighbours"})
 

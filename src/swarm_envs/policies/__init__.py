@@ -12,6 +12,12 @@ from swarm_envs.policies.feedback_laws import (
     FeedbackLaw,
 )
 from swarm_envs.policies.graph_laws import GraphDiffusionLaw
+from swarm_envs.policies.kinematic_laws import (
+    KinematicLaw,
+    LangevinLaw,
+    SpeedLaw,
+    TumbleLaw,
+)
 from swarm_envs.policies.laws import (
     AdvectionDiffusionLaw,
     AnalyticLaw,
@@ -34,9 +40,13 @@ __all__ = [
     "DiffusionLaw",
     "FeedbackLaw",
     "GraphDiffusionLaw",
+    "KinematicLaw",
+    "LangevinLaw",
     "MLPPolicy",
     "PolicyFileError",
     "ReactionLaw",
+    "SpeedLaw",
+    "TumbleLaw",
     "available_policies",
     "load_policy",
 ]

@@ -38,6 +38,8 @@ from swarm_envs.core.fields import ScalarField, preset_names, real_values
 from swarm_envs.core.layout import (
     CONTROL_NAMES,
     GRAPH_OBSERVATION_NAMES,
+    KINEMATIC_CONTROL_NAMES,
+    KINEMATIC_OBSERVATION_NAMES,
     OBSERVATION_NAMES,
 )
 from swarm_envs.core.metrics import METRICS
@@ -572,6 +574,34 @@ class CoverageConfig(TaskConfig):
         "other than diffusive need streams='engine')",
         default="diffusive",
     )
+    walls: str = _doc(
+        "wall rule of the kinematic models: specular (position and heading or "
+        "velocity reflected) or slide (stopped at the wall, heading kept)",
+        default="specular",
+    )
+    speed_max: float = _doc(
+        "bound of the speed of unicycle and run-and-tumble agents, v ∈ [0, speed_max]",
+        default=30.0,
+    )
+    turn_max: float = _doc(
+        "bound of the unicycle's turn rate ω ∈ [−turn_max, turn_max] (rad per time)",
+        default=200.0,
+    )
+    d_rot: float = _doc(
+        "rotational diffusion D_r of unicycle agents (≥ 0)", default=1.0
+    )
+    tumble_max: float = _doc(
+        "bound of the run-and-tumble rate λ ∈ [0, tumble_max]", default=100.0
+    )
+    force_max: float = _doc(
+        "bound of each force component of second-order agents", default=300.0
+    )
+    friction: float = _doc("friction γ of second-order agents (> 0)", default=10.0)
+    noise: float = _doc(
+        "velocity noise σ of second-order agents (≥ 0; the default γ√2 makes the "
+        "overdamped diffusivity σ²/2γ² equal 1)",
+        default=14.142135623730951,
+    )
     threads: int | None = _doc(
         "worker threads of the chunked step (default: the machine's cores)",
         default=None,
@@ -619,10 +649,19 @@ class CoverageConfig(TaskConfig):
         self._set("n_agents", check_int("n_agents", self.n_agents, 1, MAX_AGENTS))
         self._set("field", _check_field_spec(self.field))
         self._set("dim", _check_dim(self.dim))
-        self._set("controls", check_names("controls", self.controls, CONTROL_NAMES))
+        self._set(
+            "controls",
+            check_names(
+                "controls", self.controls, CONTROL_NAMES + KINEMATIC_CONTROL_NAMES
+            ),
+        )
         self._set(
             "observations",
-            check_names("observations", self.observations, OBSERVATION_NAMES),
+            check_names(
+                "observations",
+                self.observations,
+                OBSERVATION_NAMES + KINEMATIC_OBSERVATION_NAMES,
+            ),
         )
         for name in ("d_max", "v_max", "h_max"):
             self._set(name, check_float(name, getattr(self, name)))
@@ -633,6 +672,9 @@ class CoverageConfig(TaskConfig):
             self._set("max_steps", check_int("max_steps", self.max_steps))
         check_choice("streams", self.streams, ("single", "chunked", "engine"))
         _check_dynamics(self.dynamics, self.streams)
+        from swarm_envs.tasks.coverage_kinematics import check_kinematics
+
+        check_kinematics(self)
         if self.threads is not None:
             self._set("threads", check_int("threads", self.threads, 1, 1024))
         self._set("domain", _check_domain(self.domain, self.domain_options))

@@ -41,7 +41,13 @@ from swarm_envs.core.engine import (
     grid_lookup,
 )
 from swarm_envs.core.engine.collisions import Collisions
-from swarm_envs.core.layout import CONTROL_NAMES, OBSERVATION_NAMES, Layout
+from swarm_envs.core.layout import (
+    CONTROL_NAMES,
+    KINEMATIC_CONTROL_NAMES,
+    KINEMATIC_OBSERVATION_NAMES,
+    OBSERVATION_NAMES,
+    Layout,
+)
 from swarm_envs.core.metrics import CELL_METRICS, CoverageMetric, free_cell_masses
 from swarm_envs.core.parallel import PASS_MIN_CHUNKS, default_threads, run_chunks
 from swarm_envs.core.sensing import SENSING_NAMES, Sensing, default_radius
@@ -54,6 +60,11 @@ from swarm_envs.tasks.coverage_field import (
     check_float32_range,
     check_step_resolution,
     preset_field,
+)
+from swarm_envs.tasks.coverage_kinematics import (
+    check_turn_step,
+    control_bounds,
+    feature_bounds,
 )
 from swarm_envs.tasks.coverage_lookup import CellLookup
 
@@ -205,6 +216,7 @@ class CoverageTask(Task):
         )
         self.config = cfg
         check_step_resolution(self.domain, cfg, self.dt)
+        check_turn_step(cfg, self.dt)
         self._build_sensing()
         self._build_layout()
         self._build_state()
@@ -285,19 +297,20 @@ class CoverageTask(Task):
         self.obs_layout = Layout(
             self.observations,
             d,
-            OBSERVATION_NAMES,
-            bounds,
+            OBSERVATION_NAMES + KINEMATIC_OBSERVATION_NAMES,
+            {**bounds, **feature_bounds(self.config)},
             "observations",
             widths={"neighbours": self.k_neighbours * (d + 1)},
         )
         self.act_layout = Layout(
             self.controls,
             d,
-            CONTROL_NAMES,
+            CONTROL_NAMES + KINEMATIC_CONTROL_NAMES,
             {
                 "diffusion": (0.0, self.d_max),
                 "drift": (-self.v_max, self.v_max),
                 "switching": (0.0, self.h_max),
+                **control_bounds(self.config),
             },
             "controls",
         )
@@ -411,6 +424,21 @@ class CoverageTask(Task):
         """Active flags (B, N), a copy."""
         return self.swarm.active.copy()
 
+    def headings(self, swarm: int = 0) -> NDArray[np.float32] | None:
+        """The agents' unit headings (N, d) float32 of one swarm, a copy; or None.
+
+        None for dynamics models without a heading (diffusive, second order).
+        """
+        if self.engine is None or "heading" not in self.engine.state_columns:
+            return None
+        return np.array(self.engine.state("heading")[swarm], dtype=np.float32)
+
+    def velocities(self, swarm: int = 0) -> NDArray[np.float32] | None:
+        """The agents' velocities (N, d) float32 of one swarm (second order), or None."""
+        if self.engine is None or "velocity" not in self.engine.state_columns:
+            return None
+        return np.array(self.engine.state("velocity")[swarm], dtype=np.float32)
+
     @property
     def fractions(self) -> NDArray[np.float64]:
         """Each swarm's fraction of agents per metric cell (B, cells), a copy."""
@@ -477,7 +505,10 @@ class CoverageTask(Task):
         if self.engine is not None:
             if swarms is None:  # (a new episode of every swarm: new streams)
                 self.engine.seed(rng)
-            self.engine.place(idx, x)
+            # (the model's extra state, after the positions: none drawn for the
+            # diffusive model, whose trajectories stay as they were)
+            extra = self.engine.model.initial_state(rng, idx.size * n, d)
+            self.engine.place(idx, x, state=extra)
         else:
             self.swarm.positions[idx] = x
             self.swarm.active[idx] = True
@@ -698,6 +729,11 @@ class CoverageTask(Task):
                 obs[..., sl] = table.gradients[tidx]
             elif name == "state":
                 obs[..., sl.start] = self.swarm.active
+            elif name in KINEMATIC_OBSERVATION_NAMES:
+                assert self.engine is not None
+                part = self.engine.state(name)
+                lo, hi = self.obs_layout.low[sl], self.obs_layout.high[sl]
+                np.clip(part, lo, hi, out=obs[..., sl])  # (velocity: its bound)
             elif name == "time":
                 obs[..., sl.start] = self.clock[:, None]
         if self.sensing is not None:

@@ -8,12 +8,28 @@ face steps it without any other change.
 from __future__ import annotations
 
 from swarm_envs.core.dynamics.diffusive import Diffusive
+from swarm_envs.core.dynamics.run_and_tumble import RunAndTumble
+from swarm_envs.core.dynamics.second_order import SecondOrder
+from swarm_envs.core.dynamics.unicycle import Unicycle
 from swarm_envs.core.engine.model import Dynamics
 
-__all__ = ["DYNAMICS", "Diffusive", "dynamics_class", "register_dynamics"]
+__all__ = [
+    "DYNAMICS",
+    "Diffusive",
+    "RunAndTumble",
+    "SecondOrder",
+    "Unicycle",
+    "dynamics_class",
+    "register_dynamics",
+]
 
 #: The models by name.
-DYNAMICS: dict[str, type[Dynamics]] = {"diffusive": Diffusive}
+DYNAMICS: dict[str, type[Dynamics]] = {
+    "diffusive": Diffusive,
+    "unicycle": Unicycle,
+    "run_and_tumble": RunAndTumble,
+    "second_order": SecondOrder,
+}
 
 
 def register_dynamics(cls: type[Dynamics]) -> type[Dynamics]:

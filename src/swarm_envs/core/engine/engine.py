@@ -52,8 +52,11 @@ DEFAULT_CHUNK = 1 << 16
 class _Frame:
     """One buffer of the state and its lookup (the engine keeps two)."""
 
-    def __init__(self, total: int, dim: int, n_chunks: int, cells: int) -> None:
+    def __init__(
+        self, total: int, dim: int, n_chunks: int, cells: int, width: int = 0
+    ) -> None:
         self.x = np.zeros((total, dim), dtype=np.float32)
+        self.s = np.zeros((total, width), dtype=np.float32)  # (the model's extra)
         self.active = np.ones(total, dtype=bool)
         self.cells = np.zeros((2, total), dtype=np.int32)
         self.gathered = np.zeros(total, dtype=np.float32)
@@ -102,6 +105,14 @@ class Engine:
         self.threads = int(threads)
         self.chunk_size = int(chunk_size)
         self.walls = BoxWalls.of(domain) if getattr(domain, "is_box", True) else None
+        model.check_dim(self.dim)
+        #: The model's extra state columns ``{name: slice}`` (:meth:`state`).
+        self.state_columns: dict[str, slice] = {}
+        width = 0
+        for name, w in model.state_layout(self.dim).items():
+            self.state_columns[name] = slice(width, width + int(w))
+            width += int(w)
+        self.state_width = width
         #: The streams' key and the engine's step counter (set by :meth:`seed`).
         self.key = np.zeros(2, dtype=np.uint32)
         self.steps = 0
@@ -119,11 +130,16 @@ class Engine:
         n_chunks = self._parts[0]
         cells = self.n_swarms * (self.lookup.n_cells if self.lookup else 1)
         old = self._frames[self._cur] if self._frames else None
-        self._frames = [_Frame(total, self.dim, n_chunks, cells) for _ in range(2)]
+        self._frames = [
+            _Frame(total, self.dim, n_chunks, cells, self.state_width) for _ in range(2)
+        ]
         self._cur = 0
         if old is not None:
             self._frames[0].x[...] = old.x
             self._frames[0].active[...] = old.active
+            self._frames[0].s[...] = old.s
+        elif self.state_width:
+            self._frames[0].s[...] = self.model.default_state(total, self.dim)
 
     # ------------------------------------------------------------------ state
     @property
@@ -139,6 +155,24 @@ class Engine:
         v = self._frames[self._cur].active.view()
         v.flags.writeable = False
         return v.reshape(self.n_swarms, self.n_agents)
+
+    def state(self, name: str | None = None) -> NDArray[np.float32]:
+        """The model's extra state (B, N, w), or its part ``name``: a read-only view.
+
+        Raises:
+            ValueError: On a name the model's state does not have.
+        """
+        v = self._frames[self._cur].s.view()
+        v.flags.writeable = False
+        v = v.reshape(self.n_swarms, self.n_agents, self.state_width)
+        if name is None:
+            return v
+        if name not in self.state_columns:
+            raise ValueError(
+                f"dynamics {self.model.name!r} has no state {name!r} (its state: "
+                f"{list(self.state_columns)})"
+            )
+        return v[..., self.state_columns[name]]
 
     @property
     def cells(self) -> NDArray[np.int32]:
@@ -183,8 +217,12 @@ class Engine:
         swarms: ArrayLike,
         positions: ArrayLike,
         active: ArrayLike | None = None,
+        state: ArrayLike | None = None,
     ) -> None:
         """Put the agents of some swarms at ``positions`` (all active by default).
+
+        The model's extra state (:meth:`state`) is ``state`` where given, else
+        the model's :meth:`~swarm_envs.core.engine.model.Dynamics.default_state`.
 
         The positions are converted to float32 first and checked after the
         conversion (a float64 point one ulp inside the free space may round onto
@@ -194,6 +232,7 @@ class Engine:
             swarms: Indices of the swarms, (n,).
             positions: (n, N, d) or (N, d) for all of them alike.
             active: Flags (n, N), or None (all active).
+            state: The extra state (n, N, w), or None (the model's default).
 
         Raises:
             ValueError: On a wrong shape, NaN/inf, or a point outside the domain
@@ -225,11 +264,30 @@ class Engine:
                 raise ValueError(
                     f"active must have shape ({idx.size}, {n}), got {flags.shape}"
                 )
+        extra = None
+        if self.state_width:
+            w = self.state_width
+            if state is None:
+                extra = self.model.default_state(idx.size * n, d)
+            else:
+                extra = np.asarray(state, dtype=np.float32)
+            extra = extra.reshape(-1, w) if extra.size == idx.size * n * w else extra
+            if extra.shape != (idx.size * n, w):
+                raise ValueError(
+                    f"state must have shape ({idx.size}, {n}, {w}), got "
+                    f"{np.shape(state)}"
+                )
+            if not np.isfinite(extra).all():
+                raise ValueError("state contains NaN or inf (as float32)")
         f = self._frames[self._cur]
         coll = self.collisions
         old = (f.x.copy(), f.active.copy()) if coll is not None else None
         xs = f.x.reshape(self.n_swarms, n, d)
         xs[idx] = x
+        if extra is not None:
+            f.s.reshape(self.n_swarms, n, self.state_width)[idx] = extra.reshape(
+                idx.size, n, self.state_width
+            )
         f.active.reshape(self.n_swarms, n)[idx] = flags
         if coll is not None and old is not None and coll.overlaps(f.x):
             f.x[...], f.active[...] = old  # (refused: nothing changes)
@@ -292,6 +350,8 @@ class Engine:
             self._parts[0],
             self._parts[1],
             self.threads,
+            cur.s,
+            nxt.s,
         )
         if not self.model.step_fast(job):
             if not np.isfinite(actions).all():

@@ -147,6 +147,11 @@ class StepJob(NamedTuple):
             work on the threads; ``cells`` rows of ``counts``).
         part_size: Agents per part (the last may have fewer).
         threads: Threads the fast twin may use.
+        state: (B·N, w) float32, the model's extra per-agent state before the
+            step (read only; w = 0 for models without one: the heading of the
+            kinematic models, the velocity of the second-order one and their
+            wall contact flag, see :meth:`Dynamics.state_layout`).
+        state_out: (B·N, w) float32, the extra state after the step (written).
     """
 
     x: NDArray[np.float32]
@@ -169,6 +174,8 @@ class StepJob(NamedTuple):
     parts: int
     part_size: int
     threads: int
+    state: NDArray[np.float32] | None = None
+    state_out: NDArray[np.float32] | None = None
 
 
 def clip_actions(actions: NDArray[np.float32], bounds: ActionBounds) -> NDArray:
@@ -194,11 +201,42 @@ class Dynamics(abc.ABC):
     name: ClassVar[str]
     #: The control names the model reads, in canonical order.
     controls: ClassVar[tuple[str, ...]]
+    #: The controls of a config that names none (None: all of :attr:`controls`).
+    default_controls: ClassVar[tuple[str, ...] | None] = None
+    #: Observation features of the model's extra state (``"heading"`` …).
+    features: ClassVar[tuple[str, ...]] = ()
 
     @classmethod
     def from_config(cls, config: Any) -> Dynamics:
         """The model with the physical parameters of a task config."""
         return cls()
+
+    def state_layout(self, dim: int) -> dict[str, int]:
+        """The model's extra per-agent state: ``{name: columns}`` in column order.
+
+        The engine keeps these columns double-buffered next to the positions
+        (float32, (B·N, w)), hands them to the step as ``state``/``state_out`` and
+        shows them read-only (:meth:`Engine.state`). None by default.
+        """
+        return {}
+
+    def check_dim(self, dim: int) -> None:
+        """Raise ValueError if the model does not run in ``dim`` dimensions."""
+        return None
+
+    def default_state(self, count: int, dim: int) -> NDArray[np.float32]:
+        """The extra state of ``count`` agents placed without one, (count, w)."""
+        width = sum(self.state_layout(dim).values())
+        return np.zeros((count, width), dtype=np.float32)
+
+    def initial_state(
+        self, rng: np.random.Generator, count: int, dim: int
+    ) -> NDArray[np.float32] | None:
+        """The extra state of ``count`` agents at a reset, drawn from ``rng``.
+
+        None for models without extra state (nothing is drawn).
+        """
+        return None
 
     @abc.abstractmethod
     def variates(self, dim: int) -> int:

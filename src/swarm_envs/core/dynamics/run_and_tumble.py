@@ -1,0 +1,72 @@
+"""Run-and-tumble robots: straight runs at a chosen speed, tumbles at a chosen rate.
+
+One step of length dt with the controls held over it (clipped actions: speed
+v ∈ [0, speed_max], tumble rate λ ∈ [0, tumble_max]), 2-D:
+
+* the move along the heading e, with the walls, exactly as the unicycle's
+  (:mod:`swarm_envs.core.dynamics.unicycle`);
+* the tumble, at the end of the step: with the uniform U (variate 0) the agent
+  tumbles when log U > −λ dt (probability 1 − exp(−λ dt)); a tumbling agent's new
+  heading is (cos φ, sin φ) with φ = 2π U' (U', variate 1), by the package's own
+  sine and cosine;
+* ``wall_contact`` is 1 where the move met a wall.
+
+The heading law stays uniform under tumbles, so with v = c/F the density ∝ F,
+uniform in heading, is stationary for any tumble rate (docs/kinematics.md); a
+tumble rate ∝ v keeps the run length constant.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+
+import swarm_envs.core.engine.streams as streams
+from swarm_envs.core.dynamics._kinematics import sincos
+from swarm_envs.core.dynamics.unicycle import HeadingDynamics
+from swarm_envs.core.engine.model import StepJob, clip_actions
+
+__all__ = ["RunAndTumble"]
+
+
+class RunAndTumble(HeadingDynamics):
+    """Run-and-tumble robots: speed and tumble rate.
+
+    Args:
+        walls: ``"specular"`` or ``"slide"``.
+    """
+
+    name: ClassVar[str] = "run_and_tumble"
+    controls: ClassVar[tuple[str, ...]] = ("speed", "tumble")
+    default_controls: ClassVar[tuple[str, ...]] = ("speed", "tumble")
+
+    @classmethod
+    def from_config(cls, config: Any) -> RunAndTumble:  # noqa: D102
+        return cls(walls=config.walls)
+
+    def variates(self, dim: int) -> int:
+        """Two uniforms: the tumble (variate 0) and the new heading (variate 1)."""
+        return 2
+
+    def step_reference(self, job: StepJob) -> None:
+        """The step of every agent in numpy (see the module docstring)."""
+        ctl = clip_actions(job.actions, job.bounds)
+        cols = job.columns
+        speed = ctl[:, cols["speed"]].astype(np.float64)
+        e, contact = self._move(job, speed)
+        if "tumble" in cols:
+            rate = ctl[:, cols["tumble"]].astype(np.float64)
+            can = np.flatnonzero(rate > 0.0)
+            if can.size:
+                swarm, agent = self._agents(job)
+                head = streams.head_block(job.key, swarm[can], agent[can], job.step, 0)
+                u = streams.log_unit(streams.uniform_open(head[0]))
+                sel = u > -rate[can] * job.dt
+                go = can[sel]
+                phi = (2.0 * math.pi) * streams.uniform_open(head[1][sel])
+                s, c = sincos(phi)
+                e[go, 0] = c
+                e[go, 1] = s
+        self._store(job, e, contact)
