@@ -122,6 +122,7 @@ class KinematicLaw(BatchPolicy):
     @classmethod
     def _task(cls, env: Any) -> tuple[Any, Any]:
         """The env's coverage task (checked to run a model of this law)."""
+        task: Any
         task, face = task_of(env)
         name = getattr(task, "name", None)
         dyn = getattr(getattr(task, "config", None), "dynamics", None)
@@ -171,7 +172,7 @@ class SpeedLaw(KinematicLaw):
         dim, observations, controls: The layout, see :class:`KinematicLaw`.
     """
 
-    dynamics = ("unicycle", "run_and_tumble")
+    dynamics: ClassVar[tuple[str, ...]] = ("unicycle", "run_and_tumble")
 
     def __init__(self, c: float, dim: int = 2, **layout: Any) -> None:
         super().__init__(dim, **layout)
@@ -214,8 +215,8 @@ class TumbleLaw(SpeedLaw):
         dim, observations, controls: The layout, see :class:`KinematicLaw`.
     """
 
-    dynamics = ("run_and_tumble",)
-    required_controls = ("speed", "tumble")
+    dynamics: ClassVar[tuple[str, ...]] = ("run_and_tumble",)
+    required_controls: ClassVar[tuple[str, ...]] = ("speed", "tumble")
 
     def __init__(
         self, c: float, rate: float, v_top: float, dim: int = 2, **layout: Any
@@ -252,9 +253,9 @@ class LangevinLaw(KinematicLaw):
         dim, observations, controls: The layout, see :class:`KinematicLaw`.
     """
 
-    dynamics = ("second_order",)
-    required_observations = ("field", "gradient")
-    required_controls = ("force",)
+    dynamics: ClassVar[tuple[str, ...]] = ("second_order",)
+    required_observations: ClassVar[tuple[str, ...]] = ("field", "gradient")
+    required_controls: ClassVar[tuple[str, ...]] = ("force",)
 
     def __init__(self, gain: float, f_max: float, dim: int = 2, **layout: Any) -> None:
         super().__init__(dim, **layout)

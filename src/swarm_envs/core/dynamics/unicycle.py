@@ -110,7 +110,7 @@ class HeadingDynamics(Dynamics):
         if job.walls is not None:
             pos, flip, hit = box_walls(y, job.walls, self.walls)
             e = np.where(flip & hit, -e, e)
-            contact = hit.any(axis=1)
+            contact = np.asarray(hit.any(axis=1))
         else:
             pos, contact, direction = domain_walls(job.domain, x, y, self.walls)
             if direction is not None:

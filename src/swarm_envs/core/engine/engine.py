@@ -274,8 +274,7 @@ class Engine:
             extra = extra.reshape(-1, w) if extra.size == idx.size * n * w else extra
             if extra.shape != (idx.size * n, w):
                 raise ValueError(
-                    f"state must have shape ({idx.size}, {n}, {w}), got "
-                    f"{np.shape(state)}"
+                    f"state must have shape ({idx.size}, {n}, {w}), got {extra.shape}"
                 )
             if not np.isfinite(extra).all():
                 raise ValueError("state contains NaN or inf (as float32)")
