@@ -20,7 +20,7 @@ from swarm_envs import CoverageConfig
 from swarm_envs.core.domain import Box
 from swarm_envs.core.dynamics import RunAndTumble, SecondOrder, Unicycle
 from swarm_envs.core.dynamics._kinematics import sincos
-from swarm_envs.core.engine import ActionBounds, Engine
+from swarm_envs.core.engine import ActionBounds, Engine, fast_available, use_backend
 from swarm_envs.policies import DiffusionLaw, LangevinLaw, SpeedLaw, TumbleLaw
 from swarm_envs.tasks.coverage import CoverageTask
 
@@ -359,3 +359,34 @@ def test_specular_heading_on_an_occupancy_wall():
     np.testing.assert_allclose(eng.positions[0, 0], [0.7, 0.7], atol=1e-6)
     np.testing.assert_allclose(eng.state("heading")[0, 0], [-0.6, 0.8], atol=1e-6)
     assert eng.state("wall_contact")[0, 0, 0] == 1.0
+
+
+@pytest.mark.skipif(not fast_available(), reason="numba not installed")
+@pytest.mark.parametrize("walls", ["specular", "slide"])
+@pytest.mark.parametrize("controls", [("speed", "turn"), ("speed",)])
+def test_unicycle_fast_twin_gives_the_reference_bits(walls, controls):
+    def run(backend, threads):
+        with use_backend(backend):
+            env = gym.make(
+                "swarm_envs/Coverage-v2",
+                n_agents=20000,
+                dynamics="unicycle",
+                walls=walls,
+                controls=controls,
+                threads=threads,
+                observations=("field", "heading", "wall_contact"),
+            )
+            obs, _ = env.reset(seed=1)
+            rng = np.random.default_rng(0)
+            out = []
+            for _ in range(4):
+                low, high = env.action_space.low, env.action_space.high
+                act = rng.uniform(1.5 * low, 1.5 * high).astype(np.float32)
+                obs, r, *_ = env.step(act)
+                out.append((env.unwrapped.positions, obs, r))
+            return out
+
+    for (x, o, r), (y, p, s) in zip(run("numpy", 1), run("numba", 2), strict=True):
+        np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(o, p)
+        assert r == s

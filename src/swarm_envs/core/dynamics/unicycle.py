@@ -24,6 +24,10 @@ held over the step, so the discrete chain's stationary law differs from μ_F by
 O(dt).
 
 The agents never switch to passive: ``active`` stays True.
+
+:meth:`Unicycle.step_reference` is the specification (numpy over all agents);
+:meth:`Unicycle.step_fast` is its numba twin over parts on every core, the same
+bits (tested), for box domains.
 """
 
 from __future__ import annotations
@@ -34,6 +38,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+import swarm_envs.core.engine.backend as backend
 import swarm_envs.core.engine.streams as streams
 from swarm_envs.core.dynamics._kinematics import (
     WALLS,
@@ -41,7 +46,12 @@ from swarm_envs.core.dynamics._kinematics import (
     domain_walls,
     sincos,
 )
-from swarm_envs.core.engine.model import Dynamics, StepJob, clip_actions
+from swarm_envs.core.engine.model import (
+    Dynamics,
+    NonFiniteActions,
+    StepJob,
+    clip_actions,
+)
 
 __all__ = ["HeadingDynamics", "Unicycle"]
 
@@ -182,3 +192,49 @@ class Unicycle(HeadingDynamics):
         e0 = c * e[:, 0] - s * e[:, 1]
         e1 = s * e[:, 0] + c * e[:, 1]
         self._store(job, np.stack([e0, e1], axis=1), contact)
+
+    def step_fast(self, job: StepJob) -> bool:
+        """The numba twin, for 2-D boxes (False elsewhere or without numba)."""
+        if job.walls is None or not backend.fast_enabled():
+            return False
+        from swarm_envs.core.dynamics import _unicycle_numba as fast
+
+        assert job.state is not None and job.state_out is not None
+        cols = job.columns
+        lookup = job.lookup
+        actions = job.actions
+        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
+            actions = actions.copy()
+        args = fast.Args(
+            job.x,
+            job.state,
+            job.x_out,
+            job.state_out,
+            job.active_out,
+            actions,
+            actions.view(np.uint32).reshape(-1),
+            job.bounds,
+            cols["speed"],
+            cols.get("turn", -1),
+            float(job.dt),
+            math.sqrt(2.0 * self.d_rot * job.dt) if self.d_rot > 0.0 else 0.0,
+            self.walls == "specular",
+            np.uint32(job.key[0]),
+            np.uint32(job.key[1]),
+            np.uint32(job.step & 0xFFFFFFFF),
+            job.n_agents,
+            job.walls,
+            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
+            lookup is not None,
+            job.cells,
+            job.gathered,
+            job.counts,
+            streams.ZIG_KI,
+            streams.ZIG_WI,
+            streams.ZIG_FI,
+            fast._S,
+            fast._C,
+        )
+        if not backend.run_parts(fast.run_range, args, job):
+            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
+        return True
