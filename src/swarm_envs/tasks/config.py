@@ -584,8 +584,10 @@ class CoverageConfig(TaskConfig):
         default=30.0,
     )
     turn_max: float = _doc(
-        "bound of the unicycle's turn rate ω ∈ [−turn_max, turn_max] (rad per time)",
-        default=200.0,
+        "bound of the unicycle's turn rate ω ∈ [−turn_max, turn_max] (rad per time; "
+        "turn_max·dt ≤ π: the default turns 3 rad in a step of 0.002, a robot can "
+        "turn back from a wall in one step)",
+        default=1500.0,
     )
     d_rot: float = _doc(
         "rotational diffusion D_r of unicycle agents (≥ 0)", default=1.0

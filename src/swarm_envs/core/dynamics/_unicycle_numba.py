@@ -117,28 +117,6 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             v = clip_value(
                 act_in[k, cs], low[cs], high[cs], scale[cs], offset[cs], normalized
             )
-            length = np.float64(v) * dt
-            contact = False
-            for ax in range(2):
-                ea = np.float64(st[k, ax])
-                y = np.float64(x[k, ax]) + length * ea
-                lo, hi = wlo[ax], whi[ax]
-                hit = y < lo or y > hi
-                if specular:
-                    kk = np.floor((y - lo) / (hi - lo))
-                    if hit and (kk - 2.0 * np.floor(kk * 0.5)) != 0.0:
-                        ea = -ea
-                    x_out[k, ax] = reflect_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
-                else:
-                    yc = min(max(y, lo), hi)
-                    r = np.float32(yc)
-                    if r < wlo32[ax]:
-                        r = wlo32[ax]
-                    if r > whi32[ax]:
-                        r = whi32[ax]
-                    x_out[k, ax] = r
-                contact = contact or hit
-                e[ax] = ea
             turn = 0.0
             if ct >= 0:
                 w = clip_value(
@@ -160,8 +138,33 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                 s, c = -s, -c
             elif quad == 3:
                 s, c = -c, s
-            e0 = c * e[0] - s * e[1]
-            e1 = s * e[0] + c * e[1]
+            h0 = np.float64(st[k, 0])
+            h1 = np.float64(st[k, 1])
+            e[0] = c * h0 - s * h1
+            e[1] = s * h0 + c * h1
+            length = np.float64(v) * dt
+            contact = False
+            for ax in range(2):
+                ea = e[ax]
+                y = np.float64(x[k, ax]) + length * ea
+                lo, hi = wlo[ax], whi[ax]
+                hit = y < lo or y > hi
+                if specular:
+                    kk = np.floor((y - lo) / (hi - lo))
+                    if hit and (kk - 2.0 * np.floor(kk * 0.5)) != 0.0:
+                        ea = -ea
+                    x_out[k, ax] = reflect_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
+                else:
+                    yc = min(max(y, lo), hi)
+                    r32 = np.float32(yc)
+                    if r32 < wlo32[ax]:
+                        r32 = wlo32[ax]
+                    if r32 > whi32[ax]:
+                        r32 = whi32[ax]
+                    x_out[k, ax] = r32
+                contact = contact or hit
+                e[ax] = ea
+            e0, e1 = e[0], e[1]
             norm = np.sqrt(e0 * e0 + e1 * e1)
             st_out[k, 0] = e0 / norm
             st_out[k, 1] = e1 / norm

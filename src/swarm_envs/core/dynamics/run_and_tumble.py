@@ -55,7 +55,8 @@ class RunAndTumble(HeadingDynamics):
         ctl = clip_actions(job.actions, job.bounds)
         cols = job.columns
         speed = ctl[:, cols["speed"]].astype(np.float64)
-        e, contact = self._move(job, speed)
+        assert job.state is not None
+        e, contact = self._move(job, speed, job.state[:, :2].astype(np.float64))
         if "tumble" in cols:
             rate = ctl[:, cols["tumble"]].astype(np.float64)
             can = np.flatnonzero(rate > 0.0)

@@ -4,17 +4,19 @@ One step of length dt with the controls held over it (clipped actions: speed
 v ∈ [0, speed_max], turn rate ω ∈ [−turn_max, turn_max]; the rotational
 diffusion D_r is a parameter), 2-D, heading the unit vector e = (cos θ, sin θ):
 
+* the turn: θ ← θ + ω dt + √(2 D_r dt) Z (Z: the agent's normal variate 0), the
+  heading rotated by the package's own sine and cosine
+  (:func:`~swarm_envs.core.dynamics._kinematics.sincos`), first: the heading a
+  step's turn sets is the one the step moves along (a robot that senses a wall can
+  turn away from it in the next step);
 * the move, in float64 from the float32 state: y = x + (v dt) e, a straight
   segment; the walls (``walls="specular"``: the position is reflected and the
   heading with it, exactly for any step, on the box by the engine's fold and
   elsewhere by the domain's ``reflect_segment``; ``walls="slide"``: the move is
   stopped at the wall on the axes that reach it, the robot slides along it and
   keeps its heading; on occupancy arrays and polygons a move that meets a wall
-  is not made), rounded to float32 once;
-* the turn: θ ← θ + ω dt + √(2 D_r dt) Z (Z: the agent's normal variate 0), the
-  heading rotated by the package's own sine and cosine
-  (:func:`~swarm_envs.core.dynamics._kinematics.sincos`) and normalised, stored as
-  float32;
+  is not made), rounded to float32 once; the heading after the walls
+  normalised and stored as float32;
 * ``wall_contact`` is 1 where the step's move met a wall, else 0.
 
 With v = c / F the density ∝ F, uniform in heading, is stationary (the flux
@@ -108,13 +110,10 @@ class HeadingDynamics(Dynamics):
         return s
 
     def _move(
-        self, job: StepJob, speed: NDArray[np.float64]
+        self, job: StepJob, speed: NDArray[np.float64], e: NDArray[np.float64]
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-        """The straight move with the walls: (headings after the walls, contact)."""
-        assert job.state is not None
+        """The straight move along ``e`` with the walls: (headings after them, contact)."""
         x = job.x
-        d = x.shape[1]
-        e = job.state[:, :d].astype(np.float64)
         step = speed * job.dt
         y = x.astype(np.float64) + step[:, None] * e
         if job.walls is not None:
@@ -178,7 +177,6 @@ class Unicycle(HeadingDynamics):
         ctl = clip_actions(job.actions, job.bounds)
         cols = job.columns
         speed = ctl[:, cols["speed"]].astype(np.float64)
-        e, contact = self._move(job, speed)
         swarm, agent = self._agents(job)
         turn = (
             ctl[:, cols["turn"]].astype(np.float64) * job.dt
@@ -189,9 +187,12 @@ class Unicycle(HeadingDynamics):
             z = streams.normals(job.key, swarm, agent, job.step, 0).astype(np.float64)
             turn = turn + math.sqrt(2.0 * self.d_rot * job.dt) * z
         s, c = sincos(turn)
-        e0 = c * e[:, 0] - s * e[:, 1]
-        e1 = s * e[:, 0] + c * e[:, 1]
-        self._store(job, np.stack([e0, e1], axis=1), contact)
+        assert job.state is not None
+        h = job.state.astype(np.float64)
+        e0 = c * h[:, 0] - s * h[:, 1]
+        e1 = s * h[:, 0] + c * h[:, 1]
+        e, contact = self._move(job, speed, np.stack([e0, e1], axis=1))
+        self._store(job, e, contact)
 
     def step_fast(self, job: StepJob) -> bool:
         """The numba twin, for 2-D boxes (False elsewhere or without numba)."""
