@@ -143,6 +143,7 @@ def test_shipped_policies_load_and_act_like_the_laws(name):
         "baselines/train_ppo.py",
         "baselines/train_es.py",
         "baselines/train_es_fields.py",
+        "baselines/train_es_kinematic.py",
     )
     env = CoverageEnv(**{**pol.env_kwargs, "n_agents": 50})
     acting = pol.for_env(env)

@@ -24,6 +24,7 @@ EXPECTED = [
     "04_analytic_vs_learned",
     "05_graph_coverage",
     "06_domains",
+    "07_kinematics",
     "08_sensing",
 ]
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))

@@ -33,8 +33,11 @@ from swarm_envs.core.fields import parse_random_spec
 from swarm_envs.policies import (
     AdvectionDiffusionLaw,
     DiffusionLaw,
+    LangevinLaw,
     MLPPolicy,
     ReactionLaw,
+    SpeedLaw,
+    TumbleLaw,
     available_policies,
     load_policy,
 )
@@ -62,6 +65,13 @@ ANALYTIC: dict[str, tuple[type[AnalyticLaw], tuple[str, ...], tuple[str, ...]]] 
         ("field", "gradient"),
     ),
     "reaction law": (ReactionLaw, ("diffusion", "switching"), ("field",)),
+}
+#: The kinematic models' laws (docs/kinematics.md): name → (law, controls,
+#: observations, the dynamics models it runs).
+KINEMATIC_LAWS: dict[str, tuple[Any, tuple[str, ...], tuple[str, ...], tuple]] = {
+    "speed law": (SpeedLaw, ("speed", "turn"), ("field",), ("unicycle",)),
+    "tumble law": (TumbleLaw, ("speed", "tumble"), ("field",), ("run_and_tumble",)),
+    "Langevin law": (LangevinLaw, ("force",), ("field", "gradient"), ("second_order",)),
 }
 
 
@@ -95,11 +105,27 @@ class BenchmarkResult:
         return d
 
 
-def default_policies() -> list[str]:
-    """Analytic laws, every shipped learned policy, constant diffusion, random."""
+def default_policies(dynamics: str = "diffusive") -> list[str]:
+    """Analytic laws, every shipped learned policy, constant diffusion, random.
+
+    For a kinematic ``dynamics``: its laws and the shipped learned policies
+    trained for it.
+    """
+    if dynamics != "diffusive":
+        laws = [n for n, v in KINEMATIC_LAWS.items() if dynamics in v[3]]
+        learned = [
+            f"learned:{n}"
+            for n in available_policies()
+            if load_policy(n).env_kwargs.get("dynamics", "diffusive") == dynamics
+        ]
+        return [*laws, *learned]
     return [
         *ANALYTIC,
-        *(f"learned:{n}" for n in available_policies()),
+        *(
+            f"learned:{n}"
+            for n in available_policies()
+            if load_policy(n).env_kwargs.get("dynamics", "diffusive") == "diffusive"
+        ),
         "constant diffusion",
         "random actions",
     ]
@@ -117,6 +143,10 @@ def _make_policy(
         kw.update(controls=controls, observations=observations)
         probe = CoverageVectorEnv(1, **kw)
         return cls.for_env(probe), kw
+    if name in KINEMATIC_LAWS:
+        law, controls, observations, _ = KINEMATIC_LAWS[name]
+        kw.update(controls=controls, observations=observations)
+        return law.for_env(CoverageVectorEnv(1, **kw)), kw
     if name.startswith("learned:") or name.endswith(".npz"):
         pol = (
             load_policy(name.split(":", 1)[1])
@@ -140,7 +170,10 @@ def _make_policy(
                 np.float32
             )
         ), kw
-    raise ValueError(f"unknown policy {name!r}; known: {default_policies()}")
+    raise ValueError(
+        f"unknown policy {name!r}; known: {default_policies()} or "
+        f"{list(KINEMATIC_LAWS)}"
+    )
 
 
 def _analysis(name: str, kw: dict[str, Any]) -> tuple[float, float]:
@@ -216,7 +249,11 @@ def run_benchmark(
         One :class:`BenchmarkResult` per policy.
     """
     env_kwargs = dict(env_kwargs or {})
-    names = list(policies) if policies else default_policies()
+    names = (
+        list(policies)
+        if policies
+        else default_policies(env_kwargs.get("dynamics", "diffusive"))
+    )
     results: list[BenchmarkResult] = []
     times: NDArray | None = None
     for name in names:
@@ -400,6 +437,13 @@ def reference_law(controls: Sequence[str]) -> str:
     Drift → the advection–diffusion law; switching without drift → the reaction
     law; diffusion alone → the diffusion law.
     """
+    for law, (_, ctl, _, _) in KINEMATIC_LAWS.items():
+        if tuple(controls) == ctl:
+            return law
+    if "speed" in controls:
+        return "speed law"
+    if "force" in controls:
+        return "Langevin law"
     if "drift" in controls:
         return "advection–diffusion law"
     if "switching" in controls:
@@ -410,6 +454,8 @@ def reference_law(controls: Sequence[str]) -> str:
 def _controls_of(name: str) -> tuple[str, ...]:
     if name in ANALYTIC:
         return ANALYTIC[name][1]
+    if name in KINEMATIC_LAWS:
+        return KINEMATIC_LAWS[name][1]
     if name.startswith("learned:"):
         return load_policy(name.split(":", 1)[1]).controls
     if name.endswith(".npz"):
@@ -559,8 +605,16 @@ def run_field_benchmark(
             "env_kwargs must not set 'field' in a multi-field benchmark: use fields="
         )
     names = field_specs(fields, field_seed)
-    pols = list(policies) if policies else default_policies()
-    refs = {p: reference_law(_controls_of(p)) for p in pols if p not in ANALYTIC}
+    pols = (
+        list(policies)
+        if policies
+        else default_policies(env_kwargs.get("dynamics", "diffusive"))
+    )
+    refs = {
+        p: reference_law(_controls_of(p))
+        for p in pols
+        if p not in ANALYTIC and p not in KINEMATIC_LAWS
+    }
     for ref in dict.fromkeys(refs.values()):
         if ref not in pols:
             pols.append(ref)

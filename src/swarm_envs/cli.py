@@ -293,14 +293,14 @@ def field_option(text: str) -> str:
 
 def policy_option(text: str) -> str:
     """A type function: a benchmark policy name, ``learned:<name>`` or an ``.npz``."""
-    from swarm_envs.benchmark import default_policies
+    from swarm_envs.benchmark import KINEMATIC_LAWS, default_policies
     from swarm_envs.policies import available_policies
 
     if text.endswith(".npz"):
         if not Path(text).is_file():
             raise argparse.ArgumentTypeError(f"no policy file {text!r}")
         return text  # (its contents are checked by load_policy, before the run)
-    known = default_policies()
+    known = default_policies() + list(KINEMATIC_LAWS)
     if text in known or (
         text.startswith("learned:") and text.split(":", 1)[1] in available_policies()
     ):
