@@ -8,9 +8,12 @@ numbers. With u = log(F / f_min) and c the wall contact flag,
     speed / speed_max = exp(k (a_s·u + h_s·heading + w_s·c + b_s − 1))
     turn = −turn_max + 2 turn_max · exp(k (a_t·u + h_t·heading + w_t·c + b_t − 1))
 
-(each network output clipped to [−1, 1]). With ``--search turn`` (the default)
-only the turn's five numbers are searched and the speed stays SpeedLaw's. The
-search starts at SpeedLaw
+(each network output clipped to [−1, 1]). ``--search`` picks what is searched:
+``contact`` (the default) the wall-contact weight w_t alone, ``turn`` the turn's
+five numbers, ``all`` ten; the rest stays SpeedLaw's. (Measured: with the turn's
+bias searched, a perturbation of 0.05 already spins every robot at ~300 rad/s,
+which destroys the persistent motion the law relies on, and the search drifts
+away from the law: docs/kinematics.md.) The search starts at SpeedLaw
 (a_s = −1/k, b_s = 1: v = speed_max · f_min / F; b_t = 1 − ln 2 / k: no turn), the
 law that slide walls bias (the robots pile up at the walls), plus a small turn on
 contact (``--init-contact-turn``: at w_t = 0 the fitness is even in w_t, a left
@@ -85,10 +88,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     ap.add_argument(
         "--search",
-        choices=("turn", "all"),
-        default="turn",
-        help="the parameters searched: the turn output's five (the speed stays "
-        "SpeedLaw's) or all ten",
+        choices=("contact", "turn", "all"),
+        default="contact",
+        help="the parameters searched: the turn's wall-contact weight w_t alone, "
+        "the turn output's five (the speed stays SpeedLaw's) or all ten",
     )
     return ap.parse_args(argv)
 
@@ -160,9 +163,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     theta = speed_law_theta(k)
     theta[7] = args.init_contact_turn
     # (the searched entries of θ: the turn column of W and its bias, or all)
-    free = np.array([1, 3, 5, 7, 9]) if args.search == "turn" else np.arange(10)
-    law_val = score(
-        theta, list(VALIDATION_FIELDS), 10_000 + args.seed, args.eval_swarms
+    free = {
+        "contact": np.array([7]),
+        "turn": np.array([1, 3, 5, 7, 9]),
+        "all": np.arange(10),
+    }[args.search]
+    law_val, start_val = (
+        score(t, list(VALIDATION_FIELDS), 10_000 + args.seed, args.eval_swarms)
+        for t in (speed_law_theta(k), theta)
     )
     adam = (np.zeros(10), np.zeros(10))
     best: tuple[float, np.ndarray, int] | None = None
@@ -238,6 +246,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "selected_generation": gen_best,
         "selected_validation_late": val_best,
         "speed_law_validation_late": law_val,
+        "start_validation_late": start_val,
         "fields": {
             "train_seeds": list(TRAIN_FIELDS),
             "validation_seeds": list(VALIDATION_FIELDS),
@@ -257,6 +266,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "out": args.out,
         "validation_late": val_best,
         "speed_law": law_val,
+        "start": start_val,
         "generation": gen_best,
         "wall_s": round(wall, 1),
     }

@@ -15,7 +15,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import swarm_envs  # noqa: F401
+import swarm_envs
 from swarm_envs import CoverageConfig
 from swarm_envs.core.domain import Box
 from swarm_envs.core.dynamics import RunAndTumble, SecondOrder, Unicycle
@@ -390,3 +390,26 @@ def test_unicycle_fast_twin_gives_the_reference_bits(walls, controls):
         np.testing.assert_array_equal(x, y)
         np.testing.assert_array_equal(o, p)
         assert r == s
+
+
+@pytest.mark.skipif(
+    "unicycle_slide" not in swarm_envs.policies.available_policies(),
+    reason="not shipped",
+)
+def test_shipped_slide_policy_turns_back_on_contact():
+    from swarm_envs.policies import load_policy
+
+    pol = load_policy("unicycle_slide")
+    assert pol.env_kwargs["dynamics"] == "unicycle"
+    assert pol.env_kwargs["walls"] == "slide"
+    env = gym.make("swarm_envs/Coverage-v2", **{**pol.env_kwargs, "n_agents": 50})
+    acting = pol.for_env(env)
+    obs, _ = env.reset(seed=0)
+    obs[:, 3] = 0.0
+    free = acting(obs)
+    obs[:, 3] = 1.0
+    touching = acting(obs)
+    law = SpeedLaw.for_env(env)(obs)
+    np.testing.assert_allclose(free[:, 0], law[:, 0], rtol=1e-4)  # the law's speed
+    assert np.abs(free[:, 1]).max() < 1.0  # no turn in the open
+    assert touching[:, 1].min() > 500.0  # ≥ 1 rad per step of 0.002 on contact

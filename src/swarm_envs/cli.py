@@ -333,8 +333,10 @@ def _config_value(
 
     def check(text: str) -> Any:
         value = parse(text)
-        if multi or name in ("domain_options", "graph_options"):
-            return value  # (checked as a whole, with the other fields)
+        if multi or name in ("domain_options", "graph_options", "dynamics", "walls"):
+            # (checked as a whole, with the other fields: a kinematic model needs
+            # the engine's streams, slide walls a kinematic model)
+            return value
         try:
             config_class(**{name: value})
         except (ValueError, TypeError) as e:
