@@ -8,8 +8,8 @@ Run: ``.venv/bin/python benchmarks/bench_kinematics.py`` (``--n``, ``--rounds``,
   backends, in ms, and its ratio to the diffusive model's on the same backend;
   best of ``--rounds`` interleaved rounds (target: ≤ 1.5);
 * ``speed_law``: SpeedLaw on the unicycle with specular walls, N agents, case-1
-  field, ``--steps`` steps: the distance to μ_F over the last fifth in floors
-  (target: ≤ 1.5);
+  field, ``--steps`` steps of ``--dt``: the distance to μ_F over the last fifth in
+  floors (target: ≤ 1.5);
 * ``slide``: the same law with slide walls: the distance in floors and the wall
   excess (the fraction of agents within one metric cell of a wall against μ_F's);
 * ``tumble_law``, ``langevin_law``: the other laws, as ``speed_law``;
@@ -78,9 +78,11 @@ def step_cost(n: int, rounds: int) -> dict[str, Any]:
     return out
 
 
-def law_run(law: Any, n: int, steps: int, **kw: Any) -> dict[str, float]:
+def law_run(law: Any, n: int, steps: int, dt: float, **kw: Any) -> dict[str, float]:
     """Distance in floors over the last fifth of ``steps`` steps, and the wall excess."""
-    env = gym.make("swarm_envs/Coverage-v2", n_agents=n, max_steps=steps + 1, **kw)
+    env = gym.make(
+        "swarm_envs/Coverage-v2", n_agents=n, max_steps=steps + 1, dt=dt, **kw
+    )
     pol = law.for_env(env)
     obs, _ = env.reset(seed=0)
     late = []
@@ -128,16 +130,25 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100_000)
     ap.add_argument("--rounds", type=int, default=5)
-    ap.add_argument("--steps", type=int, default=1000)
+    ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument(
+        "--dt",
+        type=float,
+        default=0.002,
+        help="the laws' step (v2's default at N = 3000; its default at N = 1e5, "
+        "0.00079, comes from the diffusion law's hold bias)",
+    )
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--out", default=None)
     args = ap.parse_args()
     n, steps = (5000, 100) if args.quick else (args.n, args.steps)
-    res: dict[str, Any] = {"n": n, "steps": steps}
+    res: dict[str, Any] = {"n": n, "steps": steps, "dt": args.dt}
     res["step_cost"] = step_cost(n, args.rounds)
-    res["speed_law"] = law_run(SpeedLaw, n, steps, dynamics="unicycle")
-    res["slide"] = law_run(SpeedLaw, n, steps, dynamics="unicycle", walls="slide")
-    res["tumble_law"] = law_run(TumbleLaw, n, steps, dynamics="run_and_tumble")
+    res["speed_law"] = law_run(SpeedLaw, n, steps, args.dt, dynamics="unicycle")
+    res["slide"] = law_run(
+        SpeedLaw, n, steps, args.dt, dynamics="unicycle", walls="slide"
+    )
+    res["tumble_law"] = law_run(TumbleLaw, n, steps, args.dt, dynamics="run_and_tumble")
     res["langevin_law"] = law_run(
         LangevinLaw,
         n,
