@@ -153,6 +153,7 @@ def main() -> None:
         LangevinLaw,
         n,
         steps,
+        args.dt,
         dynamics="second_order",
         observations=("field", "gradient"),
     )
