@@ -13,6 +13,8 @@ Run: ``.venv/bin/python benchmarks/bench_kinematics.py`` (``--n``, ``--rounds``,
 * ``slide``: the same law with slide walls: the distance in floors and the wall
   excess (the fraction of agents within one metric cell of a wall against μ_F's);
 * ``tumble_law``, ``langevin_law``: the other laws, as ``speed_law``;
+* ``learned_slide``: the shipped ``unicycle_slide`` policy on slide walls, as
+  ``slide`` (target: ≤ 2);
 * ``gaps``: mean-field spectral gaps on case 1 (64² cells for the diffusion laws,
   32² × 16 headings for the kinematic ones) at the default bounds.
 """
@@ -34,7 +36,13 @@ from swarm_envs.core.engine import fast_available, use_backend
 from swarm_envs.core.fields import case1_field
 from swarm_envs.core.kinematic_mean_field import HeadingMeanField
 from swarm_envs.core.mean_field import MeanField
-from swarm_envs.policies import LangevinLaw, SpeedLaw, TumbleLaw
+from swarm_envs.policies import (
+    LangevinLaw,
+    SpeedLaw,
+    TumbleLaw,
+    available_policies,
+    load_policy,
+)
 
 MODELS = ("diffusive", "unicycle", "run_and_tumble", "second_order")
 
@@ -140,28 +148,53 @@ def main() -> None:
     )
     ap.add_argument("--quick", action="store_true", help="small sizes (a smoke run)")
     ap.add_argument("--out", default=None)
+    ap.add_argument(
+        "--parts",
+        default="step_cost,laws,learned,gaps",
+        help="comma-separated parts to measure (default: all)",
+    )
     args = ap.parse_args()
     n, steps = (5000, 100) if args.quick else (args.n, args.steps)
     res: dict[str, Any] = {"n": n, "steps": steps, "dt": args.dt}
-    res["step_cost"] = step_cost(n, args.rounds)
-    res["speed_law"] = law_run(SpeedLaw, n, steps, args.dt, dynamics="unicycle")
-    res["slide"] = law_run(
-        SpeedLaw, n, steps, args.dt, dynamics="unicycle", walls="slide"
-    )
-    res["tumble_law"] = law_run(TumbleLaw, n, steps, args.dt, dynamics="run_and_tumble")
-    res["langevin_law"] = law_run(
-        LangevinLaw,
-        n,
-        steps,
-        args.dt,
-        dynamics="second_order",
-        observations=("field", "gradient"),
-    )
-    res["gaps"] = gaps()
+    parts = set(args.parts.split(","))
+    if "step_cost" in parts:
+        res["step_cost"] = step_cost(n, args.rounds)
+    if "learned" in parts and "unicycle_slide" in available_policies():
+        pol = load_policy("unicycle_slide")
+        res["learned_slide"] = law_run(
+            pol,
+            n,
+            steps,
+            args.dt,
+            **{
+                k: v
+                for k, v in pol.env_kwargs.items()
+                if k not in ("n_agents", "max_steps")
+            },
+        )
+    if "laws" in parts:
+        laws(res, n, steps, args.dt)
+    if "gaps" in parts:
+        res["gaps"] = gaps()
     text = json.dumps(res, indent=1)
     print(text)
     if args.out:
         Path(args.out).write_text(text + "\n")
+
+
+def laws(res: dict[str, Any], n: int, steps: int, dt: float) -> None:
+    """The laws' runs (see the module docstring)."""
+    res["speed_law"] = law_run(SpeedLaw, n, steps, dt, dynamics="unicycle")
+    res["slide"] = law_run(SpeedLaw, n, steps, dt, dynamics="unicycle", walls="slide")
+    res["tumble_law"] = law_run(TumbleLaw, n, steps, dt, dynamics="run_and_tumble")
+    res["langevin_law"] = law_run(
+        LangevinLaw,
+        n,
+        steps,
+        dt,
+        dynamics="second_order",
+        observations=("field", "gradient"),
+    )
 
 
 if __name__ == "__main__":
