@@ -413,3 +413,23 @@ def test_shipped_slide_policy_turns_back_on_contact():
     np.testing.assert_allclose(free[:, 0], law[:, 0], rtol=1e-4)  # the law's speed
     assert np.abs(free[:, 1]).max() < 1.0  # no turn in the open
     assert touching[:, 1].min() > 500.0  # ≥ 1 rad per step of 0.002 on contact
+
+
+def test_benchmark_runs_the_kinematic_laws(tmp_path):
+    from swarm_envs.benchmark import default_policies, reference_law, run_benchmark
+
+    assert default_policies("unicycle")[0] == "speed law"
+    assert "speed law" not in default_policies()
+    assert reference_law(("speed", "turn")) == "speed law"
+    kw = {"n_agents": 300, "max_steps": 50, "streams": "engine", "dynamics": "unicycle"}
+    res = run_benchmark(
+        ["speed law"], seeds=2, env_kwargs=kw, out=None, verbose=False, analysis=False
+    )
+    assert res[0].policy == "speed law" and res[0].final_mean < res[0].curve[0]
+
+
+def test_cli_checks_dynamics_with_the_other_settings(capsys):
+    from swarm_envs.cli import main
+
+    assert main(["benchmark", "--dynamics", "unicycle", "--policies", "speed law"]) == 2
+    assert "streams='engine'" in capsys.readouterr().err
