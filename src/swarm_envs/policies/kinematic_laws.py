@@ -95,7 +95,7 @@ class KinematicLaw(BatchPolicy):
                 )
         self.obs_size = self.obs_layout.size
         self.action_size = self.act_layout.size
-        #: The env's physical→normalised action map (set by :meth:`for_env`).
+        #: The env's physical→normalised action map (set by the subclasses' ``for_env``).
         self.action_transform: Any = None
 
     def evaluate(self, parts: dict[str, NDArray]) -> dict[str, NDArray]:

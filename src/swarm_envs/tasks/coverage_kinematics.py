@@ -3,7 +3,7 @@
 :func:`check_kinematics` validates a :class:`~swarm_envs.tasks.CoverageConfig`'s
 ``dynamics``, ``walls``, controls and observation features against the model it
 names (a config that names no controls gets the model's own, see
-:attr:`~swarm_envs.core.engine.Dynamics.default_controls`);
+:attr:`~swarm_envs.core.engine.model.Dynamics.default_controls`);
 :func:`control_bounds` and :func:`feature_bounds` are the bounds of the models'
 controls and features, from the config's actuation bounds.
 """
