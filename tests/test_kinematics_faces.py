@@ -139,3 +139,16 @@ FACES = [
 @pytest.mark.parametrize("face", FACES, ids=[f.__name__ for f in FACES])
 def test_unicycle_on_every_face(face):
     face()
+
+
+def test_unicycle_frames_draw_headings():
+    env = gym.make("swarm_envs/Coverage-v2", render_mode="rgb_array", **KW)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.ndim == 3 and frame.dtype == np.uint8
+    plain = gym.make(
+        "swarm_envs/Coverage-v2", render_mode="rgb_array", n_agents=50, max_steps=4
+    )
+    plain.reset(seed=0)
+    assert env.unwrapped.task.headings() is not None
+    assert plain.unwrapped.task.headings() is None
