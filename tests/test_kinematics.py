@@ -363,14 +363,22 @@ def test_specular_heading_on_an_occupancy_wall():
 
 @pytest.mark.skipif(not fast_available(), reason="numba not installed")
 @pytest.mark.parametrize("walls", ["specular", "slide"])
-@pytest.mark.parametrize("controls", [("speed", "turn"), ("speed",)])
-def test_unicycle_fast_twin_gives_the_reference_bits(walls, controls):
+@pytest.mark.parametrize(
+    "dynamics, controls",
+    [
+        ("unicycle", ("speed", "turn")),
+        ("unicycle", ("speed",)),
+        ("run_and_tumble", ("speed", "tumble")),
+        ("run_and_tumble", ("speed",)),
+    ],
+)
+def test_fast_twins_give_the_reference_bits(walls, dynamics, controls):
     def run(backend, threads):
         with use_backend(backend):
             env = gym.make(
                 "swarm_envs/Coverage-v2",
                 n_agents=20000,
-                dynamics="unicycle",
+                dynamics=dynamics,
                 walls=walls,
                 controls=controls,
                 threads=threads,

@@ -28,7 +28,7 @@ from swarm_envs.core.engine.kernels import (
 from swarm_envs.core.engine.model import ActionBounds, BoxWalls, Lookup
 from swarm_envs.core.engine.streams_numba import head_blocks, normal
 
-__all__ = ["Args", "run_range"]
+__all__ = ["Args", "run_range", "sincos"]
 
 #: Agents whose head blocks are computed in one vectorised pass.
 BLOCK = 256
@@ -76,6 +76,24 @@ def _poly(z: float, coefs: np.ndarray) -> float:
     for j in range(n - 2, -1, -1):
         acc = acc * z + coefs[j]
     return acc
+
+
+@numba.njit(cache=True, inline="always")
+def sincos(t: float, sin_c: np.ndarray, cos_c: np.ndarray) -> tuple[float, float]:
+    """Sine and cosine of one angle, bit for bit ``_kinematics.sincos``."""
+    q = np.floor(t * _TWO_OVER_PI + 0.5)
+    r = (t - q * _PIO2_1) - q * _PIO2_1T
+    zz = r * r
+    s = r + (r * zz) * _poly(zz, sin_c)
+    c = 1.0 + zz * _poly(zz, cos_c)
+    quad = int(q - 4.0 * np.floor(q * 0.25))
+    if quad == 1:
+        return c, -s
+    if quad == 2:
+        return -s, -c
+    if quad == 3:
+        return -c, s
+    return s, c
 
 
 @numba.njit(cache=True, nogil=True, error_model="numpy")
@@ -126,18 +144,7 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             if amp > 0.0:
                 z = normal(heads[0, j], key0, key1, b, ia0 + j, step, 0, ki, wi, fi)
                 turn = turn + amp * np.float64(z)
-            q = np.floor(turn * _TWO_OVER_PI + 0.5)
-            r = (turn - q * _PIO2_1) - q * _PIO2_1T
-            zz = r * r
-            s = r + (r * zz) * _poly(zz, sin_c)
-            c = 1.0 + zz * _poly(zz, cos_c)
-            quad = int(q - 4.0 * np.floor(q * 0.25))
-            if quad == 1:
-                s, c = c, -s
-            elif quad == 2:
-                s, c = -s, -c
-            elif quad == 3:
-                s, c = -c, s
+            s, c = sincos(turn, sin_c, cos_c)
             h0 = np.float64(st[k, 0])
             h1 = np.float64(st[k, 1])
             e[0] = c * h0 - s * h1

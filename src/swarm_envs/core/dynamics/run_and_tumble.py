@@ -14,6 +14,9 @@ v ∈ [0, speed_max], tumble rate λ ∈ [0, tumble_max]), 2-D:
 The heading law stays uniform under tumbles, so with v = c/F the density ∝ F,
 uniform in heading, is stationary for any tumble rate (docs/kinematics.md); a
 tumble rate ∝ v keeps the run length constant.
+
+:meth:`RunAndTumble.step_reference` is the specification (numpy over all agents);
+:meth:`RunAndTumble.step_fast` is its numba twin on boxes, the same bits (tested).
 """
 
 from __future__ import annotations
@@ -23,10 +26,11 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+import swarm_envs.core.engine.backend as backend
 import swarm_envs.core.engine.streams as streams
 from swarm_envs.core.dynamics._kinematics import sincos
 from swarm_envs.core.dynamics.unicycle import HeadingDynamics
-from swarm_envs.core.engine.model import StepJob, clip_actions
+from swarm_envs.core.engine.model import NonFiniteActions, StepJob, clip_actions
 
 __all__ = ["RunAndTumble"]
 
@@ -71,3 +75,46 @@ class RunAndTumble(HeadingDynamics):
                 e[go, 0] = c
                 e[go, 1] = s
         self._store(job, e, contact)
+
+    def step_fast(self, job: StepJob) -> bool:
+        """The numba twin, for 2-D boxes (False elsewhere or without numba)."""
+        if job.walls is None or not backend.fast_enabled():
+            return False
+        from swarm_envs.core.dynamics import _run_and_tumble_numba as fast
+        from swarm_envs.core.dynamics import _unicycle_numba as uni
+
+        assert job.state is not None and job.state_out is not None
+        cols = job.columns
+        lookup = job.lookup
+        actions = job.actions
+        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
+            actions = actions.copy()
+        args = fast.Args(
+            job.x,
+            job.state,
+            job.x_out,
+            job.state_out,
+            job.active_out,
+            actions,
+            actions.view(np.uint32).reshape(-1),
+            job.bounds,
+            cols["speed"],
+            cols.get("tumble", -1),
+            float(job.dt),
+            self.walls == "specular",
+            np.uint32(job.key[0]),
+            np.uint32(job.key[1]),
+            np.uint32(job.step & 0xFFFFFFFF),
+            job.n_agents,
+            job.walls,
+            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
+            lookup is not None,
+            job.cells,
+            job.gathered,
+            job.counts,
+            uni._S,
+            uni._C,
+        )
+        if not backend.run_parts(fast.run_range, args, job):
+            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
+        return True
