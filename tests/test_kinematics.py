@@ -370,9 +370,12 @@ def test_specular_heading_on_an_occupancy_wall():
         ("unicycle", ("speed",)),
         ("run_and_tumble", ("speed", "tumble")),
         ("run_and_tumble", ("speed",)),
+        ("second_order", ("force",)),
     ],
 )
 def test_fast_twins_give_the_reference_bits(walls, dynamics, controls):
+    feature = "velocity" if dynamics == "second_order" else "heading"
+
     def run(backend, threads):
         with use_backend(backend):
             env = gym.make(
@@ -382,7 +385,7 @@ def test_fast_twins_give_the_reference_bits(walls, dynamics, controls):
                 walls=walls,
                 controls=controls,
                 threads=threads,
-                observations=("field", "heading", "wall_contact"),
+                observations=("field", feature, "wall_contact"),
             )
             obs, _ = env.reset(seed=1)
             rng = np.random.default_rng(0)

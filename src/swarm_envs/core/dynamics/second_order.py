@@ -21,6 +21,9 @@ length dt with the force held over it (clipped action: each component of f in
 With f = (σ²/2γ) ∇F/F the stationary law of the continuous dynamics is μ_F times
 the Maxwellian N(0, σ²/(2γ)) per component (underdamped Langevin dynamics in the
 potential −(σ²/2γ) log F; specular walls keep it), docs/kinematics.md.
+
+:meth:`SecondOrder.step_reference` is the specification (numpy over all agents);
+:meth:`SecondOrder.step_fast` is its numba twin on boxes, the same bits (tested).
 """
 
 from __future__ import annotations
@@ -31,10 +34,16 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
+import swarm_envs.core.engine.backend as backend
 import swarm_envs.core.engine.streams as streams
 from swarm_envs.core.dynamics._kinematics import WALLS, box_walls, domain_walls
 from swarm_envs.core.dynamics.unicycle import _check_positive
-from swarm_envs.core.engine.model import Dynamics, StepJob, clip_actions
+from swarm_envs.core.engine.model import (
+    Dynamics,
+    NonFiniteActions,
+    StepJob,
+    clip_actions,
+)
 
 __all__ = ["SecondOrder"]
 
@@ -94,10 +103,8 @@ class SecondOrder(Dynamics):
         total, d = x.shape
         ctl = clip_actions(job.actions, job.bounds)
         cols = job.columns
-        g, dt = self.friction, job.dt
-        a = float(streams.exp_neg(np.array(-g * dt)))
-        b = (1.0 - a) / g
-        s = self.noise * math.sqrt((1.0 - a * a) / (2.0 * g))
+        a, b, s = self._coefficients(job.dt)
+        dt = job.dt
         agent = np.arange(total, dtype=np.int64)
         swarm = agent // job.n_agents
         agent -= swarm * job.n_agents
@@ -142,3 +149,54 @@ class SecondOrder(Dynamics):
         job.active_out[...] = True
         job.state_out[:, :d] = u1
         job.state_out[:, d] = contact
+
+    def _coefficients(self, dt: float) -> tuple[float, float, float]:
+        """The step's a = exp(−γ dt) (the package's exp), b = (1 − a)/γ, s = σ √((1 − a²)/2γ)."""
+        g = self.friction
+        a = float(streams.exp_neg(np.array(-g * dt)))
+        return a, (1.0 - a) / g, self.noise * math.sqrt((1.0 - a * a) / (2.0 * g))
+
+    def step_fast(self, job: StepJob) -> bool:
+        """The numba twin, for boxes (False elsewhere or without numba)."""
+        if job.walls is None or not backend.fast_enabled():
+            return False
+        from swarm_envs.core.dynamics import _second_order_numba as fast
+
+        assert job.state is not None and job.state_out is not None
+        a, b, s = self._coefficients(job.dt)
+        lookup = job.lookup
+        actions = job.actions
+        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
+            actions = actions.copy()
+        args = fast.Args(
+            job.x,
+            job.state,
+            job.x_out,
+            job.state_out,
+            job.active_out,
+            actions,
+            actions.view(np.uint32).reshape(-1),
+            job.bounds,
+            job.columns.get("force", -1),
+            a,
+            b,
+            s,
+            0.5 * job.dt,
+            self.walls == "specular",
+            np.uint32(job.key[0]),
+            np.uint32(job.key[1]),
+            np.uint32(job.step & 0xFFFFFFFF),
+            job.n_agents,
+            job.walls,
+            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
+            lookup is not None,
+            job.cells,
+            job.gathered,
+            job.counts,
+            streams.ZIG_KI,
+            streams.ZIG_WI,
+            streams.ZIG_FI,
+        )
+        if not backend.run_parts(fast.run_range, args, job):
+            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
+        return True
