@@ -81,6 +81,25 @@ def test_neighbours_equal_brute_force_on_every_domain(name, backend):
     np.testing.assert_array_equal(got.offsets, ref.offsets)
 
 
+@pytest.mark.parametrize("name", ["box", "rooms"])
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_k_nearest_alone_equal_brute_force(name, backend):
+    # (without the sums the twin scans cells of side r/2: another code path)
+    dom = _domains()[name]
+    rng = np.random.default_rng(7)
+    x = dom.sample_uniform(rng, (2, 500)).astype(np.float32)
+    x[0, 1] = x[0, 0]
+    x[1, 3] = x[1, 2] + np.float32(0.01)  # (ties in distance broken by index)
+    x[1, 4] = x[1, 2] - np.float32(0.01)
+    count, nearest = nb.brute_force(x, 0.08, 7)
+    ref = nb.search_reference(x, 0.08, 7, sums=False)
+    with use_backend(backend):
+        got = nb.search(x, dom.low, dom.high, 0.08, 7, False, threads=2)
+    np.testing.assert_array_equal(got.count, count)
+    np.testing.assert_array_equal(got.nearest, nearest)
+    np.testing.assert_array_equal(got.offsets, ref.offsets)
+
+
 @pytest.mark.parametrize("dim", [1, 3])
 def test_neighbours_other_dimensions(dim):
     rng = np.random.default_rng(dim)
@@ -135,6 +154,87 @@ def test_density_unbiased_at_walls_for_a_uniform_swarm():
     bulk = ~wall
     expect = 1 / np.sqrt(0.75 * 100_000 * np.pi * r * r)
     assert 0.8 * expect < q[bulk].std() < 1.25 * expect
+
+
+def _sensing(method, n, r, domain=None, dim=2, field="constant"):
+    task = CoverageTask(
+        1,
+        version=2,
+        field=field,
+        dim=dim,
+        n_agents=n,
+        observations=("density", "density_gradient"),
+        sensing_radius=r,
+        domain=domain,
+        sensing_method=method,
+        init="uniform",
+    )
+    return task
+
+
+def test_binned_density_agrees_with_the_exact_estimate():
+    # The binned estimate is the exact one with K smoothed by the grid's hats
+    # (h = r/4). Measured here (a uniform swarm of 20 000 on the rooms domain,
+    # r = 0.02, walls inside): the per-agent difference is 0.086 of the
+    # estimator's own noise (RMS), the means agree to 2·10⁻⁴, the correlation is
+    # 0.997, and the gradient differs by 0.44 of its spread (∇K jumps at |s| = r,
+    # so the hats' smoothing changes it more).
+    exact = _sensing("exact", 20_000, 0.02, domain="rooms")
+    binned = _sensing("binned", 20_000, 0.02, domain="rooms")
+    rng = np.random.default_rng(4)
+    exact.reset(rng)
+    x = exact.positions.copy()
+    binned.reset(rng, options={"positions": x})
+    a, b = exact.observe(), binned.observe()
+    q_a, q_b = a[..., 0], b[..., 0]
+    noise = 1 / np.sqrt(0.75 * 20_000 * np.pi * 0.02**2)
+    diff = np.sqrt(np.mean((q_a - q_b) ** 2))
+    g = np.sqrt(np.mean((a[..., 1:] - b[..., 1:]) ** 2))
+    assert diff < 0.15 * noise
+    assert abs(q_a.mean() - q_b.mean()) < 3e-3
+    assert g < 0.6 * a[..., 1:].std()
+    assert np.corrcoef(q_a.ravel(), q_b.ravel())[0, 1] > 0.99
+
+
+@pytest.mark.parametrize("dim", [1, 3])
+def test_binned_density_unbiased_in_other_dimensions(dim):
+    task = _sensing(
+        "binned", 40_000 if dim == 1 else 60_000, 0.02 if dim == 1 else 0.12, dim=dim
+    )
+    task.reset(np.random.default_rng(dim))
+    q = task.observe()[..., 0]
+    assert abs(q.mean() - 1) < 0.01
+
+
+@pytest.mark.skipif(not fast_available(), reason="numba not installed")
+@pytest.mark.parametrize("dim", [1, 2, 3])
+def test_binned_density_same_bits_on_every_backend_and_thread_count(dim):
+    from swarm_envs.core.sensing import Sensing
+
+    task = _sensing("binned", 3000, 0.1, dim=dim)
+    task.reset(np.random.default_rng(0))
+    dom = task.domain
+    field = task.field
+    x = task.positions.astype(np.float32)
+    f = np.ones(x.shape[:2])
+    g = np.zeros(x.shape)
+    names = ("density", "density_gradient")
+    outs = []
+    for backend, threads in (("numpy", 1), ("numba", 1), ("numba", 3)):
+        s = Sensing(dom, 0.1, 3000, 8, field, threads, "binned")
+        with use_backend(backend):
+            outs.append(s.features(x, f, g, names))
+    for o in outs[1:]:
+        for name in names:
+            np.testing.assert_array_equal(o[name], outs[0][name])
+
+
+def test_sensing_method_is_checked_and_exact_stays_reachable():
+    with pytest.raises(ValueError, match="sensing_method"):
+        CoverageTask(1, version=2, observations=("density",), sensing_method="fast")
+    task = _sensing("exact", 500, 0.1)
+    assert task.sensing is not None and task.sensing.method == "exact"
+    assert _sensing("binned", 500, 0.1).sensing.binned is not None
 
 
 def test_density_unbiased_on_an_occupancy_domain():

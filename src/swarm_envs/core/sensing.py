@@ -34,11 +34,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from swarm_envs.core.binned import BinnedKDE
 from swarm_envs.core.engine.neighbours import FIXED_POINT, Neighbours, search
 
 __all__ = [
     "DEFAULT_NEIGHBOURS",
     "KERNEL_MASS",
+    "SENSING_METHODS",
     "SENSING_NAMES",
     "Sensing",
     "default_radius",
@@ -47,6 +49,8 @@ __all__ = [
 
 #: The observation names computed here.
 SENSING_NAMES = ("density", "density_gradient", "neighbours")
+#: How the density features are computed (:class:`Sensing`'s ``method``).
+SENSING_METHODS = ("binned", "exact")
 #: ∫ (1 − |s|²) ds over the unit ball: ω_d · 2/(d + 2).
 KERNEL_MASS = {1: 4.0 / 3.0, 2: math.pi / 2.0, 3: 8.0 * math.pi / 15.0}
 #: Agents of a uniform swarm in the default sensing disk.
@@ -102,10 +106,15 @@ class Sensing:
         n_agents: N (≥ 2 for the density features).
         k: Neighbours of the ``"neighbours"`` feature.
         field: The target field (``value``), for μ_F's normaliser over Ω.
-        threads: Threads of the neighbour search.
+        threads: Threads of the neighbour search (and the binned estimate's FFTs).
+        method: How the density features are computed: ``"binned"`` (the default:
+            the particle-mesh estimate of :mod:`swarm_envs.core.binned`, O(N +
+            grid nodes), the kernel smoothed by the grid's hats) or ``"exact"``
+            (the sums over the pairs within r from the neighbour search).
 
     Raises:
-        ValueError: On a radius ≤ 0 or not smaller than the domain, naming it.
+        ValueError: On a radius ≤ 0 or not smaller than the domain, or an
+            unknown method, naming it.
     """
 
     def __init__(
@@ -116,7 +125,13 @@ class Sensing:
         k: int,
         field: Any,
         threads: int = 1,
+        method: str = "binned",
     ) -> None:
+        if method not in SENSING_METHODS:
+            raise ValueError(
+                f"sensing_method must be one of {SENSING_METHODS}, got {method!r}"
+            )
+        self.method = method
         self.dim = d = int(domain.dim)
         self.low = np.asarray(domain.low, dtype=np.float64).reshape(d)
         self.high = np.asarray(domain.high, dtype=np.float64).reshape(d)
@@ -134,6 +149,12 @@ class Sensing:
         self.k = int(k)
         self.threads = int(threads)
         self._build_table(domain, field)
+        self.binned: BinnedKDE | None = None
+        if method == "binned":
+            self.binned = BinnedKDE(domain, r, gradient=True, threads=self.threads)
+            self.mass_floor = 0.5 * self.binned.mass_min
+            self.mass_bulk = self.binned.mass_bulk
+            self.grad_mass_max = self.binned.grad_mass_max
 
     # ------------------------------------------------------------ the table
     def _build_table(self, domain: Any, field: Any) -> None:
@@ -241,7 +262,9 @@ class Sensing:
     # ------------------------------------------------------------ features
     def search(self, x: NDArray[np.float32], names: tuple[str, ...]) -> Neighbours:
         """The neighbour search the features ``names`` need."""
-        sums = "density" in names or "density_gradient" in names
+        sums = self.method == "exact" and (
+            "density" in names or "density_gradient" in names
+        )
         k = self.k if "neighbours" in names else 0
         return search(x, self.low, self.high, self.radius, k, sums, self.threads)
 
@@ -263,22 +286,33 @@ class Sensing:
         Returns:
             ``{name: (B, N) or (B, N, width) float32}``.
         """
-        nb = self.search(x, names)
         out: dict[str, NDArray[np.float32]] = {}
-        if "density" in names or "density_gradient" in names:
-            assert nb.ksum is not None and nb.gsum is not None
-            x64 = x.astype(np.float64)
-            mg = self._interp(x64)
+        dens = "density" in names or "density_gradient" in names
+        nb = None
+        if "neighbours" in names or (dens and self.method == "exact"):
+            nb = self.search(x, names)
+        if dens:
+            grad = "density_gradient" in names
+            ksum: NDArray[np.float64]
+            grad_s: NDArray[np.float64] | None
+            if self.binned is not None:
+                ksum, grad_s, mg = self.binned.sums(x, grad)
+            else:
+                assert nb is not None and nb.ksum is not None and nb.gsum is not None
+                mg = self._interp(x.astype(np.float64))
+                ksum = nb.ksum.astype(np.float64) * (1.0 / FIXED_POINT)
+                grad_s = nb.gsum.astype(np.float64) * (
+                    2.0 / (self.radius * FIXED_POINT)
+                )
             m = np.maximum(mg[..., 0], self.mass_floor)
             scale = 1.0 / ((self.n_agents - 1) * m)
-            rho = nb.ksum * (scale / FIXED_POINT)
+            rho = ksum * scale
             mu = f / self.normalizer
             q = rho / mu
             if "density" in names:
                 out["density"] = q.astype(np.float32)
-            if "density_gradient" in names:
-                assert grad_log_f is not None
-                grad_s = nb.gsum * (2.0 / (self.radius * FIXED_POINT))
+            if grad:
+                assert grad_log_f is not None and grad_s is not None
                 gm = mg[..., 1:]
                 grad_rho = (
                     grad_s * scale[..., None] - rho[..., None] * gm / m[..., None]
@@ -286,7 +320,7 @@ class Sensing:
                 gq = grad_rho / mu[..., None] - q[..., None] * grad_log_f
                 out["density_gradient"] = gq.astype(np.float32)
         if "neighbours" in names:
-            assert nb.nearest is not None and nb.offsets is not None
+            assert nb is not None and nb.nearest is not None and nb.offsets is not None
             b, n, k, d = nb.offsets.shape
             block = np.zeros((b, n, k, d + 1), dtype=np.float32)
             block[..., :d] = nb.offsets

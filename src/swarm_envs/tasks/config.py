@@ -632,6 +632,12 @@ class CoverageConfig(TaskConfig):
     render_sensing: bool = _doc(
         "draw each agent's sensing disk when rendering", default=False
     )
+    sensing_method: str = _doc(
+        "how the density observations are estimated: binned (a particle-mesh "
+        "kernel estimate on a grid of spacing sensing_radius/4, O(N + cells)) or "
+        "exact (the kernel sums over the pairs within sensing_radius)",
+        default="binned",
+    )
 
     #: Defaults of each env id version (``Coverage-v0``, ``Coverage-v1``).
     VERSIONS: ClassVar[dict[int, dict[str, Any]]] = {
@@ -716,6 +722,7 @@ class CoverageConfig(TaskConfig):
             check_float("agent_radius", self.agent_radius, allow_low=True),
         )
         check_choice("collisions", self.collisions, ("none", "soft", "hard"))
+        check_choice("sensing_method", self.sensing_method, ("binned", "exact"))
         # (the messages of these cross-field checks name the other field only, so
         # the CLI's per-option check lets --collisions through to the whole check)
         if self.collisions != "none":

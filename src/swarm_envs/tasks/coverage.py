@@ -271,7 +271,13 @@ class CoverageTask(Task):
             )
         threads = cfg.threads if cfg.threads is not None else default_threads()
         self.sensing = Sensing(
-            self.domain, r, self.n_agents, cfg.k_neighbours, self.field, threads
+            self.domain,
+            r,
+            self.n_agents,
+            cfg.k_neighbours,
+            self.field,
+            threads,
+            cfg.sensing_method,
         )
 
     def _build_layout(self) -> None:
@@ -719,9 +725,12 @@ class CoverageTask(Task):
             return gathered.reshape(self.n_swarms, self.n_agents, 1).copy()
         obs = np.empty((self.n_swarms, self.n_agents, self.obs_size), dtype=np.float32)
         cols = self._obs_cols
+        gathered = self.engine.gathered if self.engine is not None else None
         for name, sl in cols.items():
             if name == "field":
-                if self.obs_size == 1:  # (the indices are in range: no checks)
+                if gathered is not None:  # (the engine read them: no second gather)
+                    obs[..., sl.start] = gathered
+                elif self.obs_size == 1:  # (the indices are in range: no checks)
                     table.values32.take(tidx, out=obs.reshape(tidx.shape), mode="wrap")
                 else:
                     obs[..., sl.start] = table.values32[tidx]
@@ -737,15 +746,20 @@ class CoverageTask(Task):
             elif name == "time":
                 obs[..., sl.start] = self.clock[:, None]
         if self.sensing is not None:
-            self._observe_sensing(obs, tidx)
+            self._observe_sensing(obs, tidx, gathered)
         return obs
 
-    def _observe_sensing(self, obs: NDArray[np.float32], tidx: NDArray) -> None:
+    def _observe_sensing(
+        self, obs: NDArray[np.float32], tidx: NDArray, gathered: NDArray | None
+    ) -> None:
         """The sensing features into ``obs``, clipped to their bounds."""
         assert self.sensing is not None
         table = self.table
         names = self._sensing_names
-        f = table.values[tidx]
+        # F at the agents as the field observation reads it (float32 table values,
+        # those the engine gathered when it did)
+        f32 = gathered if gathered is not None else table.values32[tidx]
+        f = f32.astype(np.float64)
         glog = None
         if "density_gradient" in names:
             glog = table.gradients[tidx] / f[..., None]
