@@ -214,3 +214,106 @@ def search_range(a: Args, p0: int, p1: int) -> bool:
                 xj = np.float64(x[j, ax])
                 offsets[i, q, ax] = np.float32(xj - np.float64(x[i, ax]))
     return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def knn_range(a: Args, reach: int, p0: int, p1: int) -> bool:
+    """The counts and k nearest alone (no sums) of agents ``order[p0 … p1]``.
+
+    Cells of side ≥ r/reach, scanned over (2·reach + 1)^d cells as contiguous runs
+    along the last axis (agents are sorted by cell); one comparison per candidate
+    against the current k-th best decides the rare insertion (the same order,
+    (s², j), as the reference).
+    """
+    x = a.x
+    d = x.shape[1]
+    n = a.n_agents
+    r2 = a.radius * a.radius
+    k = a.k
+    per = a.per_axis
+    start, order, xs = a.start, a.order, a.xs
+    low, side = a.low, a.side
+    count, nearest, offsets = a.counts, a.nearest, a.offsets
+    per1 = per[1] if d > 1 else 1
+    per2 = per[2] if d > 2 else 1
+    n_cells = per[0] * per1 * per2
+    lo = np.zeros(3, dtype=np.int64)
+    hi = np.zeros(3, dtype=np.int64)
+    bb = np.zeros(k)
+    bj = np.zeros(k, dtype=np.int64)
+    cs2 = np.empty(n + 1)  # (one more: the last write of a full scan)
+    cp = np.empty(n + 1, dtype=np.int64)
+    for pi in range(p0, p1):
+        i = order[pi]
+        base = (i // n) * n_cells
+        base_agent = (i // n) * n
+        for ax in range(3):
+            lo[ax] = 0
+            hi[ax] = 0
+        for ax in range(d):
+            v = math.floor((xs[ax, pi] - low[ax]) / side[ax])  # (= float64 x[i])
+            v = min(max(v, 0), per[ax] - 1)
+            lo[ax] = max(v - reach, 0)
+            hi[ax] = min(v + reach, per[ax] - 1)
+        for q in range(k):
+            bb[q] = r2
+            bj[q] = -1
+        thr = r2
+        m = 0  # candidates within r (and the agent itself)
+        xi0 = xs[0, pi]
+        xi1 = xs[1, pi]
+        xi2 = xs[2, pi]
+        last = d - 1
+        for c0 in range(lo[0], hi[0] + 1 if d > 1 else lo[0] + 1):
+            for c1 in range(lo[1], hi[1] + 1 if d > 2 else lo[1] + 1):
+                if d == 1:
+                    row = base
+                elif d == 2:
+                    row = base + c0 * per1
+                else:
+                    row = base + (c0 * per1 + c1) * per2
+                q0 = start[row + lo[last]]
+                q1 = start[row + hi[last] + 1]
+                # Branch-free: every candidate is written, those within r kept.
+                for p in range(q0, q1):
+                    dx0 = xs[0, p] - xi0
+                    s2 = dx0 * dx0
+                    if d > 1:
+                        dx1 = xs[1, p] - xi1
+                        s2 += dx1 * dx1
+                    if d > 2:
+                        dx2 = xs[2, p] - xi2
+                        s2 += dx2 * dx2
+                    cs2[m] = s2
+                    cp[m] = p
+                    m += 1 if s2 < r2 else 0
+        cnt = m - 1  # (the agent itself, met in its own cell)
+        for c in range(m):
+            s2 = cs2[c]
+            if s2 <= thr:
+                p = cp[c]
+                if p == pi:
+                    continue
+                jl = order[p] - base_agent
+                if s2 == bb[k - 1] and bj[k - 1] >= 0 and jl > bj[k - 1]:
+                    continue
+                pos = k - 1
+                while pos > 0 and (
+                    bb[pos - 1] > s2 or (bb[pos - 1] == s2 and bj[pos - 1] > jl)
+                ):
+                    bb[pos] = bb[pos - 1]
+                    bj[pos] = bj[pos - 1]
+                    pos -= 1
+                bb[pos] = s2
+                bj[pos] = jl
+                thr = bb[k - 1]
+        count[i] = cnt
+        for q in range(k):
+            if bj[q] < 0:
+                break
+            nearest[i, q] = bj[q]
+            j = bj[q] + base_agent
+            for ax in range(d):
+                xj = np.float64(x[j, ax])
+                offsets[i, q, ax] = np.float32(xj - xs[ax, pi])
+    return True

@@ -53,6 +53,8 @@ from swarm_envs.core.parallel import run_chunks
 
 __all__ = ["FIXED_POINT", "Neighbours", "brute_force", "search", "search_reference"]
 
+#: Cells per radius of the k-nearest search without sums (side ≥ r/reach).
+KNN_REACH = 2
 #: Units of the fixed-point sums: a term is round(value · 2³²) (|value| ≤ 1).
 FIXED_POINT = float(1 << 32)
 
@@ -212,7 +214,10 @@ def search(
     r = float(radius)
     # Cells of side ≥ r (so the 3^d cells around an agent hold every neighbour),
     # at most ~2 per agent on average (finer cells cost more than they save).
-    per_axis = np.maximum(1, np.floor(span / r)).astype(np.int64)
+    # The k nearest alone scan finer cells (side ≥ r/2, 5^d of them: 2.0 × the
+    # disk's area in 2-D against 2.9 × for 3^d cells of side r).
+    reach = KNN_REACH if (k > 0 and not sums) else 1
+    per_axis = np.maximum(1, np.floor(reach * span / r)).astype(np.int64)
     while int(per_axis.prod()) > max(64, 2 * n) and per_axis.max() > 1:
         per_axis = np.maximum(1, per_axis // 2)
     side = span / per_axis
@@ -243,14 +248,17 @@ def search(
         offsets,
     )
     parts, size = backend.plan_parts(total, threads, backend_chunk(total, threads))
+
+    def part(p0: int, p1: int) -> None:
+        if reach > 1 or (k > 0 and not sums):
+            fast.knn_range(args, reach, p0, p1)
+        else:
+            fast.search_range(args, p0, p1)
+
     if parts == 1:
-        fast.search_range(args, 0, total)
+        part(0, total)
     else:
-        run_chunks(
-            lambda p: fast.search_range(args, p * size, min((p + 1) * size, total)),
-            parts,
-            threads,
-        )
+        run_chunks(lambda p: part(p * size, min((p + 1) * size, total)), parts, threads)
     return Neighbours(
         count.reshape(b, n),
         ksum.reshape(b, n) if sums else None,
