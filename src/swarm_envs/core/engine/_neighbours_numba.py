@@ -317,3 +317,81 @@ def knn_range(a: Args, reach: int, p0: int, p1: int) -> bool:
                 xj = np.float64(x[j, ax])
                 offsets[i, q, ax] = np.float32(xj - xs[ax, pi])
     return True
+
+
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def knn_range_2d(a: Args, reach: int, p0: int, p1: int) -> bool:
+    """:func:`knn_range` for d = 2 (scalars, no per-axis arrays: the same results)."""
+    n = a.n_agents
+    r2 = a.radius * a.radius
+    k = a.k
+    per0 = a.per_axis[0]
+    per1 = a.per_axis[1]
+    start, order, xs = a.start, a.order, a.xs
+    low, side = a.low, a.side
+    count, nearest, offsets = a.counts, a.nearest, a.offsets
+    top0 = per0 - 1.0
+    top1 = per1 - 1.0
+    bb = np.zeros(k)
+    bj = np.zeros(k, dtype=np.int64)
+    bp = np.zeros(k, dtype=np.int64)  # their places in cell order (xs)
+    cs2 = np.empty(n + 1)
+    cp = np.empty(n + 1, dtype=np.int64)
+    for pi in range(p0, p1):
+        i = order[pi]
+        sw = i // n
+        base = sw * per0 * per1
+        base_agent = sw * n
+        xi0 = xs[0, pi]
+        xi1 = xs[1, pi]
+        v0 = min(max(math.floor((xi0 - low[0]) / side[0]), 0.0), top0)
+        v1 = min(max(math.floor((xi1 - low[1]) / side[1]), 0.0), top1)
+        c0lo = int(max(v0 - reach, 0.0))
+        c0hi = int(min(v0 + reach, top0))
+        l1 = int(max(v1 - reach, 0.0))
+        h1 = int(min(v1 + reach, top1))
+        m = 0
+        for c0 in range(c0lo, c0hi + 1):
+            row = base + c0 * per1
+            for p in range(start[row + l1], start[row + h1 + 1]):
+                d0 = xs[0, p] - xi0
+                d1 = xs[1, p] - xi1
+                s2 = d0 * d0
+                s2 += d1 * d1
+                cs2[m] = s2
+                cp[m] = p
+                m += 1 if s2 < r2 else 0
+        for q in range(k):
+            bb[q] = r2
+            bj[q] = -1
+        thr = r2
+        for c in range(m):
+            s2 = cs2[c]
+            if s2 <= thr:
+                p = cp[c]
+                if p == pi:
+                    continue
+                jl = order[p] - base_agent
+                if s2 == bb[k - 1] and bj[k - 1] >= 0 and jl > bj[k - 1]:
+                    continue
+                pos = k - 1
+                while pos > 0 and (
+                    bb[pos - 1] > s2 or (bb[pos - 1] == s2 and bj[pos - 1] > jl)
+                ):
+                    bb[pos] = bb[pos - 1]
+                    bj[pos] = bj[pos - 1]
+                    bp[pos] = bp[pos - 1]
+                    pos -= 1
+                bb[pos] = s2
+                bj[pos] = jl
+                bp[pos] = p
+                thr = bb[k - 1]
+        count[i] = m - 1  # (the agent itself, met in its own cell)
+        for q in range(k):
+            if bj[q] < 0:
+                break
+            nearest[i, q] = bj[q]
+            p = bp[q]  # (xs holds float64(x) in cell order: no random read of x)
+            offsets[i, q, 0] = np.float32(xs[0, p] - xi0)
+            offsets[i, q, 1] = np.float32(xs[1, p] - xi1)
+    return True

@@ -250,7 +250,9 @@ def search(
     parts, size = backend.plan_parts(total, threads, backend_chunk(total, threads))
 
     def part(p0: int, p1: int) -> None:
-        if reach > 1 or (k > 0 and not sums):
+        if k > 0 and not sums and d == 2:
+            fast.knn_range_2d(args, reach, p0, p1)
+        elif k > 0 and not sums:
             fast.knn_range(args, reach, p0, p1)
         else:
             fast.search_range(args, p0, p1)
