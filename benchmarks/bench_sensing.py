@@ -6,8 +6,10 @@ named in ``docs/sensing.md`` with the figures.
 
 * ``--cost``: ``swarm_envs/Coverage-v2``'s VectorEnv step (2-D, case-1 field, all
   three controls, constant actions) at N = ``--n`` (default 10⁵) agents and B = 1
-  with observations ``("field",)`` (the plain step), ``("field", "density")`` and
-  ``("field", "neighbours")`` (k = 8), on ``--threads`` threads, at
+  with observations ``("field",)`` (the plain step), ``("field", "density")``
+  (with and without ``"density_gradient"``; the default binned estimate and
+  ``sensing_method="exact"``) and ``("field", "neighbours")`` (k = 8), on
+  ``--threads`` threads, at
   ``--neighbours`` expected agents per sensing disk (the radius follows), from a
   uniform start (``init="uniform"``: the density sensing sees at the target). Rounds
   are interleaved and the ratios are of the medians of one run.
@@ -50,19 +52,25 @@ def radius_for(neighbours: float, n: int) -> float:
 def bench_cost(n: int, neighbours: float, threads: int, rounds: int) -> None:
     r = radius_for(neighbours, n)
     rows = {
-        "plain (field)": ("field",),
-        "density": ("field", "density"),
-        "density + gradient": ("field", "density", "density_gradient"),
-        "neighbours (k = 8)": ("field", "neighbours"),
+        "plain (field)": (("field",), "binned"),
+        "density": (("field", "density"), "binned"),
+        "density + gradient": (("field", "density", "density_gradient"), "binned"),
+        "density, exact": (("field", "density"), "exact"),
+        "density + gradient, exact": (
+            ("field", "density", "density_gradient"),
+            "exact",
+        ),
+        "neighbours (k = 8)": (("field", "neighbours"), "binned"),
     }
     envs = {}
-    for name, obs in rows.items():
+    for name, (obs, method) in rows.items():
         env = gym.make_vec(
             "swarm_envs/Coverage-v2",
             num_envs=1,
             n_agents=n,
             observations=obs,
             sensing_radius=r,
+            sensing_method=method,
             k_neighbours=8,
             threads=threads,
             max_steps=10**6,

@@ -19,7 +19,12 @@ Each agent i senses the agents of its swarm within the sensing radius r
   (x_j − x_i, 1) — d relative coordinates and a mask — zero blocks where fewer
   than k are within r (``obs[..., sl].reshape(..., k, d + 1)``).
 
-M and ∇M come from a table over the domain's box (the free space's indicator on a
+That is ``method="exact"`` (the pairs within r from the neighbour search). The
+default, ``method="binned"``, computes the same estimator for the kernel K
+smoothed by a grid's hats, with no pair list (:mod:`swarm_envs.core.binned`):
+O(N + grid nodes), unbiased in the mean field in the same way.
+
+For the exact method, M and ∇M come from a table over the domain's box (the free space's indicator on a
 grid of spacing ≤ r/8 convolved with K by FFT, ``scipy.signal.fftconvolve``),
 multilinear in between. Box walls lie on the table's cell faces (exact up to the
 kernel's quadrature); walls of occupancy arrays and polygons are resolved to the

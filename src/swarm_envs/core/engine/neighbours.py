@@ -27,7 +27,9 @@ Two backends, the same results (``tests/test_sensing.py``):
   lists — cells of side ≥ r over the domain's box, one counting sort per swarm
   (O(N)), then each agent scans the 3^d cells around its own, compiled without
   the GIL and run in parts on the package's thread pool
-  (:func:`swarm_envs.core.parallel.run_chunks`).
+  (:func:`swarm_envs.core.parallel.run_chunks`); the k nearest without the sums
+  scan cells of side ≥ r/2 instead (:data:`KNN_REACH`), 5^d of them as contiguous
+  runs along the last axis.
 
 Why cell lists and not only the tree: at the densities sensing uses (tens of
 neighbours within r) the cell-list twin is 10–30× faster than
@@ -51,7 +53,14 @@ from numpy.typing import ArrayLike, NDArray
 import swarm_envs.core.engine.backend as backend
 from swarm_envs.core.parallel import run_chunks
 
-__all__ = ["FIXED_POINT", "Neighbours", "brute_force", "search", "search_reference"]
+__all__ = [
+    "FIXED_POINT",
+    "KNN_REACH",
+    "Neighbours",
+    "brute_force",
+    "search",
+    "search_reference",
+]
 
 #: Cells per radius of the k-nearest search without sums (side ≥ r/reach).
 KNN_REACH = 2
