@@ -19,7 +19,8 @@ named in ``docs/sensing.md`` with the figures.
   Coverage-v2: d_max = 1, v_max = 30), B = ``--swarms`` swarms from the Gaussian
   start: the steps until the mean TV over the swarms first falls to 1.2× the
   sampling floor, and the mean TV over the last 200 steps, for the paper's
-  diffusion and advection laws and the feedback laws.
+  diffusion and advection laws and the feedback laws (``--method`` the density
+  estimate: ``binned``, the default, or ``exact``).
 * ``--collisions``: hard-core agents of radius a under the diffusion law: the
   stationary TV (steps 800–1200) against the floor, and the smallest distance
   between two agents of a swarm over the run.
@@ -134,6 +135,9 @@ def run_law(
     params: dict,
     **kw: Any,
 ) -> tuple[np.ndarray, float]:
+    sensed = {"density", "density_gradient", "neighbours"} & set(obs)
+    if not sensed:
+        kw.pop("sensing_method", None)
     env = gym.make_vec(
         "swarm_envs/Coverage-v2",
         num_envs=swarms,
@@ -153,7 +157,7 @@ def run_law(
     return np.asarray(dist), floor
 
 
-def bench_laws(swarms: int, steps: int, seed: int) -> None:
+def bench_laws(swarms: int, steps: int, seed: int, method: str = "binned") -> None:
     cases = {
         "DiffusionLaw (paper)": (DiffusionLaw, ("field",), ("diffusion",)),
         "AdvectionDiffusionLaw (paper, corrected)": (
@@ -188,13 +192,23 @@ def bench_laws(swarms: int, steps: int, seed: int) -> None:
     for name, (cls, obs, ctl, *params) in cases.items():
         t = time.perf_counter()
         d, floor = run_law(
-            cls, obs, ctl, swarms, steps, seed, params[0] if params else {}
+            cls,
+            obs,
+            ctl,
+            swarms,
+            steps,
+            seed,
+            params[0] if params else {},
+            sensing_method=method,
         )
         hit = np.flatnonzero(d <= 1.2 * floor)
         results[name] = (int(hit[0]) + 1 if hit.size else None, d[-200:].mean(), floor)
         print(f"  ({name}: {time.perf_counter() - t:.0f} s)", flush=True)
     base = results["DiffusionLaw (paper)"][0]
-    print(f"case 1, N = 3000, 2-D, B = {swarms}, {steps} steps, seed {seed}")
+    print(
+        f"case 1, N = 3000, 2-D, B = {swarms}, {steps} steps, seed {seed}, "
+        f"sensing_method={method}"
+    )
     print("| law | steps to 1.2× floor | × diffusion law | TV (last 200) / floor |")
     print("|---|---|---|---|")
     for name, (s, tail, floor) in results.items():
@@ -261,6 +275,7 @@ def main() -> None:
     p.add_argument("--swarms", type=int, default=8)
     p.add_argument("--steps", type=int, default=1200)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--method", choices=("binned", "exact"), default="binned")
     p.add_argument("--radii", type=float, nargs="+", default=[0.0, 0.002, 0.004])
     a = p.parse_args()
     every = not (a.cost or a.search or a.laws or a.collisions)
@@ -269,7 +284,7 @@ def main() -> None:
     if a.search or every:
         bench_search(a.n, a.neighbours, a.threads, a.rounds)
     if a.laws or every:
-        bench_laws(a.swarms, a.steps, a.seed)
+        bench_laws(a.swarms, a.steps, a.seed, a.method)
     if a.collisions or every:
         bench_collisions(a.swarms, a.radii, a.seed)
 
