@@ -19,8 +19,9 @@ estimator guarantees carries over with K_h in place of K:
   its cell's corners); its gradient term is zero by symmetry;
 * the mass is M_h(x) = ∫_Ω K_h(x, y) dy = Σ_g φ_g(x) (K ∗ w)_g with the free
   space's node weights w_g = ∫_Ω φ_g (exact for a box, whose walls are grid lines:
-  h^d times ½ per wall; otherwise a midpoint quadrature on 4^d points per cell), so
-  a uniform swarm reads exactly 1 in the mean field, walls and corners included,
+  h^d times ½ per wall; otherwise a midpoint quadrature on 4^d points per cell,
+  fewer on grids past 2²⁴ points), so a uniform swarm reads exactly 1 in the
+  mean field on a box, walls and corners included (to the quadrature elsewhere),
   and its gradient exactly 0.
 
 Bits do not depend on threads or backends: the weights are rounded to multiples
@@ -161,11 +162,15 @@ class BinnedKDE:
                     sl[a] = end  # type: ignore[call-overload]
                     w[tuple(sl)] *= 0.5
             return w
-        # Midpoints of 4^d sub-cells per cell, each spreading its volume to the
-        # cell's corners by the hats (exact for multilinear φ on free sub-cells).
-        sub = (np.arange(4) + 0.5) / 4
+        # Midpoints of 4^d sub-cells per cell (2^d or 1 on grids past 2²⁴ points),
+        # each spreading its volume to the cell's corners by the hats (exact for
+        # multilinear φ on free sub-cells).
+        per = 4  # (fewer on large grids: construction stays within ~2²⁴ points)
+        while per > 1 and float(np.prod(cells)) * per**d > 2.0**24:
+            per //= 2
+        sub = (np.arange(per) + 0.5) / per
         w = np.zeros(tuple(self.nodes))
-        vol = float(np.prod(h)) / 4**d
+        vol = float(np.prod(h)) / per**d
         for i0 in range(cells[0]):  # one slab of cells at a time (memory)
             axes = [(i0 + sub) * h[0] + self.low[0]] + [
                 (np.arange(cells[a])[:, None] + sub[None, :]).reshape(-1) * h[a]
