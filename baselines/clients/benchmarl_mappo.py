@@ -36,6 +36,7 @@ from pathlib import Path
 from benchmarl.algorithms import IppoConfig, MappoConfig
 from benchmarl.experiment import Callback, Experiment, ExperimentConfig
 from benchmarl.models import MlpConfig
+from tensordict import TensorDictBase
 
 import swarm_envs.torchrl
 from swarm_envs.benchmarl import SwarmTask
@@ -60,7 +61,7 @@ class EpisodeReward(Callback):
         super().__init__()
         self.curve: list[float] = []
 
-    def on_batch_collected(self, batch) -> None:  # type: ignore[no-untyped-def]
+    def on_batch_collected(self, batch: TensorDictBase) -> None:
         self.curve.append(float(batch.get(("next", "agents", "reward")).mean()))
 
 

@@ -11,7 +11,8 @@ slot of the VecEnv, so one policy is shared by all agents. Nothing of PPO is cha
 MLPs); only ``total_timesteps`` and the env's sizes (swarms, agents, steps) are chosen,
 and, with ``SWARM_KWARGS``, other ``AgentVecEnv`` keywords. ``FEATURES=log`` wraps the
 env in :class:`swarm_envs.wrappers.sb3.LogFeatures` (the network sees log F). After
-training, one episode on ``EVAL_SWARMS`` new swarms (seed 10000) with the policy's
+training, one episode on ``EVAL_SWARMS`` new swarms of ``EVAL_AGENTS`` agents (seed
+10000) with the policy's
 deterministic and its sampled actions, the diffusion law and uniformly random actions;
 the final distance of each (mean over the swarms) and ``halfway`` =
 (policy − law) / (random − law). Run::
@@ -20,7 +21,8 @@ the final distance of each (mean over the swarms) and ``halfway`` =
 
 Environment variables: N_SWARMS, N_AGENTS, MAX_STEPS, TOTAL_TIMESTEPS, N_STEPS
 (PPO's n_steps, only for the suite's tiny run), SWARM_KWARGS (JSON), FEATURES (raw |
-log), EVAL_SWARMS, RESULT (a JSON file to write). The last line printed,
+log), EVAL_SWARMS, EVAL_AGENTS (default N_AGENTS), SAVE (where to save the model),
+RESULT (a JSON file to write). The last line printed,
 ``SWARM_RESULT {...}``, is the result.
 """
 
@@ -48,13 +50,15 @@ MAX_STEPS = int(os.environ.get("MAX_STEPS", 600))
 TOTAL_TIMESTEPS = int(os.environ.get("TOTAL_TIMESTEPS", 4 * 2048 * 100))
 FEATURES = os.environ.get("FEATURES", "raw")
 EVAL_SWARMS = int(os.environ.get("EVAL_SWARMS", 4))
+#: Agents of the evaluation swarms (the policy is per agent: it runs at any N).
+EVAL_AGENTS = int(os.environ.get("EVAL_AGENTS", N_AGENTS))
 SWARM_KWARGS: dict[str, Any] = {"n_agents": N_AGENTS, "max_steps": MAX_STEPS}
 SWARM_KWARGS.update(json.loads(os.environ.get("SWARM_KWARGS", "{}")))
 
 
-def make(n_swarms: int, features: str = FEATURES) -> Any:
+def make(n_swarms: int, features: str = FEATURES, n_agents: int = N_AGENTS) -> Any:
     """The env: ``AgentVecEnv`` with ``SWARM_KWARGS``, log features if asked."""
-    env: Any = AgentVecEnv(n_swarms, **SWARM_KWARGS)
+    env: Any = AgentVecEnv(n_swarms, **{**SWARM_KWARGS, "n_agents": n_agents})
     if features == "log":
         env = LogFeatures(env)
     elif features != "raw":
@@ -79,8 +83,8 @@ class RolloutReward(BaseCallback):
 def final_distance(
     act: Callable[[Any, np.ndarray], np.ndarray], features: str
 ) -> float:
-    """One episode on EVAL_SWARMS swarms of seed 10000; mean final distance."""
-    env = make(EVAL_SWARMS, features)
+    """One episode on EVAL_SWARMS swarms of EVAL_AGENTS, seed 10000; mean distance."""
+    env = make(EVAL_SWARMS, features, EVAL_AGENTS)
     env.seed(10_000)
     obs = env.reset()
     for _ in range(MAX_STEPS):
@@ -99,6 +103,8 @@ def main() -> dict[str, Any]:
     t0, c0 = time.time(), time.process_time()
     model.learn(total_timesteps=TOTAL_TIMESTEPS, callback=rewards)
     wall, cpu = time.time() - t0, time.process_time() - c0
+    if os.environ.get("SAVE"):
+        model.save(os.environ["SAVE"])
 
     rng = np.random.default_rng(10_000)
 
@@ -120,6 +126,7 @@ def main() -> dict[str, Any]:
     }
     out["halfway"] = (out["policy"] - out["law"]) / (out["random"] - out["law"])
     out.update(
+        eval_agents=EVAL_AGENTS,
         timesteps=int(model.num_timesteps),
         train_wall_s=wall,
         train_cpu_s=cpu,
