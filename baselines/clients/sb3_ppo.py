@@ -109,7 +109,7 @@ def main() -> dict[str, Any]:
     rng = np.random.default_rng(10_000)
 
     def law(e: Any, obs: np.ndarray) -> np.ndarray:
-        return e.normalize_actions(DiffusionLaw.for_env(e)(obs))
+        return DiffusionLaw.for_env(e)(obs)  # (for_env: in the env's [-1, 1] units)
 
     def random(e: Any, obs: np.ndarray) -> np.ndarray:
         return rng.uniform(-1, 1, (e.num_envs, e.action_space.shape[0]))
