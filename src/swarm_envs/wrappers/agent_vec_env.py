@@ -77,8 +77,9 @@ class AgentVecEnv(TaskFace, VecEnv):
     u ∈ [−1, 1] is mapped affinely to the physical bound [low, high] of its
     control (D ∈ [0, d_max], a ∈ [−v_max, v_max], H ∈ [0, h_max]): D = d_max (u +
     1)/2, a = v_max u, H = h_max (u + 1)/2. Actions outside [−1, 1] are clipped;
-    NaN/inf or a wrong shape raise `ValueError` naming the slot. Physical actions
-    (e.g. from an analytic law) are converted by :meth:`normalize_actions`.
+    NaN/inf or a wrong shape raise `ValueError` naming the slot. A law made
+    ``for_env`` on this env already returns [−1, 1] actions (pass them as they are);
+    other physical actions are converted by :meth:`normalize_actions`.
 
     ## Observation Space
     The parallel env's per-agent Box: features in the order of `observations`.
@@ -156,8 +157,9 @@ class AgentVecEnv(TaskFace, VecEnv):
     def normalize_actions(self, actions: ArrayLike) -> NDArray[np.float32]:
         """Physical actions (…, m) → this env's [−1, 1] actions (clipped).
 
-        For running an analytic law here:
-        ``env.step(env.normalize_actions(DiffusionLaw.for_env(env)(obs)))``.
+        For physical controls computed elsewhere. A law made ``for_env`` on this
+        env returns normalised actions already: ``env.step(law(obs))``, with no
+        second conversion (normalising them again would map D to 0).
         """
         return np.clip(self.task.act_layout.normalize(actions), -1.0, 1.0)
 
