@@ -144,11 +144,15 @@ def test_shipped_policies_load_and_act_like_the_laws(name):
         "baselines/train_es.py",
         "baselines/train_es_fields.py",
         "baselines/train_es_kinematic.py",
+        "baselines/train_deepsets.py",
     )
     env = CoverageEnv(**{**pol.env_kwargs, "n_agents": 50})
     acting = pol.for_env(env)
     # A log_rel policy is given the field's minimum (a copy); others act as they are.
-    assert acting is pol or (pol.features == "log_rel" and acting.f_min is not None)
+    # (the DeepSets neighbour policy too: it senses log(F / f_min)).
+    assert acting is pol or (
+        getattr(pol, "features", "log_rel") == "log_rel" and acting.f_min is not None
+    )
     obs, _ = env.reset(seed=0)
     act = acting(obs)
     assert act.shape == env.action_space.shape and env.action_space.contains(act)

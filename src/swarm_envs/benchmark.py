@@ -34,7 +34,6 @@ from swarm_envs.policies import (
     AdvectionDiffusionLaw,
     DiffusionLaw,
     LangevinLaw,
-    MLPPolicy,
     ReactionLaw,
     SpeedLaw,
     TumbleLaw,
@@ -105,6 +104,11 @@ class BenchmarkResult:
         return d
 
 
+#: Observations of the others (they need ``streams="engine"``, Coverage-v2).
+SENSED = frozenset({"density", "density_gradient", "neighbours"})
+_SENSING_KEYS = ("streams", "sensing_radius", "k_neighbours")
+
+
 def default_policies(dynamics: str = "diffusive") -> list[str]:
     """Analytic laws, every shipped learned policy, constant diffusion, random.
 
@@ -148,12 +152,14 @@ def _make_policy(
         kw.update(controls=controls, observations=observations)
         return law.for_env(CoverageVectorEnv(1, **kw)), kw
     if name.startswith("learned:") or name.endswith(".npz"):
-        pol = (
-            load_policy(name.split(":", 1)[1])
-            if name.startswith("learned:")
-            else MLPPolicy.load(name)
+        pol = load_policy(
+            name.split(":", 1)[1] if name.startswith("learned:") else name
         )
         kw.update(controls=pol.controls, observations=pol.observations)
+        if SENSED & set(pol.observations):
+            # Agents that sense each other: Coverage-v2's engine streams and the
+            # sensing settings the policy was trained with.
+            kw.update({k: v for k, v in pol.env_kwargs.items() if k in _SENSING_KEYS})
         # for_env checks the layout and gives a log_rel policy its field's minimum.
         return pol.for_env(CoverageVectorEnv(1, **kw)), kw
     if name == "constant diffusion":
@@ -459,7 +465,7 @@ def _controls_of(name: str) -> tuple[str, ...]:
     if name.startswith("learned:"):
         return load_policy(name.split(":", 1)[1]).controls
     if name.endswith(".npz"):
-        return MLPPolicy.load(name).controls
+        return load_policy(name).controls
     if name == "constant diffusion":
         return ("diffusion",)
     return ("diffusion", "drift", "switching")

@@ -5,6 +5,7 @@ All of them map a batch of per-agent observations (n, k) to actions (n, m) by
 are built for an env by ``Policy.for_env(env)`` (learned ones by ``load_policy(name)``).
 """
 
+from swarm_envs.policies.deepsets import DeepSetsPolicy
 from swarm_envs.policies.feedback_laws import (
     DensityDiffusionLaw,
     DensityDriftLaw,
@@ -34,6 +35,7 @@ from swarm_envs.policies.learned import (
 __all__ = [
     "AdvectionDiffusionLaw",
     "AnalyticLaw",
+    "DeepSetsPolicy",
     "DensityDiffusionLaw",
     "DensityDriftLaw",
     "DensityFeedbackLaw",

@@ -689,12 +689,13 @@ def available_policies() -> list[str]:
     return sorted(p.stem for p in d.glob("*.npz")) if d.is_dir() else []
 
 
-def load_policy(name: str | Path) -> MLPPolicy:
+def load_policy(name: str | Path) -> Any:
     """A learned policy: a shipped one by name, or any exported ``.npz`` by path.
 
     Shipped names are listed by :func:`available_policies`; a path (``str`` ending
     in ``.npz`` or a ``Path``) loads a policy exported by the SB3, BenchMARL or
-    RLlib training scripts. The result has the analytic laws' interface
+    RLlib training scripts, or a :class:`~swarm_envs.policies.DeepSetsPolicy`
+    (``baselines/train_deepsets.py``). The result has the analytic laws' interface
     (``policy(obs)``, ``.act``, ``.for_env``) and an ``env_kwargs`` dict of the
     settings it was trained for.
 
@@ -704,7 +705,7 @@ def load_policy(name: str | Path) -> MLPPolicy:
             policy (a ``ValueError`` too; see :meth:`MLPPolicy.load`).
     """
     if isinstance(name, Path) or str(name).endswith(".npz"):
-        return MLPPolicy.load(Path(name))
+        return _load_file(Path(name))
     if not isinstance(name, str):
         raise ArgumentTypeError(
             f"load_policy takes a name or a path, got {type(name).__name__}"
@@ -712,4 +713,26 @@ def load_policy(name: str | Path) -> MLPPolicy:
     known = available_policies()
     if name not in known:
         raise ValueError(f"unknown learned policy {name!r}; known: {known}")
-    return MLPPolicy.load(_weights_dir() / f"{name}.npz")
+    return _load_file(_weights_dir() / f"{name}.npz")
+
+
+def _load_file(path: Path) -> Any:
+    """An MLP or a DeepSets policy (``meta["kind"] == "deepsets"``) from a file."""
+    from swarm_envs.policies.deepsets import DEEPSETS_KIND, DeepSetsPolicy
+
+    if path.is_file() and zipfile.is_zipfile(path):
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                arrays = {k: z[k] for k in z.files} if hasattr(z, "files") else {}
+        except Exception:  # MLPPolicy.load reports what is wrong with the file
+            arrays = {}
+        if "meta" in arrays:
+            try:
+                meta = json.loads(bytes(arrays["meta"]).decode())
+            except (UnicodeDecodeError, json.JSONDecodeError):
+                meta = None
+            if isinstance(meta, dict) and meta.get("kind") == DEEPSETS_KIND:
+                return DeepSetsPolicy.from_arrays(
+                    arrays, meta, f"policy file {str(path)!r}"
+                )
+    return MLPPolicy.load(path)
