@@ -132,6 +132,8 @@ def env_kwargs(args: Any) -> dict[str, Any]:
         "controls": list(CONTROLS),
         "n_agents": args.n_agents,
         "k_neighbours": args.k_neighbours,
+        # (the shipped policy was trained on the exact pair-sum density estimate)
+        "sensing_method": "exact",
         "streams": "engine",
         "dt": None,
         "max_steps": None,

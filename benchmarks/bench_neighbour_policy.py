@@ -11,7 +11,9 @@ default bounds (d_max = 1, v_max = 30) and the Gaussian start, ``--swarms`` swar
 TV over the swarms first falls to 1.2× the sampling floor, and the mean TV over the
 last ``--tail`` steps in floors, for the paper's diffusion and (corrected) advection
 laws, :class:`~swarm_envs.policies.DensityFeedbackLaw`, the learned policy
-(``--policy``, a shipped name or an ``.npz``) and uniformly random actions.
+(``--policy``, a shipped name or an ``.npz``) and uniformly random actions. The
+feedback law and the learned policy use the density estimate the policy was trained
+with (its ``env_kwargs["sensing_method"]``).
 """
 
 from __future__ import annotations
@@ -86,7 +88,7 @@ def policies(name: str, seed: int) -> dict[str, tuple]:
     extra = {
         k: v
         for k, v in learned.env_kwargs.items()
-        if k in ("k_neighbours", "sensing_radius")
+        if k in ("k_neighbours", "sensing_radius", "sensing_method")
     }
 
     def random(env: Any) -> RandomActions:
@@ -105,7 +107,7 @@ def policies(name: str, seed: int) -> dict[str, tuple]:
             DensityFeedbackLaw.for_env,
             SENSED,
             ("diffusion", "drift"),
-            {},
+            {k: v for k, v in extra.items() if k == "sensing_method"},
         ),
         f"learned: {name}": (
             learned.for_env,

@@ -106,7 +106,7 @@ class BenchmarkResult:
 
 #: Observations of the others (they need ``streams="engine"``, Coverage-v2).
 SENSED = frozenset({"density", "density_gradient", "neighbours"})
-_SENSING_KEYS = ("streams", "sensing_radius", "k_neighbours")
+_SENSING_KEYS = ("streams", "sensing_radius", "k_neighbours", "sensing_method")
 
 
 def default_policies(dynamics: str = "diffusive") -> list[str]:
