@@ -150,7 +150,7 @@ def test_shipped_policies_are_small_package_data():
 
 # ----------------------------------------------------- wheel, sdist, venv
 def readme_snippets() -> str:
-    """The README's core, PettingZoo, config and Gymnasium snippets, in order."""
+    """The README's core, PettingZoo, config, Gymnasium, sensing and kinematics snippets."""
     text = (ROOT / "README.md").read_text()
     code = []
     for heading in (
@@ -158,6 +158,8 @@ def readme_snippets() -> str:
         "### PettingZoo",
         "### One config for every face",
         "### Gymnasium",
+        "### Agents that sense each other",
+        "### Robots with kinematics",
     ):
         start = text.index(heading)
         block = re.search(r"```python\n(.*?)```", text[start:], re.S)
