@@ -15,8 +15,8 @@ import numpy as np
 from swarm_envs.core.dynamics._unicycle_numba import BLOCK
 from swarm_envs.core.engine.kernels import (
     any_non_finite,
-    cell_axis,
     clip_value,
+    locate_run,
     reflect_coordinate,
 )
 from swarm_envs.core.engine.model import ActionBounds, BoxWalls, Lookup
@@ -136,19 +136,10 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
             st_out[k, d] = 1.0 if contact else 0.0
             on_out[k] = True
         if has_lookup:
-            base = b * n_cells
-            tcs[:cnt] = 0
-            mcs[:cnt] = 0
-            for ax in range(d):
-                cell_axis(x_out, i, cnt, ax, t_low[ax], t_inv[ax], t_shape[ax], tcs)
-                cell_axis(x_out, i, cnt, ax, m_low[ax], m_inv[ax], m_shape[ax], mcs)
-            for j in range(cnt):
-                cells[0, i + j] = tcs[j]
-                cells[1, i + j] = base + mcs[j]
-                tally[0, base + mcs[j]] += 1
-            if gather:
-                for j in range(cnt):
-                    gathered[i + j] = values[tcs[j]]
+            locate_run(
+                x_out, i, cnt, b * n_cells, t_low, t_inv, t_shape, m_low, m_inv,
+                m_shape, values, gather, tcs, mcs, cells, tally, gathered,
+            )  # fmt: skip
         i += cnt
         ia0 += cnt
         if ia0 == n:

@@ -10,6 +10,8 @@ reassociated), so a model's fast twin built on them gives the reference's bits:
 * :func:`reflect_coordinate`: one unfolded float64 coordinate into the box, then
   float32 (``walls.reflect_box``);
 * :func:`cell_axis`: one axis of a run of agents' flat cells (``lookup.locate``);
+* :func:`locate_run`: a run of one swarm's agents through the whole lookup (both
+  cells, the counts, the gathered values), the tail of the kinematic twins' blocks;
 * :func:`any_non_finite`: whether a run of action values holds NaN or inf.
 
 They take numbers and arrays, not the named tuples: a kernel unpacks its
@@ -23,7 +25,13 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["any_non_finite", "cell_axis", "clip_value", "reflect_coordinate"]
+__all__ = [
+    "any_non_finite",
+    "cell_axis",
+    "clip_value",
+    "locate_run",
+    "reflect_coordinate",
+]
 
 
 @numba.njit(cache=True, inline="always")
@@ -112,3 +120,43 @@ def any_non_finite(bits: np.ndarray, j0: int, j1: int) -> bool:
     for j in range(j0, j1):
         top = max(top, bits[j] & exp)
     return top == exp
+
+
+@numba.njit(cache=True, inline="always")
+def locate_run(
+    x_out: np.ndarray,
+    i: int,
+    cnt: int,
+    base: int,
+    t_low: np.ndarray,
+    t_inv: np.ndarray,
+    t_shape: np.ndarray,
+    m_low: np.ndarray,
+    m_inv: np.ndarray,
+    m_shape: np.ndarray,
+    values: np.ndarray,
+    gather: bool,
+    tcs: np.ndarray,
+    mcs: np.ndarray,
+    cells: np.ndarray,
+    tally: np.ndarray,
+    gathered: np.ndarray,
+) -> None:
+    """Agents ``i … i + cnt`` of one swarm (its cells from ``base``) through the lookup.
+
+    Writes their table and metric cells (``cells``), adds them to ``tally[0]`` and,
+    with ``gather``, writes the table's values there: ``lookup.locate`` for a run.
+    ``tcs``/``mcs`` are scratch of at least ``cnt`` cells.
+    """
+    tcs[:cnt] = 0
+    mcs[:cnt] = 0
+    for ax in range(x_out.shape[1]):
+        cell_axis(x_out, i, cnt, ax, t_low[ax], t_inv[ax], t_shape[ax], tcs)
+        cell_axis(x_out, i, cnt, ax, m_low[ax], m_inv[ax], m_shape[ax], mcs)
+    for j in range(cnt):
+        cells[0, i + j] = tcs[j]
+        cells[1, i + j] = base + mcs[j]
+        tally[0, base + mcs[j]] += 1
+    if gather:
+        for j in range(cnt):
+            gathered[i + j] = values[tcs[j]]
