@@ -15,7 +15,9 @@ import numpy as np
 from swarm_envs.core.dynamics._unicycle_numba import BLOCK, sincos
 from swarm_envs.core.engine.kernels import (
     any_non_finite,
+    clamp_coordinate,
     clip_value,
+    fold_is_odd,
     locate_run,
     reflect_coordinate,
 )
@@ -102,18 +104,11 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                 lo, hi = wlo[ax], whi[ax]
                 hit = y < lo or y > hi
                 if specular:
-                    kk = np.floor((y - lo) / (hi - lo))
-                    if hit and (kk - 2.0 * np.floor(kk * 0.5)) != 0.0:
+                    if hit and fold_is_odd(y, lo, hi):
                         ea = -ea
                     x_out[k, ax] = reflect_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
                 else:
-                    yc = min(max(y, lo), hi)
-                    r32 = np.float32(yc)
-                    if r32 < wlo32[ax]:
-                        r32 = wlo32[ax]
-                    if r32 > whi32[ax]:
-                        r32 = whi32[ax]
-                    x_out[k, ax] = r32
+                    x_out[k, ax] = clamp_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
                 contact = contact or hit
                 e[ax] = ea
             if ct >= 0:

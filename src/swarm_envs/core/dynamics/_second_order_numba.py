@@ -15,7 +15,9 @@ import numpy as np
 from swarm_envs.core.dynamics._unicycle_numba import BLOCK
 from swarm_envs.core.engine.kernels import (
     any_non_finite,
+    clamp_coordinate,
     clip_value,
+    fold_is_odd,
     locate_run,
     reflect_coordinate,
 )
@@ -118,19 +120,13 @@ def run_range(a: Args, i0: int, i1: int, row: int) -> bool:
                 lo, hi = wlo[ax], whi[ax]
                 hit = y < lo or y > hi
                 if specular:
-                    kk = np.floor((y - lo) / (hi - lo))
-                    if hit and (kk - 2.0 * np.floor(kk * 0.5)) != 0.0:
+                    if hit and fold_is_odd(y, lo, hi):
                         u1 = -u1
                     x_out[k, ax] = reflect_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
                 else:
                     if hit:
                         u1 = 0.0
-                    r32 = np.float32(min(max(y, lo), hi))
-                    if r32 < wlo32[ax]:
-                        r32 = wlo32[ax]
-                    if r32 > whi32[ax]:
-                        r32 = whi32[ax]
-                    x_out[k, ax] = r32
+                    x_out[k, ax] = clamp_coordinate(y, lo, hi, wlo32[ax], whi32[ax])
                 contact = contact or hit
                 st_out[k, ax] = u1
             st_out[k, d] = 1.0 if contact else 0.0

@@ -10,6 +10,9 @@ reassociated), so a model's fast twin built on them gives the reference's bits:
 * :func:`reflect_coordinate`: one unfolded float64 coordinate into the box, then
   float32 (``walls.reflect_box``);
 * :func:`cell_axis`: one axis of a run of agents' flat cells (``lookup.locate``);
+* :func:`fold_is_odd` and :func:`clamp_coordinate`: the kinematic walls of one
+  coordinate (whether the fold reflects the heading or velocity; a slide wall's
+  stop, then float32);
 * :func:`locate_run`: a run of one swarm's agents through the whole lookup (both
   cells, the counts, the gathered values), the tail of the kinematic twins' blocks;
 * :func:`any_non_finite`: whether a run of action values holds NaN or inf.
@@ -28,7 +31,9 @@ import numpy as np
 __all__ = [
     "any_non_finite",
     "cell_axis",
+    "clamp_coordinate",
     "clip_value",
+    "fold_is_odd",
     "locate_run",
     "reflect_coordinate",
 ]
@@ -160,3 +165,26 @@ def locate_run(
     if gather:
         for j in range(cnt):
             gathered[i + j] = values[tcs[j]]
+
+
+@numba.njit(cache=True, inline="always")
+def fold_is_odd(y: float, lo: float, hi: float) -> bool:
+    """Whether folding ``y`` into [lo, hi] reflects it an odd number of times.
+
+    A specular wall then turns the heading's or velocity's component around.
+    """
+    kk = np.floor((y - lo) / (hi - lo))
+    return (kk - 2.0 * np.floor(kk * 0.5)) != 0.0
+
+
+@numba.njit(cache=True, inline="always")
+def clamp_coordinate(
+    y: float, lo: float, hi: float, lo32: np.float32, hi32: np.float32
+) -> np.float32:
+    """A slide wall: ``y`` stopped at [lo, hi], as float32 inside the box."""
+    r32 = np.float32(min(max(y, lo), hi))
+    if r32 < lo32:
+        r32 = lo32
+    if r32 > hi32:
+        r32 = hi32
+    return r32
