@@ -25,10 +25,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from swarm_envs.core.engine.model import BoxWalls
+import swarm_envs.core.engine.backend as backend
+from swarm_envs.core.engine.model import BoxWalls, Lookup, NonFiniteActions, StepJob
 from swarm_envs.core.engine.walls import reflect_box, reflect_segments
 
-__all__ = ["WALLS", "box_walls", "domain_walls", "sincos"]
+__all__ = [
+    "WALLS",
+    "box_walls",
+    "domain_walls",
+    "run_twin",
+    "sincos",
+    "twin_actions",
+    "twin_lookup",
+]
 
 #: The wall rules of the kinematic models.
 WALLS = ("specular", "slide")
@@ -159,3 +168,40 @@ def domain_walls(
         bad = ~np.isfinite(direction[idx]).all(axis=1)  # (a zero move: no turn)
         direction[idx[bad]] = 0.0
     return end, hit, direction
+
+
+def twin_actions(job: StepJob) -> tuple[NDArray[np.float32], NDArray[np.uint32]]:
+    """A step's actions as the fast twins take them, and their bits (the NaN check).
+
+    A read-only action array is copied: the twins' arguments are always writable
+    arrays, so each twin compiles one signature.
+    """
+    actions = job.actions
+    if not actions.flags.writeable:
+        actions = actions.copy()
+    return actions, actions.view(np.uint32).reshape(-1)
+
+
+def twin_lookup(job: StepJob) -> tuple[Lookup, bool, NDArray, NDArray, NDArray]:
+    """The lookup arguments of a fast twin.
+
+    The lookup (or the engine's empty one), whether there is one, and the cells,
+    gathered values and counts the twin writes.
+    """
+    lookup = job.lookup
+    if lookup is None:
+        lookup_arg = backend.no_lookup(job.x.shape[1])
+    else:
+        lookup_arg = lookup
+    return lookup_arg, lookup is not None, job.cells, job.gathered, job.counts
+
+
+def run_twin(run_range: Any, args: Any, job: StepJob) -> bool:
+    """Run a twin's parts on the engine's threads; NaN/inf actions raise, moving nothing.
+
+    Raises:
+        NonFiniteActions: When a part found NaN or inf actions.
+    """
+    if not backend.run_parts(run_range, args, job):
+        raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
+    return True

@@ -28,9 +28,14 @@ import numpy as np
 
 import swarm_envs.core.engine.backend as backend
 import swarm_envs.core.engine.streams as streams
-from swarm_envs.core.dynamics._kinematics import sincos
+from swarm_envs.core.dynamics._kinematics import (
+    run_twin,
+    sincos,
+    twin_actions,
+    twin_lookup,
+)
 from swarm_envs.core.dynamics.unicycle import HeadingDynamics
-from swarm_envs.core.engine.model import NonFiniteActions, StepJob, clip_actions
+from swarm_envs.core.engine.model import StepJob, clip_actions
 
 __all__ = ["RunAndTumble"]
 
@@ -85,10 +90,8 @@ class RunAndTumble(HeadingDynamics):
 
         assert job.state is not None and job.state_out is not None
         cols = job.columns
-        lookup = job.lookup
-        actions = job.actions
-        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
-            actions = actions.copy()
+        actions, bits = twin_actions(job)
+        lookup, has_lookup, cells, gathered, counts = twin_lookup(job)
         args = fast.Args(
             job.x,
             job.state,
@@ -96,7 +99,7 @@ class RunAndTumble(HeadingDynamics):
             job.state_out,
             job.active_out,
             actions,
-            actions.view(np.uint32).reshape(-1),
+            bits,
             job.bounds,
             cols["speed"],
             cols.get("tumble", -1),
@@ -107,14 +110,12 @@ class RunAndTumble(HeadingDynamics):
             np.uint32(job.step & 0xFFFFFFFF),
             job.n_agents,
             job.walls,
-            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
-            lookup is not None,
-            job.cells,
-            job.gathered,
-            job.counts,
+            lookup,
+            has_lookup,
+            cells,
+            gathered,
+            counts,
             uni._S,
             uni._C,
         )
-        if not backend.run_parts(fast.run_range, args, job):
-            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
-        return True
+        return run_twin(fast.run_range, args, job)

@@ -36,11 +36,17 @@ from numpy.typing import NDArray
 
 import swarm_envs.core.engine.backend as backend
 import swarm_envs.core.engine.streams as streams
-from swarm_envs.core.dynamics._kinematics import WALLS, box_walls, domain_walls
+from swarm_envs.core.dynamics._kinematics import (
+    WALLS,
+    box_walls,
+    domain_walls,
+    run_twin,
+    twin_actions,
+    twin_lookup,
+)
 from swarm_envs.core.dynamics.unicycle import _check_positive
 from swarm_envs.core.engine.model import (
     Dynamics,
-    NonFiniteActions,
     StepJob,
     clip_actions,
 )
@@ -164,10 +170,8 @@ class SecondOrder(Dynamics):
 
         assert job.state is not None and job.state_out is not None
         a, b, s = self._coefficients(job.dt)
-        lookup = job.lookup
-        actions = job.actions
-        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
-            actions = actions.copy()
+        actions, bits = twin_actions(job)
+        lookup, has_lookup, cells, gathered, counts = twin_lookup(job)
         args = fast.Args(
             job.x,
             job.state,
@@ -175,7 +179,7 @@ class SecondOrder(Dynamics):
             job.state_out,
             job.active_out,
             actions,
-            actions.view(np.uint32).reshape(-1),
+            bits,
             job.bounds,
             job.columns.get("force", -1),
             a,
@@ -188,15 +192,13 @@ class SecondOrder(Dynamics):
             np.uint32(job.step & 0xFFFFFFFF),
             job.n_agents,
             job.walls,
-            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
-            lookup is not None,
-            job.cells,
-            job.gathered,
-            job.counts,
+            lookup,
+            has_lookup,
+            cells,
+            gathered,
+            counts,
             streams.ZIG_KI,
             streams.ZIG_WI,
             streams.ZIG_FI,
         )
-        if not backend.run_parts(fast.run_range, args, job):
-            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
-        return True
+        return run_twin(fast.run_range, args, job)

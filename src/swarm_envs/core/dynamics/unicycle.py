@@ -46,11 +46,13 @@ from swarm_envs.core.dynamics._kinematics import (
     WALLS,
     box_walls,
     domain_walls,
+    run_twin,
     sincos,
+    twin_actions,
+    twin_lookup,
 )
 from swarm_envs.core.engine.model import (
     Dynamics,
-    NonFiniteActions,
     StepJob,
     clip_actions,
 )
@@ -202,10 +204,8 @@ class Unicycle(HeadingDynamics):
 
         assert job.state is not None and job.state_out is not None
         cols = job.columns
-        lookup = job.lookup
-        actions = job.actions
-        if not actions.flags.writeable:  # (one compiled signature: writable arrays)
-            actions = actions.copy()
+        actions, bits = twin_actions(job)
+        lookup, has_lookup, cells, gathered, counts = twin_lookup(job)
         args = fast.Args(
             job.x,
             job.state,
@@ -213,7 +213,7 @@ class Unicycle(HeadingDynamics):
             job.state_out,
             job.active_out,
             actions,
-            actions.view(np.uint32).reshape(-1),
+            bits,
             job.bounds,
             cols["speed"],
             cols.get("turn", -1),
@@ -225,17 +225,15 @@ class Unicycle(HeadingDynamics):
             np.uint32(job.step & 0xFFFFFFFF),
             job.n_agents,
             job.walls,
-            lookup if lookup is not None else backend.no_lookup(job.x.shape[1]),
-            lookup is not None,
-            job.cells,
-            job.gathered,
-            job.counts,
+            lookup,
+            has_lookup,
+            cells,
+            gathered,
+            counts,
             streams.ZIG_KI,
             streams.ZIG_WI,
             streams.ZIG_FI,
             fast._S,
             fast._C,
         )
-        if not backend.run_parts(fast.run_range, args, job):
-            raise NonFiniteActions("the actions hold NaN or inf (nothing moved)")
-        return True
+        return run_twin(fast.run_range, args, job)
